@@ -186,9 +186,12 @@ def test_slave_joint_ranges_are_table_1(path: Path) -> None:
 
 @pytest.mark.parametrize("path", [SLAVE_XML, REMOTE_XML], ids=_ids([SLAVE_XML, REMOTE_XML]))
 def test_slave_torque_limits_are_table_3(path: Path) -> None:
-    """Table 3 joint torques [N m], one torque motor per joint and no other actuator."""
+    """Table 3 joint torques [N m], one torque motor per joint and no other arm actuator
+    (the remote scene adds the head's two motors, models/telesar_head)."""
     m, _ = _load(path)
-    assert m.nu == len(TABLE3)
+    head = sum(m.actuator(a).name.startswith("head_") for a in range(m.nu))
+    assert head == (2 if path == REMOTE_XML else 0)
+    assert m.nu - head == len(TABLE3)
     _check_torques(m, TABLE3, "")
 
 

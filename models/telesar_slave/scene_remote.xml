@@ -2,6 +2,8 @@
      world origin (x forward, y left, z up) [m]; the floor is 1.3 m below it. -->
 <mujoco model="telesar_remote_site">
   <include file="telesar_slave.xml"/>
+  <!-- The stereo head on the torso (after the arm: the arm's joints keep qpos 0..6). -->
+  <include file="../telesar_head/telesar_head.xml"/>
 
   <option timestep="0.001" integrator="implicitfast" cone="elliptic"/>
 

@@ -42,6 +42,7 @@ from telesar.kinematics import swivel as swivel_ik
 from telesar.kinematics.accelerometer import ElbowAccelerometer
 from telesar.sim.align import Aligner
 from telesar.sim.channel import Channel
+from telesar.sim.head import Head, HeadSnapshot, validate_input
 from telesar.sim.operator import HandImpedance, Operator
 from telesar.sim.rig import Rig, Side, build_rig
 from telesar.sim.safety import SafetyLayer, limits_for, tip_speed_limits
@@ -151,6 +152,7 @@ class Snapshot:
     goal_position: Array | None = None  # the operator's intended hand position [m]
     goal_wxyz: Array | None = None
     goal_swivel: float = 0.0  # [rad]
+    head: HeadSnapshot | None = None  # the robot head (telesar.sim.head); None without one
 
 
 def _telemetry_fields(rig: Rig) -> dict[str, int]:
@@ -228,6 +230,7 @@ class Session:
         self.driver: str | None = None
         self._driver_seen = 0  # total_ticks of the driver's last input
         self.operator_state = "active"
+        self.head = Head.attach(self.rig.remote)  # issue 9: the stereo head, if the scene has one
         self._reset_state()
 
     def _safety_layer(self, side: Side, tip_speed: float) -> SafetyLayer:
@@ -277,6 +280,8 @@ class Session:
         self._driver_seen = self.total_ticks
         self._apply_environment()
         self._hold_at_rest()
+        if self.head is not None:
+            self.head.reset()
         self._start_alignment()
 
     def _hold_at_rest(self) -> None:
@@ -510,6 +515,8 @@ class Session:
             self.estop(data.get("source", "replay"))
         elif kind == "reset":
             self.reset()
+        elif kind == "head":
+            self.set_head(**{k: v for k, v in data.items() if k in ("yaw", "pitch", "baseline", "seq")})
         elif kind == "freeze":
             with self.lock:
                 if self.operator_state == "active":
@@ -522,8 +529,28 @@ class Session:
             raise ParameterError(
                 "kind",
                 f"unknown input kind {kind!r}",
-                "goal, target, control, environment, estop, reset, freeze, damp",
+                "goal, target, control, environment, estop, reset, freeze, damp, head",
             )
+
+    # -- the head (issue 9: telesar.sim.head) ---------------------------------------------------
+    def set_head(
+        self,
+        yaw: object = None,
+        pitch: object = None,
+        wxyz: object = None,
+        baseline: object = None,
+        seq: object = None,
+    ) -> dict[str, Any]:
+        """The operator's head orientation (wxyz, or yaw / pitch [rad]; roll is dropped) and/or
+        the camera baseline [m]; refused (StateError) under e-stop or fault."""
+        if self.head is None:
+            raise StateError(f"scenario {self.rig.scenario!r} has no robot head")
+        data = validate_input(yaw, pitch, wxyz, baseline, seq)
+        with self.lock:
+            self.head.apply(data, self.estopped or self.fault is not None)
+            self._log("head", data)
+        self._emit("head", data)
+        return data
 
     def _apply_environment(self) -> None:
         rig, env = self.rig, self.env
@@ -657,9 +684,18 @@ class Session:
         for side in (ms, ss):
             if side.wire is not None:
                 side.binding.apply_wrench(side.binding.wire_body, side.wire)
+        # -- the head (issue 9; the compiled engine must run this too) --
+        head = self.head
+        if head is not None:
+            head.control(self.estopped or self.fault is not None, DT)
+        # -- end head --
         for w in rig.worlds:
             w.step()
         self._check_state()
+        if head is not None and self.fault is None:
+            reason = head.check()
+            if reason:
+                self._trip(reason)
         if self.fault is None and not self.estopped:
             for layer, m in ((sm_layer, mm), (ss_layer, sm)):
                 reason = layer.check(m.q, m.qd)
@@ -845,6 +881,7 @@ class Session:
                 goal_position=self.operator.goal_p.copy(),
                 goal_wxyz=mat_to_quat(self.operator.goal_R),
                 goal_swivel=float(self.operator.goal_swivel),
+                head=None if self.head is None else self.head.snapshot(),
             )
 
 

@@ -1,0 +1,177 @@
+"""The stereo robot head (models/telesar_head, telesar.sim.head): the model's ranges and
+limits against its README, the arm's addresses unchanged by the head, the head following
+an operator head orientation within its limits, and holding still under e-stop."""
+
+from __future__ import annotations
+
+import math
+import re
+
+import mujoco
+import numpy as np
+import pytest
+
+from telesar.errors import ParameterError, StateError
+from telesar.paths import models_dir
+from telesar.sim import head as head_mod
+from telesar.sim.session import Session, SessionConfig
+
+HEAD_XML = models_dir() / "telesar_head" / "telesar_head.xml"
+REMOTE_XML = models_dir() / "telesar_slave" / "scene_remote.xml"
+SLAVE_XML = models_dir() / "telesar_slave" / "telesar_slave.xml"
+#: The README's choices: range [deg] and torque limit [N m] per joint.
+RANGES = {"head_pan_joint": (-80.0, 80.0), "head_tilt_joint": (-40.0, 60.0)}
+TORQUE = 2.0
+
+
+@pytest.mark.parametrize("path", [HEAD_XML, REMOTE_XML], ids=["head", "remote_scene"])
+def test_head_ranges_torques_inertials_and_cameras(path) -> None:
+    m = mujoco.MjModel.from_xml_path(str(path))
+    for name, (lo, hi) in RANGES.items():
+        j = m.joint(name).id
+        assert m.jnt_type[j] == mujoco.mjtJoint.mjJNT_HINGE and m.jnt_limited[j]
+        np.testing.assert_allclose(np.degrees(m.jnt_range[j]), [lo, hi], atol=1e-9)
+        a = m.actuator(name.removesuffix("_joint"))
+        assert m.actuator_trnid[a.id, 0] == j
+        np.testing.assert_allclose(a.ctrlrange, [-TORQUE, TORQUE])
+        np.testing.assert_allclose(a.forcerange, [-TORQUE, TORQUE])
+        assert m.dof_armature[m.jnt_dofadr[j]] == pytest.approx(0.011)
+    assert m.body("head_pan").mass[0] == pytest.approx(0.4)
+    assert m.body("head_tilt").mass[0] == pytest.approx(0.9)
+    for cam in ("eye_left", "eye_right"):
+        assert m.cam_fovy[m.camera(cam).id] == pytest.approx(45.0)
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    left, right = d.camera("eye_left"), d.camera("eye_right")
+    assert left.xpos[1] - right.xpos[1] == pytest.approx(head_mod.DEFAULT_BASELINE)
+    # At q = 0 both look along +x (camera -z) with z up (camera +y).
+    for cam in (left, right):
+        R = cam.xmat.reshape(3, 3)
+        np.testing.assert_allclose(-R[:, 2], [1, 0, 0], atol=1e-12)
+        np.testing.assert_allclose(R[:, 1], [0, 0, 1], atol=1e-12)
+
+
+def test_head_readme_lists_the_file_values() -> None:
+    text = (HEAD_XML.parent / "README.md").read_text()
+    assert "| pan range | -80 / +80 deg |" in text
+    assert "| tilt range | -40 (up) / +60 (down) deg |" in text
+    assert "2.0 N m per axis" in text and "`fovy` = 45 deg" in text
+    assert re.search(r"\| `head_motor` \| head_pan, head_tilt \| 0.011 \| 0.02 \| 0.01 \|", text)
+
+
+def test_the_arm_keeps_its_addresses_and_its_pinocchio_model() -> None:
+    """The head joints come after the arm's in the remote scene; the arm's file has 7 dofs."""
+    arm = mujoco.MjModel.from_xml_path(str(SLAVE_XML))
+    assert arm.nv == 7
+    s = Session()
+    b = s.rig.slave.binding
+    m = s.rig.remote.model
+    assert [m.joint(int(j)).name for j in b.joint_ids] == [f"J{i}_joint" for i in range(1, 8)]
+    assert list(b.qpos_adr) == list(range(7)) and list(b.act_ids) == list(range(7))
+    assert s.rig.slave.model.nv == 7
+    assert s.head is not None and s.head.qpos_adr == [7, 8]
+
+
+def _session() -> Session:
+    s = Session(SessionConfig())
+    s.step(100)
+    return s
+
+
+def test_head_follows_yaw_pitch_within_speed_and_range() -> None:
+    s = _session()
+    s.set_head(yaw=0.6, pitch=0.4)
+    peak = 0.0
+    for _ in range(60):
+        s.step(10)
+        h = s.snapshot().head
+        assert h is not None
+        peak = max(peak, float(np.abs(h.qd).max()))
+    # The set-point moves at <= the limit; the PD lags it briefly (damped beyond the limit).
+    assert head_mod.SPEED_LIMIT * 0.9 < peak <= head_mod.SPEED_LIMIT * 1.05
+    np.testing.assert_allclose(h.q, [0.6, 0.4], atol=math.radians(0.05))
+    assert not h.clamped and s.status == "running"
+    # Beyond the range: clamped to the stops, and the head stays inside them.
+    s.set_head(yaw=-2.0, pitch=-1.2)
+    s.step(1500)
+    h = s.snapshot().head
+    assert h.clamped
+    # The usable range: the joint range less the virtual walls' 3 deg.
+    np.testing.assert_allclose(h.target, np.radians([-77.0, -37.0]))
+    assert np.all(h.q >= np.radians([-80.0, -40.0]) - 1e-3)
+    np.testing.assert_allclose(h.q, h.target, atol=math.radians(0.1))
+
+
+def test_quaternion_input_drops_roll_and_eyes_follow() -> None:
+    s = _session()
+    yaw, pitch, roll = 0.3, 0.5, 0.4
+    s.set_head(wxyz=head_mod.wxyz_from_yaw_pitch(yaw, pitch, roll).tolist())
+    s.step(800)
+    h = s.snapshot().head
+    np.testing.assert_allclose(h.q, [yaw, pitch], atol=1e-4)
+    # The eyes look along the head's direction; their x axes stay horizontal (no roll).
+    for eye in (h.left, h.right):
+        R = np.empty(9)
+        mujoco.mju_quat2Mat(R, eye.wxyz)
+        R = R.reshape(3, 3)
+        look = -R[:, 2]
+        np.testing.assert_allclose(
+            look,
+            [math.cos(pitch) * math.cos(yaw), math.cos(pitch) * math.sin(yaw), -math.sin(pitch)],
+            atol=1e-6,
+        )
+        assert abs(R[2, 0]) < 1e-9
+    np.testing.assert_allclose(np.linalg.norm(h.left.position - h.right.position), head_mod.DEFAULT_BASELINE)
+
+
+def test_head_stays_still_under_estop_and_refuses_inputs() -> None:
+    s = _session()
+    s.set_head(yaw=1.0, pitch=0.5)
+    s.step(120)  # moving fast
+    s.estop()
+    s.step(200)  # braking to a stop
+    q0 = s.snapshot().head.q
+    with pytest.raises(StateError):
+        s.set_head(yaw=-1.0, pitch=0.0)
+    s.step(1000)
+    h = s.snapshot().head
+    assert h.holding
+    np.testing.assert_allclose(h.q, q0, atol=math.radians(0.01))
+    s.reset()
+    s.set_head(yaw=0.2, pitch=0.0)  # accepted again after reset
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "field"),
+    [
+        ({"yaw": 4.0, "pitch": 0.0}, "yaw"),
+        ({"yaw": 0.0, "pitch": 2.0}, "pitch"),
+        ({"yaw": float("nan"), "pitch": 0.0}, "yaw"),
+        ({"wxyz": [0, 0, 0, 0]}, "wxyz"),
+        ({"wxyz": [1, 0, 0]}, "wxyz"),
+        ({"baseline": 0.08}, "baseline"),
+        ({"yaw": 0.1}, "yaw"),
+    ],
+)
+def test_bad_head_inputs_name_the_field(kwargs, field) -> None:
+    s = _session()
+    with pytest.raises(ParameterError) as err:
+        s.set_head(**kwargs)
+    assert err.value.name == field and err.value.allowed
+
+
+def test_baseline_moves_the_cameras_and_replays() -> None:
+    s = _session()
+    s.set_head(baseline=0.054)
+    s.step(2)
+    h = s.snapshot().head
+    assert np.linalg.norm(h.left.position - h.right.position) == pytest.approx(0.054)
+    kinds = [e["kind"] for e in s.inputs]
+    assert "head" in kinds
+
+
+def test_dual_master_has_no_head() -> None:
+    s = Session(SessionConfig(scenario="dual_master"))
+    assert s.head is None and s.snapshot().head is None
+    with pytest.raises(StateError):
+        s.set_head(yaw=0.0, pitch=0.0)
