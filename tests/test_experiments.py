@@ -1,4 +1,4 @@
-"""Experiments E1-E5: the metric contract, the paper's orderings, the CLI."""
+"""Experiments E1-E6: the metric contract, the paper's orderings, the CLI."""
 
 from __future__ import annotations
 
@@ -31,7 +31,7 @@ def _finite(d: dict[str, Any]) -> None:
 
 
 def test_names() -> None:
-    assert registry.names() == ["E1", "E2", "E3", "E4", "E5"]
+    assert registry.names() == ["E1", "E2", "E3", "E4", "E5", "E6"]
 
 
 def test_e1_table6_orderings() -> None:
@@ -55,6 +55,18 @@ def test_e1_table6_orderings() -> None:
     # eq 5 in the contact phase: F_o = F_e within 5% for the impedance law.
     assert m["impedance"]["force_presentation_error"] < 0.05
     assert r["ranking"] == r["paper"]["ranking"]
+
+
+def test_e6_head_follows_and_stereo_is_within_1px() -> None:
+    """E6: the head tracks the scripted look within a few degrees, lags by about the input
+    period plus the controller's response, and the stereo pair has disparity f b / Z."""
+    r = result("E6")
+    m = r["metrics"]
+    assert set(m) >= {"head_tracking_rms_deg", "head_lag_ms", "stereo_max_error_px"}
+    assert 0.0 < m["head_tracking_rms_deg"] < 3.0
+    assert 5.0 <= m["head_lag_ms"] <= 60.0
+    assert m["stereo_within_1px"] and m["stereo_max_error_px"] <= 1.0
+    assert {row["baseline_m"] for row in r["stereo"]} == {0.054, 0.074}
 
 
 def test_e3_weight_matters_for_symmetric_not_impedance() -> None:
@@ -118,7 +130,7 @@ def test_cli_all_is_keyed_by_name(
     )
     assert cli.main(["experiment", "all", "--json"]) == 0
     obj = json.loads(capsys.readouterr().out)
-    assert sorted(obj) == ["E1", "E2", "E3", "E4", "E5"]
+    assert sorted(obj) == ["E1", "E2", "E3", "E4", "E5", "E6"]
     assert obj["E2"]["experiment"] == "E2"
 
 

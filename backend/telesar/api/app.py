@@ -23,11 +23,13 @@ from fastapi.staticfiles import StaticFiles
 
 import telesar
 from telesar.api import errors, experiments, health, laws, recordings, sessions, stream, viser_relay
+from telesar.api import head as head_routes  # issue 9: robot head, eyes, scene
 from telesar.api.jsonutil import SafeJSONResponse
 from telesar.api.manager import DEFAULT_ID, Hub, SessionManager
 from telesar.api.schemas import SessionCreate
 from telesar.api.security import CLIENT_HEADER, Guard
 from telesar.config import Settings, get_settings
+from telesar.sim.eyes import close_shared as close_eye_renderer
 
 log = logging.getLogger("telesar.api")
 
@@ -78,6 +80,7 @@ def create_app(
             yield
         finally:
             await manager.close()
+            await asyncio.to_thread(close_eye_renderer)  # frees the GL context, if one was made
             sys.setswitchinterval(switch_interval)
 
     app = FastAPI(
@@ -91,6 +94,7 @@ def create_app(
     errors.install(app)
     for module in (health, laws, sessions, recordings, experiments, stream, viser_relay):
         app.include_router(module.router)
+    app.include_router(head_routes.router)
     app.add_middleware(Guard, settings=settings)
     if settings.origins:  # closed by default: no CORS headers at all
         app.add_middleware(

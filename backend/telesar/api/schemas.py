@@ -20,6 +20,8 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from telesar.api.head_schemas import HeadState
+
 Vec3 = list[float]
 
 #: Largest quaternion entry accepted before normalisation (bigger ones overflow the norm).
@@ -277,6 +279,7 @@ class SessionState(_Response):
     )
     total_ticks: int = Field(description="ticks of 1 ms since creation (not reset)")
     runner: RunnerStats = Field(description="pacing figures of the session's runner")
+    head: HeadState | None = Field(default=None, description="the robot head (telesar scenario), else null")
 
 
 class SessionInfo(_Response):

@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from telesar.api.head_schemas import head_dict
 from telesar.api.jsonutil import array, sanitize
 from telesar.api.manager import ManagedSession
 from telesar.sim.session import ArmSnapshot, Snapshot
@@ -72,6 +73,7 @@ def state_dict(entry: ManagedSession, snap: Snapshot | None = None) -> dict[str,
         "recording": _recording(entry, s),
         "total_ticks": int(getattr(s, "total_ticks", s.tick)),
         "runner": sanitize(entry.handle.stats()),
+        "head": head_dict(getattr(s, "head", None)),
     }
 
 

@@ -10,7 +10,13 @@ The client may send JSON text messages (at most `Settings.max_frame_bytes`, and 
   coming (after the session's operator timeout) and at once when it disconnects, which
   releases the lock. If another client holds the lock the goal is refused (error 409
   naming the holder) unless the message also has `"takeover": true`;
-- `{"release": true}` gives the lock back.
+- `{"release": true}` gives the lock back;
+- `{"head": {"wxyz": [...]} | {"yaw": .., "pitch": ..}, "seq": n}` sets the operator's
+  head orientation like PUT .../head (no control lock: the head is its own device).
+With `?head=1` the stream also sends `{"type": "head", ...}` messages (the head state and
+the remote bodies' poses, `telesar.api.head.head_frame`) after each state frame; with
+`?head=only` it sends only those (the HMD page), and for HEAD_BURST s after a head input
+at least every HEAD_BURST_PERIOD s, so a turn shows without waiting for the next frame.
 A bad message (binary, not JSON, too big, wrong fields or values, too many) gets an
 `{"type": "error", "status": 4xx, "detail": ...}` frame and changes nothing.
 
@@ -33,6 +39,8 @@ from pydantic import ValidationError
 from websockets.exceptions import ConnectionClosed
 
 from telesar.api.driving import CLIENT_PATTERN, Lease, LockHeldError
+from telesar.api.head import head_frame
+from telesar.api.head_schemas import HeadUpdate
 from telesar.api.jsonutil import dumps, loads_strict
 from telesar.api.manager import ManagedSession, SessionManager
 from telesar.api.schemas import OperatorUpdate
@@ -40,7 +48,7 @@ from telesar.api.security import TokenBucket
 from telesar.api.sessions import set_goal
 from telesar.api.state import state_dict
 from telesar.config import Settings
-from telesar.errors import TelesarError
+from telesar.errors import StateError, TelesarError
 
 router = APIRouter(tags=["stream"])
 log = logging.getLogger("telesar.api")
@@ -51,7 +59,9 @@ _GONE = (WebSocketDisconnect, ConnectionError, RuntimeError, ConnectionClosed)
 MAX_HZ = 60.0
 DEFAULT_HZ = 30.0
 _CLIENT = re.compile(CLIENT_PATTERN)
-_KEYS = {"hz", "operator", "takeover", "release"}
+_KEYS = {"hz", "operator", "takeover", "release", "head"}
+#: After a head input, head frames go out at least every HEAD_BURST_PERIOD [s] for HEAD_BURST [s].
+HEAD_BURST, HEAD_BURST_PERIOD = 0.3, 0.005
 USAGE = (
     'expected a JSON object: {"hz": N}, {"operator": {"position": [x, y, z], "wxyz": [4], '
     '"swivel": s}, "takeover": false} and/or {"release": true}'
@@ -77,10 +87,10 @@ def _rate(value: Any) -> float:
     return hz
 
 
-def _validation_items(exc: ValidationError) -> list[dict[str, Any]]:
+def _validation_items(exc: ValidationError, where: str = "operator") -> list[dict[str, Any]]:
     """pydantic errors as plain JSON (type, loc, msg)."""
     return [
-        {"type": str(e.get("type", "")), "loc": ["operator", *e.get("loc", ())], "msg": str(e.get("msg", ""))}
+        {"type": str(e.get("type", "")), "loc": [where, *e.get("loc", ())], "msg": str(e.get("msg", ""))}
         for e in exc.errors(include_url=False)
     ]
 
@@ -116,6 +126,8 @@ class _Stream:
         self.send_lock = asyncio.Lock()
         self.lease: Lease | None = None  # our hold on the control lock
         self.rate_changed = asyncio.Event()
+        self.head_mode = "off"  # off | 1 (state + head frames) | only (head frames)
+        self.head_burst_until = 0.0
 
     async def send(self, text: str) -> None:
         async with self.send_lock:
@@ -128,9 +140,16 @@ class _Stream:
             if self.manager.get(self.entry.id) is not self.entry:
                 await self.ws.close(4410, "session deleted")
                 return
-            await self.send(_frame(self.entry))
+            if self.head_mode != "only":
+                await self.send(_frame(self.entry))
+            if self.head_mode != "off":
+                text = head_frame(self.entry)
+                if text is not None:
+                    await self.send(text)
             next_at += 1.0 / self.hz
             now = loop.time()
+            if now < self.head_burst_until:
+                next_at = min(next_at, now + HEAD_BURST_PERIOD)
             if next_at < now:  # fell behind: no burst, restart the schedule
                 next_at = now
             self.rate_changed.clear()
@@ -151,6 +170,8 @@ class _Stream:
                 await self.error(409, str(exc), holder=exc.holder)
             except ValidationError as exc:
                 await self.error(422, _validation_items(exc))
+            except StateError as exc:  # e.g. a head input under e-stop
+                await self.error(409, str(exc))
             except (ValueError, TypeError, TelesarError) as exc:
                 await self.error(422, str(exc))
 
@@ -182,6 +203,16 @@ class _Stream:
         release = msg.get("release", False)
         if not isinstance(takeover, bool) or not isinstance(release, bool):
             raise BadMessageError(422, "takeover and release must be true or false")
+        if "head" in msg:
+            if not isinstance(msg["head"], dict):
+                raise BadMessageError(422, 'head: expected {"wxyz": [4]} or {"yaw": y, "pitch": p}')
+            try:
+                h = HeadUpdate.model_validate(msg["head"])
+            except ValidationError as exc:
+                raise BadMessageError(422, _validation_items(exc, "head")) from None
+            self.entry.session.set_head(h.yaw, h.pitch, h.wxyz, h.baseline, h.seq)
+            self.head_burst_until = asyncio.get_running_loop().time() + HEAD_BURST
+            self.rate_changed.set()
         if "operator" in msg:
             goal = OperatorUpdate.model_validate(msg["operator"])
             self.drive(goal, takeover)
@@ -237,6 +268,8 @@ async def stream(ws: WebSocket, session_id: str) -> None:
         await ws.close(1008, str(exc)[:120])
         return
     s = _Stream(ws, manager, entry, hz, client, settings)
+    head = ws.query_params.get("head", "off")
+    s.head_mode = {"0": "off", "off": "off", "1": "1", "true": "1", "only": "only"}.get(head, "off")
     tasks = [asyncio.create_task(s.sender()), asyncio.create_task(s.receiver())]
     try:
         done, _ = await asyncio.wait(tasks, return_when=asyncio.FIRST_COMPLETED)

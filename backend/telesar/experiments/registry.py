@@ -21,8 +21,8 @@ def experiment(name: str) -> Callable[[Callable[[], Result]], Callable[[], Resul
 
 
 def _load() -> None:
-    if not _EXPERIMENTS:
-        from telesar.experiments import scenarios  # noqa: F401  (registers E1-E5)
+    # Imported every time (cached by Python): importing one module alone registers only its own.
+    from telesar.experiments import head, scenarios  # noqa: F401  (register E1-E5; E6, issue 9)
 
 
 def names() -> list[str]:
