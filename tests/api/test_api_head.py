@@ -144,3 +144,34 @@ def test_stream_head_messages_and_head_input(server, http: httpx.Client) -> None
             if msg.get("type") == "error":
                 assert msg["status"] == 422 and "head" in json.dumps(msg["detail"])
                 break
+
+
+def test_recording_includes_eye_images_at_the_chosen_rate(http: httpx.Client) -> None:
+    import base64
+
+    from mcap.reader import make_reader
+
+    sid = http.post("/api/sessions", json={}).json()["id"]
+    base = f"/api/sessions/{sid}"
+    bad = http.post(f"{base}/recording", json={"action": "start", "eyes_hz": 50})
+    assert bad.status_code == 422 and "eyes_hz" in json.dumps(bad.json()["detail"])
+    r = http.post(
+        f"{base}/recording", json={"action": "start", "eyes_hz": 4, "eyes_width": 64, "eyes_height": 48}
+    )
+    assert r.status_code == 200, r.text
+    rid = r.json()["id"]
+    time.sleep(2.0)
+    assert http.post(f"{base}/recording", json={"action": "stop"}).status_code == 200
+    data = http.get(f"/api/recordings/{rid}").content
+    ticks: dict[str, list[int]] = {"/telesar/eyes/left": [], "/telesar/eyes/right": []}
+    for _, channel, message in make_reader(io.BytesIO(data)).iter_messages():
+        if channel.topic in ticks:
+            payload = json.loads(message.data)
+            img = Image.open(io.BytesIO(base64.b64decode(payload["data"])))
+            assert img.size == (64, 48) and payload["format"] == "jpeg"
+            ticks[channel.topic].append(payload["tick"])
+    assert len(ticks["/telesar/eyes/left"]) >= 2
+    assert ticks["/telesar/eyes/left"] == ticks["/telesar/eyes/right"]
+    dual = http.post("/api/sessions", json={"scenario": "dual_master", "clock": "manual"}).json()["id"]
+    r = http.post(f"/api/sessions/{dual}/recording", json={"action": "start", "eyes_hz": 1})
+    assert r.status_code == 409 and "no robot head" in r.json()["detail"]

@@ -21,6 +21,7 @@ from fastapi.responses import Response, StreamingResponse
 from telesar.api import schemas
 from telesar.api.deps import Entry, Manager
 from telesar.api.errors import StrictJSONRoute
+from telesar.api.manager import ManagedSession
 from telesar.errors import StateError
 from telesar.recording import reader
 
@@ -56,6 +57,8 @@ async def recording(entry: Entry, manager: Manager, body: schemas.RecordingActio
     already); {"action": "stop"} stops and closes it (409 if it records nothing). Returns
     the recording, with its `id`."""
     store = manager.recordings
+    if body.action == "start" and body.eyes_hz is not None and entry.session.head is None:
+        raise StateError(f"scenario {entry.request.scenario!r} has no robot head: no eyes to record")
     if body.action == "start":
         try:
             meta = await anyio.to_thread.run_sync(store.start, entry)
@@ -64,12 +67,33 @@ async def recording(entry: Entry, manager: Manager, body: schemas.RecordingActio
             raise HTTPException(
                 503, f"cannot write a recording in the data folder ({exc.strerror or type(exc).__name__})"
             ) from None
+        if body.eyes_hz is not None:  # issue 9: eye images in the recording
+            await anyio.to_thread.run_sync(_start_eyes, entry, body)
     else:
+        await anyio.to_thread.run_sync(_stop_eyes, entry)
         stopped = await anyio.to_thread.run_sync(store.stop, entry) if entry.recording else None
         if stopped is None:
             raise StateError(f"session {entry.id!r} is not recording")
         meta = stopped
     return store.info(meta)
+
+
+_EYES: dict[str, Any] = {}  # session id -> its EyeRecording (issue 9)
+
+
+def _start_eyes(entry: ManagedSession, body: schemas.RecordingAction) -> None:
+    from telesar.recording.eyes import EyeRecording
+
+    _stop_eyes(entry)
+    _EYES[entry.id] = EyeRecording(
+        entry.session, float(body.eyes_hz or 0), body.eyes_width, body.eyes_height
+    ).start()
+
+
+def _stop_eyes(entry: ManagedSession) -> None:
+    rec = _EYES.pop(entry.id, None)
+    if rec is not None:
+        rec.stop()
 
 
 @router.get("/api/recordings", response_model=list[schemas.RecordingInfo])

@@ -43,6 +43,25 @@ TOPICS: dict[str, dict[str, Any]] = {
             "F_e": _VEC,
         },
     },
+    # Issue 9: the robot's eyes, when a recording asks for them (telesar.recording.eyes).
+    **{
+        f"/telesar/eyes/{eye}": {
+            "title": "foxglove.CompressedImage",
+            "description": f"The {eye} eye of the robot head (MuJoCo offscreen), JPEG, base64 in JSON.",
+            "type": "object",
+            "properties": {
+                "tick": {"type": "integer"},
+                "timestamp": {
+                    "type": "object",
+                    "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}},
+                },
+                "frame_id": {"type": "string"},
+                "format": {"type": "string"},
+                "data": {"type": "string", "contentEncoding": "base64"},
+            },
+        }
+        for eye in ("left", "right")
+    },
     "/telesar/event": {
         "title": "telesar.Event",
         "description": "Faults, e-stops and other status changes.",
