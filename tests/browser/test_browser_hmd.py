@@ -1,0 +1,148 @@
+"""The HMD page (/hmd/?session=ID) in headless Chromium with software WebGL: two non-blank
+eye views side by side, rendered by three.js from the remote scene's geoms and the slave
+head's eye poses; a DeviceOrientation event or a mouse drag turns the robot head (its state
+on the server changes) and the views change with it."""
+
+from __future__ import annotations
+
+import io
+import math
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from browser_support import CHROMIUM, SKIP_REASON, wait_until
+
+pytestmark = [pytest.mark.browser, pytest.mark.skipif(not CHROMIUM.exists(), reason=SKIP_REASON)]
+
+
+#: Where the head looks when the page opens [rad].
+START = {"yaw": -0.5, "pitch": 0.7}
+
+
+def _halves(png: bytes) -> tuple[np.ndarray, np.ndarray]:
+    from PIL import Image
+
+    img = np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=np.int32)
+    w = img.shape[1] // 2
+    return img[:, :w], img[:, w : 2 * w]
+
+
+def _non_blank(img: np.ndarray) -> bool:
+    colours = np.unique(img.reshape(-1, 3) // 8, axis=0)
+    return float(img.mean(axis=2).std()) > 8 and len(colours) > 20
+
+
+@pytest.fixture()
+def hmd(server: Any, browser_context: Any) -> Iterator[tuple[Any, str]]:
+    sid = server.post("/api/sessions", {})["id"]
+    # Looking down at the table and the slave's hand (straight ahead there is only floor).
+    server.request("PUT", f"/api/sessions/{sid}/head", START)
+    wait_until(
+        lambda: np.allclose(_head(server, sid)["q"], [START["yaw"], START["pitch"]], atol=1e-3),
+        20,
+        "the head",
+    )
+    page = browser_context.new_page()
+    errors: list[str] = []
+    page.on("pageerror", lambda exc: errors.append(str(exc)))
+    page.js_errors = errors
+    page.set_viewport_size({"width": 960, "height": 540})
+    page.goto(f"{server.url}/hmd/?session={sid}")
+    page.wait_for_function(
+        "() => window.__hmd && window.__hmd.ready && window.__hmd.frames > 5", timeout=90_000
+    )
+    try:
+        yield page, sid
+    finally:
+        page.close()
+        server.delete(f"/api/sessions/{sid}")
+
+
+def _canvas_png(page: Any) -> bytes:
+    """The canvas' own pixels (no HUD over them): the page keeps its drawing buffer."""
+    import base64
+
+    url = page.evaluate("() => document.getElementById('eyes').toDataURL('image/png')")
+    return base64.b64decode(url.split(",", 1)[1])
+
+
+def _head(server: Any, sid: str) -> dict[str, Any]:
+    return server.get(f"/api/sessions/{sid}/head")
+
+
+def test_two_eye_views_turn_with_device_orientation(hmd: tuple[Any, str], server: Any, shots: Path) -> None:
+    page, sid = hmd
+    before = _canvas_png(page)
+    (shots / "hmd_before.png").write_bytes(before)
+    left, right = _halves(before)
+    assert _non_blank(left) and _non_blank(right)
+    assert np.abs(left - right).mean() > 0.5  # two viewpoints, not one picture twice
+    # The phone upright (beta = 90) looks ahead; turning it by alpha = -40 deg turns the
+    # head 40 deg right; beta = 50 tilts it 40 deg down.
+    page.evaluate(
+        """() => {
+          const fire = (a, b, g) => window.dispatchEvent(
+            new DeviceOrientationEvent('deviceorientation', {alpha: a, beta: b, gamma: g, absolute: false}));
+          fire(0, 90, 0);
+          setTimeout(() => fire(-40, 50, 0), 50);
+        }"""
+    )
+    want = [math.radians(-40.0), math.radians(40.0)]
+    head = wait_until(
+        lambda: (
+            (h := _head(server, sid))
+            and abs(h["q"][0] - want[0]) < 0.01
+            and abs(h["q"][1] - want[1]) < 0.01
+            and h
+        ),
+        30,
+        "the robot head to follow the phone",
+    )
+    assert head["target"] == pytest.approx(want, abs=1e-6)
+    page.wait_for_function(
+        "(q) => { const h = window.__hmd.head; return h && Math.abs(h.q[0] - q) < 0.01; }",
+        arg=want[0],
+        timeout=30_000,
+    )
+    page.wait_for_timeout(300)
+    after = _canvas_png(page)
+    (shots / "hmd_after.png").write_bytes(after)
+    l2, r2 = _halves(after)
+    assert _non_blank(l2) and _non_blank(r2)
+    assert np.abs(l2 - left).mean() > 5 and np.abs(r2 - right).mean() > 5
+    assert page.evaluate("() => window.__hmd.source") == "orientation"
+    assert page.evaluate("() => document.getElementById('latency').textContent") != "–"
+    assert not page.js_errors
+
+
+def test_mouse_drag_turns_the_head(hmd: tuple[Any, str], server: Any) -> None:
+    page, sid = hmd
+    before = _canvas_png(page)
+    box = page.locator("#eyes").bounding_box()
+    x, y = box["x"] + box["width"] / 2, box["y"] + box["height"] / 2
+    page.mouse.move(x, y)
+    page.mouse.down()
+    page.mouse.move(x - 80, y + 40, steps=8)  # 80 px left, 40 px down: 20 deg left, 10 deg down
+    page.mouse.up()
+    want = [START["yaw"] + math.radians(20.0), START["pitch"] + math.radians(10.0)]
+    wait_until(
+        lambda: (
+            (h := _head(server, sid)) and abs(h["q"][0] - want[0]) < 0.01 and abs(h["q"][1] - want[1]) < 0.01
+        ),
+        30,
+        "the robot head to follow the drag",
+    )
+    page.wait_for_function(
+        "(q) => { const h = window.__hmd.head; return h && Math.abs(h.q[0] - q) < 0.01; }",
+        arg=want[0],
+        timeout=30_000,
+    )
+    page.wait_for_timeout(300)
+    after = _canvas_png(page)
+    l1, _ = _halves(before)
+    l2, r2 = _halves(after)
+    assert _non_blank(l2) and _non_blank(r2) and np.abs(l2 - l1).mean() > 5
+    assert not page.js_errors
