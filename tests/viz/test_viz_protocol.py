@@ -341,3 +341,42 @@ def test_viewer_watches_while_another_client_holds_the_lock(twin: Twin) -> None:
     twin.session.detach_driver()
     c.drag_gizmo(TARGET, home + np.array([0.0, 0.05, 0.0]), (1.0, 0.0, 0.0, 0.0))
     twin.events.wait("operator")
+
+
+def test_head_frusta_eye_images_and_the_eye_view(twin: Twin) -> None:
+    """Issue 9: the head's two frusta sit on the eyes (viser's OpenCV camera frame: MuJoCo's
+    turned 180 deg about x), the eye images appear on them when asked, and "look through the
+    robot's eyes" puts the client's camera at the left eye."""
+    from telesar.viz.head import opencv_wxyz
+
+    c = ViserClient.to_port(twin.port, keep_frames=True)
+    twin.clients.append(c)
+    c.wait_for(lambda c: "/remote/eye_left" in c.nodes and c.gui_by_label("look through the robot's eyes"))
+    twin.session.set_head(yaw=-0.4, pitch=0.6)
+    twin.session.step(1200)
+    head = twin.session.snapshot().head
+    assert head is not None
+    for eye, pose in (("left", head.left), ("right", head.right)):
+        c.wait_for(
+            lambda c, e=eye, p=pose: poses_match(c, f"/remote/eye_{e}", p.position, opencv_wxyz(p.wxyz), 1e-6)
+        )
+    # OpenCV +z (the frustum's axis) is the MuJoCo camera's -z: the looking direction.
+    R = np.empty(9)
+    mujoco.mju_quat2Mat(R, opencv_wxyz(head.left.wxyz))
+    look = np.array([math.cos(0.6) * math.cos(-0.4), math.cos(0.6) * math.sin(-0.4), -math.sin(0.6)])
+    np.testing.assert_allclose(R.reshape(3, 3)[:, 2], look, atol=1e-6)
+
+    c.set_gui("eye images on the frusta", True)
+    c.wait_for(lambda c: c.nodes["/remote/eye_left"].props.get("_image_data") is not None, timeout=60)
+
+    c.set_gui("look through the robot's eyes", True)
+    offset = np.asarray(twin.viewer.options.remote_offset)
+
+    def camera_at_eye(c: ViserClient) -> bool:
+        for f in c.frames[::-1]:
+            for m in f.messages:
+                if m.get("type") == "SetCameraPositionMessage":
+                    return bool(np.allclose(m["position"], head.left.position + offset, atol=1e-6))
+        return False
+
+    c.wait_for(camera_at_eye, timeout=10)

@@ -44,7 +44,7 @@ class ViewerHub:
                 return entry.server.get_port()
             server = viser.ViserServer(host=self.host, port=0, label=f"telesar {session_id}", verbose=False)
             try:
-                viewer = SessionViewer(server, session, controls, self.options).start()
+                viewer = SessionViewer(server, session, controls, self.options, session_id=session_id).start()
             except BaseException:
                 server.stop()
                 raise

@@ -33,6 +33,7 @@ import viser
 
 from telesar.sim.session import Environment, Session, Snapshot
 from telesar.viz.gui import ControlPanel
+from telesar.viz.head import HeadView
 from telesar.viz.overlays import F_E_COLOR, F_O_COLOR, ForceArrow, Ghost
 from telesar.viz.plots import Plots
 from telesar.viz.scene import POSE_TOLERANCE, WorldView
@@ -135,7 +136,9 @@ class SessionViewer:
         session: Session,
         controls: Controls,
         options: ViewerOptions | None = None,
+        session_id: str = "default",
     ) -> None:
+        self.session_id = session_id  # for the HMD page's link
         self.server = server
         self.session = session
         self.controls = controls
@@ -195,6 +198,10 @@ class SessionViewer:
             lambda: bool(self.controls.paused),
         )
         self.plots = Plots(server, session, self.options.plot_seconds)
+        # Issue 9: the robot head's frusta, eye images and eye-view mode.
+        self.head_view = (
+            HeadView(server, session, self.remote_view, self.session_id) if session.head else None
+        )
         cam = server.initial_camera
         cam.up = (0.0, 0.0, 1.0)
         if telesar:
@@ -221,6 +228,8 @@ class SessionViewer:
         self._wake.set()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
+        if self.head_view is not None:
+            self.head_view.stop()
         with contextlib.suppress(ValueError):
             self.session.listeners.remove(self._on_session_event)
         self._executor.shutdown(wait=False, cancel_futures=True)
@@ -392,6 +401,8 @@ class SessionViewer:
             self.op_view.poses.send(self.smoothed, p)
         if self.ghost is not None:
             self.ghost.update(snap.operator_q)
+        if self.head_view is not None:
+            self.head_view.update(snap.head)
 
 
 def sim_time_of_status(text: str) -> float | None:
