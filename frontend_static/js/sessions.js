@@ -145,6 +145,22 @@ function row(s, confirming) {
             "3D view ↗",
           )
         : null,
+      // Issue 9: the robot's eyes in a cardboard viewer or a desktop browser.
+      sessionScenario(s) === "telesar"
+        ? h(
+            "a",
+            {
+              class: "btn btn-small",
+              href: `hmd/?session=${encodeURIComponent(id)}`,
+              target: "_blank",
+              rel: "noopener",
+              "aria-label": `look through the robot's eyes in session ${id} (HMD page)`,
+              dataset: { action: "hmd", id },
+              onclick: (e) => e.stopPropagation(),
+            },
+            "HMD ↗",
+          )
+        : null,
       paused
         ? action("Resume", () => act(id, "resume"), { action: "resume" })
         : action("Pause", () => act(id, "pause"), { action: "pause" }),

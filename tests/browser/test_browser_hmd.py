@@ -146,3 +146,11 @@ def test_mouse_drag_turns_the_head(hmd: tuple[Any, str], server: Any) -> None:
     l2, r2 = _halves(after)
     assert _non_blank(l2) and _non_blank(r2) and np.abs(l2 - l1).mean() > 5
     assert not page.js_errors
+
+
+def test_console_links_to_the_hmd_page(server: Any, new_page: Any) -> None:
+    new_page.goto(server.url + "/")
+    new_page.wait_for_selector("body[data-ready]", timeout=60_000)
+    link = new_page.locator("#sessions-body tr[data-id='default'] a[data-action='hmd']")
+    link.wait_for(timeout=30_000)
+    assert link.get_attribute("href") == "hmd/?session=default"
