@@ -21,12 +21,15 @@ const PITCH_LIMIT = Math.PI / 2 - 0.01;
 const hmd = (window.__hmd = {
   ready: false,
   frames: 0,
+  messages: 0, // stream messages received
   log: [], // per rendered frame: {t, seq, q, received}
   head: null, // the last head message's head state
   look: { yaw: 0, pitch: 0 }, // the operator's head (what we send)
   seq: 0,
   sentAt: new Map(), // seq -> performance.now() when sent
   latencyMs: null,
+  renderMs: null, // the last frame's draw time
+  scale: 1, // resolution scale (adaptive unless ?scale=)
   source: "mouse",
 });
 
@@ -40,8 +43,20 @@ function message(text) {
 }
 
 // -- the scene --------------------------------------------------------------------------------
-const renderer = new THREE.WebGLRenderer({ canvas, antialias: true, preserveDrawingBuffer: true });
-renderer.setPixelRatio(Math.min(window.devicePixelRatio || 1, 2));
+// Antialiasing (?aa=1) costs a lot on software WebGL, and latency matters more here.
+const renderer = new THREE.WebGLRenderer({ canvas, antialias: params.get("aa") === "1" });
+// Resolution: ?scale=S fixes the pixel ratio to S x devicePixelRatio; otherwise it adapts.
+// A GPU that cannot fill both eyes at the display rate (software WebGL, a weak phone) queues
+// frames, and every queued frame adds its time to the latency of the next: drawing fewer
+// pixels keeps motion-to-photon short. The scale drops by 20 % while frames come slower than
+// SLOW_FRAME_MS and recovers by 10 % while they come faster than FAST_FRAME_MS.
+const DPR = Math.min(window.devicePixelRatio || 1, 2);
+const FIXED_SCALE = Number(params.get("scale")) > 0 ? Math.min(1, Number(params.get("scale"))) : null;
+const SLOW_FRAME_MS = 24;
+const FAST_FRAME_MS = 18;
+const MIN_SCALE = 0.25;
+let scale = FIXED_SCALE ?? 1;
+renderer.setPixelRatio(DPR * scale);
 renderer.setScissorTest(true);
 const scene = new THREE.Scene();
 scene.background = new THREE.Color(0x1b2430);
@@ -150,20 +165,49 @@ function resize() {
     cam.aspect = w / 2 / h;
     cam.updateProjectionMatrix();
   }
+  dirty = true;
 }
 window.addEventListener("resize", resize);
 
 let pending = null; // the newest head message not yet drawn
 let pendingAt = 0;
+let dirty = true; // redraw needed (resize) even without a new head message
+let drewAt = null; // when the last draw ended, for the next frame's interval
+let frameEma = 1000 / 60;
+let adaptCount = 0;
+
+function adapt(now) {
+  // The interval from the end of one draw to the next animation frame: long if it waited.
+  if (drewAt === null) return;
+  frameEma += 0.2 * (now - drewAt - frameEma);
+  drewAt = null;
+  if (FIXED_SCALE !== null || ++adaptCount < 10) return;
+  adaptCount = 0;
+  let next = scale;
+  if (frameEma > SLOW_FRAME_MS && scale > MIN_SCALE) next = Math.max(MIN_SCALE, scale * 0.8);
+  else if (frameEma < FAST_FRAME_MS && scale < 1) next = Math.min(1, scale * 1.1);
+  if (next !== scale) {
+    scale = next;
+    hmd.scale = scale;
+    renderer.setPixelRatio(DPR * scale);
+    resize();
+  }
+}
 
 function render(now) {
   if (renderer.xr.isPresenting) return;
+  requestAnimationFrame(render);
+  adapt(now);
+  // Draw only what is new: a frame that changes nothing would only delay the next one.
+  if (!pending && !dirty) return;
+  dirty = false;
   let drew = null;
   if (pending) {
     applyHead(pending);
     drew = pending;
     pending = null;
   }
+  const start = performance.now();
   const size = renderer.getSize(new THREE.Vector2());
   const half = Math.floor(size.x / 2);
   for (const [i, cam] of [eyes.left, eyes.right].entries()) {
@@ -172,19 +216,20 @@ function render(now) {
     renderer.render(scene, cam);
   }
   hmd.frames += 1;
+  const t = performance.now();
+  hmd.renderMs = t - start;
+  drewAt = t;
   if (drew) {
-    const t = performance.now();
     const h = drew.head;
     const sent = hmd.sentAt.get(h.seq);
     if (sent !== undefined) {
       hmd.latencyMs = t - sent;
       hmd.sentAt.delete(h.seq);
     }
-    hmd.log.push({ t, seq: h.seq, q: h.q, received: pendingAt, tick: drew.tick });
+    hmd.log.push({ t, seq: h.seq, q: h.q, received: pendingAt, tick: drew.tick, render: hmd.renderMs });
     if (hmd.log.length > 4000) hmd.log.splice(0, 1000);
     hud(drew);
   }
-  requestAnimationFrame(render);
 }
 
 function deg(x) {
@@ -212,6 +257,7 @@ function connect() {
   ws = new WebSocket(`${proto}://${location.host}${api}/stream?hz=60&head=only&client=${client}`);
   ws.onmessage = (ev) => {
     const msg = JSON.parse(ev.data);
+    hmd.messages += 1;
     if (msg.type === "head") {
       pending = msg;
       pendingAt = performance.now();

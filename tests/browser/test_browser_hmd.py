@@ -62,11 +62,9 @@ def hmd(server: Any, browser_context: Any) -> Iterator[tuple[Any, str]]:
 
 
 def _canvas_png(page: Any) -> bytes:
-    """The canvas' own pixels (no HUD over them): the page keeps its drawing buffer."""
-    import base64
-
-    url = page.evaluate("() => document.getElementById('eyes').toDataURL('image/png')")
-    return base64.b64decode(url.split(",", 1)[1])
+    """The canvas without the HUD and buttons over it."""
+    page.add_style_tag(content="#hud, #buttons, #message { visibility: hidden !important; }")
+    return page.locator("#eyes").screenshot()
 
 
 def _head(server: Any, sid: str) -> dict[str, Any]:

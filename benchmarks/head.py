@@ -1,0 +1,220 @@
+"""Robot head figures (issue 9): server-side eye rendering cost and the HMD page's
+motion-to-photon latency.
+
+- `render_ms`: MuJoCo offscreen rendering of one eye of the remote scene (EGL or OSMesa, as
+  `telesar.sim.eyes` chooses), 320x240 and 640x480, p50 over `--renders` frames after one
+  warm-up frame; the readback from the GPU/OSMesa buffer is included, encoding is not.
+- `motion_to_photon_*`: a real `telesar serve` on 127.0.0.1 and the HMD page
+  (/hmd/?session=ID) in Debian's headless Chromium (software WebGL). Each trial turns the
+  operator's head by `--step` degrees of yaw inside the page (`window.__hmd.lookAt`, the
+  same function DeviceOrientation and mouse drag call) and measures, on the page's own clock
+  (performance.now), the time until the end of the first animation frame that drew the eyes
+  from a head state that (a) answers that input (its echoed `seq`) and (b) has turned by at
+  least one pixel of the eye view (fovy / view height). That covers the stream message to
+  the server, the head's motors starting to turn, the head message back, and the draw.
+  `echo_p50_ms` is the part until the answering head message arrived at the page.
+
+    python benchmarks/head.py [--trials 40] [--renders 10] [--step 3] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+import urllib.request
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+CHROMIUM = "/usr/bin/chromium"
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--disable-gpu",
+    "--use-angle=swiftshader",
+    "--enable-unsafe-swiftshader",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+    "--disable-quic",
+]
+VIEW = {"width": 960, "height": 540}
+#: Where the head looks between trials [rad]: down at the table and the slave's hand.
+BASE = (-0.5, 0.7)
+
+TRIAL_JS = """async ({yaw, pitch, threshold, timeout}) => {
+  const h = window.__hmd;
+  const q0 = h.head.q.slice();
+  const t0 = performance.now();
+  h.lookAt(yaw, pitch, "benchmark");
+  const seq = h.seq;
+  return await new Promise((resolve) => {
+    const check = () => {
+      for (const f of h.log) {
+        if (f.t <= t0 || f.seq < seq) continue;
+        if (Math.max(Math.abs(f.q[0] - q0[0]), Math.abs(f.q[1] - q0[1])) >= threshold) {
+          const echo = h.log.find((g) => g.t > t0 && g.seq >= seq);
+          resolve({photon: f.t - t0, echo: echo ? echo.received - t0 : null});
+          return;
+        }
+      }
+      if (performance.now() - t0 > timeout) resolve(null);
+      else requestAnimationFrame(check);
+    };
+    requestAnimationFrame(check);
+  });
+}"""
+
+
+def render_ms(renders: int) -> dict[str, Any]:
+    from telesar.sim import eyes
+    from telesar.sim.session import Session
+
+    s = Session()
+    s.set_head(yaw=BASE[0], pitch=BASE[1])
+    s.step(1000)
+    world = s.rig.remote
+    with s.lock:
+        state = eyes.EyeState.capture(world.model, world.data)
+    r = eyes.EyeRenderer()
+    out: dict[str, Any] = {"backend": eyes.gl_backend()}
+    try:
+        for w, h in ((320, 240), (640, 480)):
+            r.render(state, ("left",), w, h)  # warm-up: context, textures
+            times = []
+            for _ in range(renders):
+                t = time.perf_counter()
+                r.render(state, ("left",), w, h)
+                times.append((time.perf_counter() - t) * 1000)
+            out[f"{w}x{h}"] = round(float(np.percentile(times, 50)), 2)
+            out[f"{w}x{h}_p99"] = round(float(np.percentile(times, 99)), 2)
+    finally:
+        r.close()
+    return out
+
+
+def _free_port() -> int:
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+def _request(url: str, method: str = "GET", body: Any = None) -> Any:
+    data = None if body is None else json.dumps(body).encode()
+    req = urllib.request.Request(url, data=data, method=method, headers={"Content-Type": "application/json"})
+    with urllib.request.urlopen(req, timeout=30) as res:
+        text = res.read()
+    return json.loads(text) if text else None
+
+
+def motion_to_photon(trials: int, step_deg: float) -> dict[str, Any]:
+    from playwright.sync_api import sync_playwright
+
+    port = _free_port()
+    url = f"http://127.0.0.1:{port}"
+    workdir = Path(tempfile.mkdtemp(prefix="telesar-bench-head-"))
+    # One session and no viser viewer: the server does what an HMD session needs, no more.
+    env = {
+        **os.environ,
+        "TELESAR_DATA_DIR": str(workdir / "data"),
+        "TELESAR_LOG_LEVEL": "warning",
+        "TELESAR_DEFAULT_SESSION": "false",
+        "TELESAR_VIEWER": "false",
+    }
+    log = (workdir / "server.log").open("wb")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "telesar", "serve", "--host", "127.0.0.1", "--port", str(port)],
+        stdout=log,
+        stderr=subprocess.STDOUT,
+        env=env,
+    )
+    try:
+        deadline = time.monotonic() + 90
+        while True:
+            try:
+                if _request(url + "/api/health").get("status") == "ok":
+                    break
+            except OSError:
+                pass
+            if proc.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError("telesar serve did not start")
+            time.sleep(0.25)
+        sid = _request(url + "/api/sessions", "POST", {})["id"]
+        _request(f"{url}/api/sessions/{sid}/head", "PUT", {"yaw": BASE[0], "pitch": BASE[1]})
+        time.sleep(1.0)
+        with sync_playwright() as pw:
+            browser = pw.chromium.launch(executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS)
+            page = browser.new_page(viewport=VIEW)
+            page.goto(f"{url}/hmd/?session={sid}")
+            page.wait_for_function(
+                "() => window.__hmd && window.__hmd.ready && window.__hmd.frames > 10", timeout=90_000
+            )
+            page.wait_for_timeout(3000)  # the adaptive resolution settles
+            fovy = float(page.evaluate("() => window.__hmd.head.fovy"))
+            threshold = float(np.radians(fovy / VIEW["height"]))  # one pixel of the eye view
+            photon, echo, missed = [], [], 0
+            step = float(np.radians(step_deg))
+            for k in range(trials):
+                yaw = BASE[0] + (step if k % 2 == 0 else 0.0)
+                r = page.evaluate(
+                    TRIAL_JS, {"yaw": yaw, "pitch": BASE[1], "threshold": threshold, "timeout": 2000}
+                )
+                if r is None:
+                    missed += 1
+                else:
+                    photon.append(r["photon"])
+                    if r["echo"] is not None:
+                        echo.append(r["echo"])
+                page.wait_for_timeout(250)  # the head settles
+            scale = float(page.evaluate("() => window.__hmd.scale"))
+            browser.close()
+    finally:
+        proc.terminate()
+        try:
+            proc.wait(timeout=15)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+        log.close()
+    p = np.asarray(photon)
+    return {
+        "motion_to_photon_p50_ms": round(float(np.percentile(p, 50)), 1) if p.size else None,
+        "motion_to_photon_p99_ms": round(float(np.percentile(p, 99)), 1) if p.size else None,
+        "motion_to_photon_max_ms": round(float(p.max()), 1) if p.size else None,
+        "echo_p50_ms": round(float(np.percentile(echo, 50)), 1) if echo else None,
+        "trials": trials,
+        "missed": missed,
+        "pixel_threshold_deg": round(fovy / VIEW["height"], 4),
+        "step_deg": step_deg,
+        "view_px": [VIEW["width"], VIEW["height"]],
+        "resolution_scale": round(scale, 3),
+    }
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--trials", type=int, default=40, help="head turns measured in the browser")
+    ap.add_argument("--renders", type=int, default=10, help="server renders per image size")
+    ap.add_argument("--step", type=float, default=3.0, help="yaw step of each turn [deg]")
+    ap.add_argument("--json", action="store_true", help="print one JSON object")
+    args = ap.parse_args()
+    out: dict[str, Any] = {"render_ms": render_ms(args.renders)}
+    out.update(motion_to_photon(args.trials, args.step))
+    out["goal_p99_ms"] = 50.0
+    out["cpu_count"] = os.cpu_count()
+    if args.json:
+        print(json.dumps(out))
+    else:
+        for key, value in out.items():
+            print(f"{key:28s} {value}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
