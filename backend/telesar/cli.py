@@ -53,8 +53,8 @@ def _replay(args: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="telesar", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("experiment", help="run one of the paper's experiments headless (E1..E5, all)")
-    p.add_argument("name", help="E1, E2, E3, E4, E5 or all")
+    p = sub.add_parser("experiment", help="run one of the paper's experiments headless (E1..E6, all)")
+    p.add_argument("name", help="E1, E2, E3, E4, E5, E6 or all")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_experiment)
     p = sub.add_parser("serve", help="start the console server")

@@ -1,4 +1,4 @@
-// The experiments panel: run the paper's experiments (E1..E5, all) on the server, show our
+// The experiments panel: run the paper's experiments (E1..E6, all) on the server, show our
 // metrics beside the paper's numbers, and plot the time series the result carries.
 //
 // A result is {"experiment": NAME, "metrics": {...}, "paper": {...}, "protocol": "...",
@@ -14,7 +14,7 @@ import { post } from "./api.js";
 import { destroyPlot, linePlot, PALETTE } from "./plots.js";
 import { $, clearMessage, fmt, h, showError } from "./ui.js";
 
-const NAMES = ["E1", "E2", "E3", "E4", "E5"];
+const NAMES = ["E1", "E2", "E3", "E4", "E5", "E6"];
 /** Arrays at least this long are time series (plotted); shorter ones are table values. */
 const MIN_SERIES = 8;
 const MAX_LINES = 8;
@@ -32,7 +32,7 @@ export function initExperiments() {
     h("button", { type: "button", class: "btn", title, dataset: { experiment: n }, onclick: () => run(n) }, n);
   $("#exp-buttons").replaceChildren(
     ...NAMES.map((n) => button(n, `POST /api/experiments/${n}`)),
-    button("all", "E1 to E5, one after another"),
+    button("all", "E1 to E6, one after another"),
   );
   $("#exp-cancel").addEventListener("click", () => running?.controller.abort());
 }

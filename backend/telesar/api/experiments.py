@@ -1,4 +1,4 @@
-"""Routes under /api/experiments: the paper's experiments E1..E5, run headless."""
+"""Routes under /api/experiments: the paper's experiments E1..E6, run headless."""
 
 from __future__ import annotations
 
