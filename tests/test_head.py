@@ -175,3 +175,21 @@ def test_dual_master_has_no_head() -> None:
     assert s.head is None and s.snapshot().head is None
     with pytest.raises(StateError):
         s.set_head(yaw=0.0, pitch=0.0)
+
+
+def test_head_inputs_are_recorded_and_replay_exactly(tmp_path) -> None:
+    from telesar.recording import reader
+    from telesar.recording.replay import replay
+
+    s = _session()
+    rec = s.start_recording(str(tmp_path / "head.mcap"))
+    s.set_head(yaw=0.3, pitch=0.2, seq=1)
+    s.step(300)
+    s.set_head(wxyz=head_mod.wxyz_from_yaw_pitch(-0.2, 0.5, 0.3).tolist(), baseline=0.07)
+    s.step(300)
+    s.stop_recording()
+    data = reader.read(rec.path)
+    assert [m["kind"] for m in data.inputs].count("head") == 2
+    assert data.states[-1]["q_head"] == pytest.approx([-0.2, 0.5], abs=0.02)
+    report = replay(rec.path)
+    assert report.deviation["q_head"] == 0.0 and report.max_deviation == 0.0

@@ -23,6 +23,7 @@ COMPARED = {
     "tau_s": "N m",
     "F_o": "N",
     "F_e": "N",
+    "q_head": "rad",  # the robot head (issue 9); empty without one
 }
 
 
@@ -79,7 +80,7 @@ def replay(path: str | Path) -> ReplayReport:
         if theirs is not None:
             mine = session.record_state()
             for key in COMPARED:
-                a, b = np.asarray(mine[key], float), np.asarray(theirs[key], float)
+                a, b = np.asarray(mine.get(key, []), float), np.asarray(theirs.get(key, []), float)
                 both = np.isfinite(a) & np.isfinite(b)
                 if a.shape == b.shape and both.any():
                     dev[key] = max(dev[key], float(np.max(np.abs(a[both] - b[both]))))

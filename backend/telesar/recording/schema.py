@@ -25,7 +25,7 @@ TOPICS: dict[str, dict[str, Any]] = {
     "/telesar/state": {
         "title": "telesar.State",
         "description": "Both arms' joint states [rad, rad/s], applied torques [N m], wrist poses [m], F_o and F_e "
-        "[N, N m] (see telesar.sim.session for frames and signs).",
+        "[N, N m] (see telesar.sim.session for frames and signs), the head's pan and tilt q_head [rad].",
         "type": "object",
         "properties": {
             "tick": {"type": "integer"},
@@ -41,6 +41,7 @@ TOPICS: dict[str, dict[str, Any]] = {
             "x_s": _VEC,
             "F_o": _VEC,
             "F_e": _VEC,
+            "q_head": _VEC,
         },
     },
     # Issue 9: the robot's eyes, when a recording asks for them (telesar.recording.eyes).

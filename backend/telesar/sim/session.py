@@ -811,6 +811,7 @@ class Session:
         out: dict[str, Any] = {"tick": self.total_ticks, "t": self.t, "status": self.status}
         for key in ("q_m", "qd_m", "tau_m", "q_s", "qd_s", "tau_s", "x_m", "x_s", "F_o", "F_e"):
             out[key] = row[key][0].tolist() if len(row["t"]) else []
+        out["q_head"] = [] if self.head is None else self.head.q().tolist()  # pan, tilt [rad]
         return out
 
     def start_recording(self, path: str) -> Any:
