@@ -53,3 +53,20 @@ def test_no_backend_names_what_to_install(monkeypatch: pytest.MonkeyPatch) -> No
 
 def test_backend_is_egl_or_osmesa() -> None:
     assert eyes.gl_backend() in ("egl", "osmesa")
+
+
+def test_a_full_queue_is_refused(renderer: eyes.EyeRenderer, monkeypatch: pytest.MonkeyPatch) -> None:
+    import threading
+
+    gate = threading.Event()
+    monkeypatch.setattr(renderer, "_render", lambda *a: gate.wait(10) and [])
+    s = Session()
+    with s.lock:
+        state = eyes.EyeState.capture(s.rig.remote.model, s.rig.remote.data)
+    futures = [renderer.submit(state, ("left",), 32, 24) for _ in range(eyes.MAX_PENDING)]
+    with pytest.raises(eyes.RendererBusyError):
+        renderer.submit(state, ("left",), 32, 24)
+    gate.set()
+    for f in futures:
+        f.result(timeout=10)
+    renderer.submit(state, ("left",), 32, 24).result(timeout=10)  # room again

@@ -119,6 +119,13 @@ def test_scene_describes_the_remote_geoms(http: httpx.Client) -> None:
     assert shell["type"] == "box" and shell["size"] == pytest.approx([0.06, 0.09, 0.05])
 
 
+def test_stream_with_head_1_sends_state_and_head_frames(server, http: httpx.Client) -> None:
+    sid = _manual(http)
+    with connect(f"{server.ws_url}/api/sessions/{sid}/stream?hz=20&head=1") as ws:
+        kinds = [json.loads(ws.recv(timeout=10)).get("type", "state") for _ in range(4)]
+    assert kinds.count("head") == 2 and kinds.count("state") == 2
+
+
 def test_stream_head_messages_and_head_input(server, http: httpx.Client) -> None:
     sid = http.post("/api/sessions", json={}).json()["id"]  # realtime
     with connect(f"{server.ws_url}/api/sessions/{sid}/stream?hz=30&head=only") as ws:
@@ -160,16 +167,38 @@ def test_recording_includes_eye_images_at_the_chosen_rate(http: httpx.Client) ->
     )
     assert r.status_code == 200, r.text
     rid = r.json()["id"]
-    time.sleep(2.0)
+
+    def eye_ticks() -> dict[str, list[int]]:
+        from mcap.exceptions import EndOfFile
+        from mcap.stream_reader import StreamReader
+
+        data = http.get(f"/api/recordings/{rid}").content
+        ticks: dict[str, list[int]] = {"/telesar/eyes/left": [], "/telesar/eyes/right": []}
+        channels: dict[int, str] = {}
+        try:  # a recording in progress ends mid-chunk
+            for record in StreamReader(io.BytesIO(data), skip_magic=False).records:
+                kind = type(record).__name__
+                if kind == "Channel":
+                    channels[record.id] = record.topic
+                elif kind == "Message" and channels.get(record.channel_id) in ticks:
+                    payload = json.loads(record.data)
+                    img = Image.open(io.BytesIO(base64.b64decode(payload["data"])))
+                    assert img.size == (64, 48) and payload["format"] == "jpeg"
+                    ticks[channels[record.channel_id]].append(payload["tick"])
+        except EndOfFile:
+            pass
+        return ticks
+
+    # Rendering takes what it takes on a loaded machine: wait for two pairs (at most 90 s).
+    deadline = time.monotonic() + 90
+    while len(eye_ticks()["/telesar/eyes/right"]) < 2 and time.monotonic() < deadline:
+        time.sleep(0.5)
     assert http.post(f"{base}/recording", json={"action": "stop"}).status_code == 200
     data = http.get(f"/api/recordings/{rid}").content
-    ticks: dict[str, list[int]] = {"/telesar/eyes/left": [], "/telesar/eyes/right": []}
+    ticks = {"/telesar/eyes/left": [], "/telesar/eyes/right": []}
     for _, channel, message in make_reader(io.BytesIO(data)).iter_messages():
         if channel.topic in ticks:
-            payload = json.loads(message.data)
-            img = Image.open(io.BytesIO(base64.b64decode(payload["data"])))
-            assert img.size == (64, 48) and payload["format"] == "jpeg"
-            ticks[channel.topic].append(payload["tick"])
+            ticks[channel.topic].append(json.loads(message.data)["tick"])
     assert len(ticks["/telesar/eyes/left"]) >= 2
     assert ticks["/telesar/eyes/left"] == ticks["/telesar/eyes/right"]
     dual = http.post("/api/sessions", json={"scenario": "dual_master", "clock": "manual"}).json()["id"]

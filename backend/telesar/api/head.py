@@ -14,7 +14,7 @@ from __future__ import annotations
 import asyncio
 from typing import Annotated, Any, Literal
 
-from fastapi import APIRouter, Query, Response
+from fastapi import APIRouter, HTTPException, Query, Response
 
 from telesar.api import schemas
 from telesar.api.deps import Entry
@@ -30,6 +30,7 @@ router = APIRouter(prefix="/api/sessions", tags=["head"], route_class=StrictJSON
 _ERR: dict[int | str, dict[str, Any]] = {
     404: {"model": schemas.ErrorBody, "description": "unknown session"},
     409: {"model": schemas.ErrorBody, "description": "no head, or the head is held (e-stop)"},
+    503: {"model": schemas.ErrorBody, "description": "the eye renderer is busy (GET .../eyes)"},
     422: {"model": schemas.ValidationErrorBody, "description": "a value is invalid"},
 }
 
@@ -95,6 +96,8 @@ async def get_eyes(
         future = renderer.submit(state, which, width, height)
     except ValueError as exc:
         raise ParameterError("width", str(exc), f"16..{eyes.MAX_WIDTH} x 16..{eyes.MAX_HEIGHT} px") from None
+    except eyes.RendererBusyError as exc:
+        raise HTTPException(503, str(exc), headers={"Retry-After": "1"}) from None
     images = await asyncio.wrap_future(future)
     body = await asyncio.to_thread(eyes.encode, images, format)
     return Response(

@@ -36,6 +36,8 @@ Array = np.ndarray
 MAX_WIDTH, MAX_HEIGHT = 1280, 960
 #: Model copies kept by a renderer (one per session rendered recently).
 MAX_MODELS = 8
+#: Renders a renderer queues at most (each ~0.1-0.4 s on a CPU); more are refused.
+MAX_PENDING = 4
 EYES = ("left", "right")
 _PROBE = (
     "import os, sys; os.environ['MUJOCO_GL'] = sys.argv[1]; os.environ['PYOPENGL_PLATFORM'] = sys.argv[1]; "
@@ -48,6 +50,10 @@ _backend_lock = threading.Lock()
 
 class RenderUnavailableError(StateError):
     """Neither EGL nor OSMesa can make an OpenGL context in this process."""
+
+
+class RendererBusyError(StateError):
+    """MAX_PENDING renders are queued already."""
 
 
 def _probe(backend: str) -> bool:
@@ -155,6 +161,8 @@ class EyeRenderer:
         self._gl: Any = None
         self._scenes: OrderedDict[int, tuple[mujoco.MjModel, _Scene]] = OrderedDict()
         self._closed = False
+        self._pending = 0
+        self._pending_lock = threading.Lock()
 
     def submit(self, state: EyeState, eyes: Sequence[str], width: int, height: int) -> Future[list[Array]]:
         """Render `eyes` ('left' / 'right') of `state` at width x height px: RGB uint8 arrays,
@@ -163,7 +171,19 @@ class EyeRenderer:
             raise StateError("the eye renderer is closed")
         if not (1 <= width <= MAX_WIDTH and 1 <= height <= MAX_HEIGHT):
             raise ValueError(f"image size {width}x{height} outside 1..{MAX_WIDTH} x 1..{MAX_HEIGHT} px")
-        return self._pool.submit(self._render, state, tuple(eyes), width, height)
+        with self._pending_lock:
+            if self._pending >= MAX_PENDING:
+                raise RendererBusyError(
+                    f"the eye renderer is busy ({MAX_PENDING} images queued): retry shortly"
+                )
+            self._pending += 1
+        future = self._pool.submit(self._render, state, tuple(eyes), width, height)
+        future.add_done_callback(self._done)
+        return future
+
+    def _done(self, _: Future[list[Array]]) -> None:
+        with self._pending_lock:
+            self._pending -= 1
 
     def render(self, state: EyeState, eyes: Sequence[str], width: int, height: int) -> list[Array]:
         """`submit` and wait (scripts, experiments, tests)."""
