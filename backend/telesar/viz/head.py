@@ -74,10 +74,17 @@ class HeadView:
         """Move the frusta to the eyes (call inside the frame's `server.atomic()`)."""
         if head is None:
             return
-        self._last = head
         offset = self.view.offset
-        for eye, pose in (("left", head.left), ("right", head.right)):
-            self.view.poses.send(self.frusta[eye], pose.position, opencv_wxyz(pose.wxyz))
+        last = self._last
+        moved = last is None or not (
+            np.array_equal(last.left.position, head.left.position)
+            and np.array_equal(last.left.wxyz, head.left.wxyz)
+            and np.array_equal(last.right.position, head.right.position)
+        )
+        self._last = head
+        if moved:  # a still head sends nothing
+            for eye, pose in (("left", head.left), ("right", head.right)):
+                self.view.poses.send(self.frusta[eye], pose.position, opencv_wxyz(pose.wxyz))
         if self.through.value:
             pos = head.left.position + offset
             wxyz = opencv_wxyz(head.left.wxyz)
