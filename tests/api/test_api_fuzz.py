@@ -38,6 +38,8 @@ REQUIRED = {
     ("DELETE", "/api/recordings/{recording_id}"),
     ("POST", "/api/sessions/{session_id}/estop"),
     ("PUT", "/api/sessions/{session_id}/operator"),
+    ("PUT", "/api/sessions/{session_id}/head"),
+    ("GET", "/api/sessions/{session_id}/eyes"),
 }
 
 
@@ -88,7 +90,8 @@ def test_no_server_errors(case: schemathesis.Case, fuzz_server: str, fuzz_sessio
             case.body,
             response.text,
         )
-        assert "Traceback" not in response.text
+        # Binary bodies (the eye images) are not text: decode leniently.
+        assert "Traceback" not in response.content.decode("utf-8", "replace")
         if not viewer_off:
             case.validate_response(response, checks=CHECKS)
     finally:
