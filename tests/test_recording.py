@@ -18,6 +18,7 @@ import pytest
 from telesar import cli
 from telesar.recording import reader
 from telesar.recording.replay import replay
+from telesar.recording.writer import start_recording
 from telesar.sim.session import Environment, Session, SessionConfig
 
 
@@ -39,7 +40,7 @@ def test_recording_replays_exactly(tmp_path: Path) -> None:
     s.step(200)  # before the recording starts: replay must redo it from the inputs
     s.set_operator_goal(s.snapshot().target_position + [0.02, 0, 0], [1, 0, 0, 0], s.operator.swivel)
     s.step(100)
-    rec = s.start_recording(str(tmp_path / "run.mcap"))
+    rec = start_recording(s, str(tmp_path / "run.mcap"))
     _drive(s)
     s.estop("test")
     s.step(50)
@@ -61,7 +62,7 @@ def test_recording_replays_exactly(tmp_path: Path) -> None:
 
 def test_replay_detects_a_different_run(tmp_path: Path) -> None:
     s = Session(SessionConfig(scenario="dual_master"))
-    rec = s.start_recording(str(tmp_path / "a.mcap"))
+    rec = start_recording(s, str(tmp_path / "a.mcap"))
     _drive(s, 600)
     s.stop_recording()
     # Tamper: a recorded goal that differs from what was run.
@@ -82,7 +83,7 @@ def test_replay_detects_a_different_run(tmp_path: Path) -> None:
 
 def test_cli_replay(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     s = Session(SessionConfig(scenario="dual_master", environment=Environment(wall=False)))
-    rec = s.start_recording(str(tmp_path / "c.mcap"))
+    rec = start_recording(s, str(tmp_path / "c.mcap"))
     _drive(s, 300)
     s.stop_recording()
     assert cli.main(["replay", str(rec.path), "--json"]) == 0
@@ -94,9 +95,10 @@ def test_cli_replay(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
 CHILD = textwrap.dedent(
     """
     import sys, time
+    from telesar.recording.writer import start_recording
     from telesar.sim.session import Session, SessionConfig
     s = Session(SessionConfig(scenario="dual_master"))
-    s.start_recording(sys.argv[1])
+    start_recording(s, sys.argv[1])
     s.set_operator_goal(s.snapshot().target_position + [0.03, 0, 0], [1, 0, 0, 0], 0.0)
     t0 = time.monotonic()
     print("started", flush=True)
@@ -141,7 +143,7 @@ def test_playback_session_reenacts_the_recording(tmp_path: Path) -> None:
 
     s = Session(SessionConfig(scenario="telesar"))
     s.step(100)
-    rec = s.start_recording(str(tmp_path / "p.mcap"))
+    rec = start_recording(s, str(tmp_path / "p.mcap"))
     _drive(s, 900)
     s.stop_recording()
     states = {m["tick"]: m for m in reader.read(rec.path).states}

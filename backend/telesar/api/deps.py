@@ -5,18 +5,20 @@ from __future__ import annotations
 
 from typing import Annotated
 
-from fastapi import Depends, Header, HTTPException, Path, Request
+from fastapi import Depends, Header, HTTPException, Path
+from starlette.requests import HTTPConnection
 
 from telesar.api.manager import ManagedSession, SessionManager
 from telesar.config import Settings
 
 
-def get_settings(request: Request) -> Settings:
-    return request.app.state.settings
+def get_settings(conn: HTTPConnection) -> Settings:
+    return conn.app.state.settings
 
 
-def get_manager(request: Request) -> SessionManager:
-    return request.app.state.manager
+def get_manager(conn: HTTPConnection) -> SessionManager:
+    """The session manager (of an HTTP request or a WebSocket)."""
+    return conn.app.state.manager
 
 
 def not_found(manager: SessionManager, session_id: str) -> HTTPException:

@@ -21,13 +21,11 @@ from __future__ import annotations
 import secrets
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Literal
+from typing import Any, Literal
 
 from telesar.errors import StateError
-
-if TYPE_CHECKING:
-    from telesar.api.manager import ManagedSession
 
 Kind = Literal["rest", "stream"]
 
@@ -57,22 +55,23 @@ class Lease:
 
 
 class ControlLock:
-    """The lock of one session, mirrored into the session as its driver."""
+    """The lock of one session. Every change of holder is passed to `on_change` (the new
+    holder's name, or None when nobody holds it): the manager mirrors it into the session
+    as its driver. `on_change` is called with the lock's mutex held."""
 
-    def __init__(self, entry: ManagedSession, timeout: float) -> None:
-        self.entry = entry
+    def __init__(self, session_id: str, timeout: float, on_change: Callable[[str | None], None]) -> None:
+        self.session_id = session_id
         self.timeout = timeout  # REST lease expiry [s]
+        self._on_change = on_change
         self._holder: Lease | None = None
         self._mutex = threading.Lock()
 
     # -- the session's driver ----------------------------------------------------------------
     def _attach(self, name: str) -> None:
-        self.entry.session.attach_driver(name)
-        self.entry.handle.invalidate()  # attach_driver emits no event
+        self._on_change(name)
 
     def _detach(self) -> None:
-        self.entry.session.detach_driver()
-        self.entry.handle.invalidate()
+        self._on_change(None)
 
     # -- queries --------------------------------------------------------------------------------
     @property
@@ -83,7 +82,7 @@ class ControlLock:
     def describe(self, lease: Lease | None = None, with_token: bool = False) -> dict[str, Any]:
         h = lease if lease is not None else self.holder
         out: dict[str, Any] = {
-            "session": self.entry.id,
+            "session": self.session_id,
             "holder": None if h is None else h.client,
             "kind": None if h is None else h.kind,
             "since": None if h is None else h.since,
@@ -121,7 +120,7 @@ class ControlLock:
                     self._attach(client)
                 return h
             if h is not None and not takeover:
-                raise LockHeldError(self.entry.id, h.client)
+                raise LockHeldError(self.session_id, h.client)
             lease = Lease(client, kind)
             self._holder = lease
             self._attach(client)
@@ -145,7 +144,7 @@ class ControlLock:
             if h is None:
                 return False
             if not self._is(h, client, token):
-                raise LockHeldError(self.entry.id, h.client, " (only the holder releases the lock)")
+                raise LockHeldError(self.session_id, h.client, " (only the holder releases the lock)")
             self._holder = None
             self._detach()
             return True
@@ -157,7 +156,7 @@ class ControlLock:
         if h is None:
             return
         if not self._is(h, client, token):
-            raise LockHeldError(self.entry.id, h.client)
+            raise LockHeldError(self.session_id, h.client)
         h.seen = time.monotonic()
 
     def owns(self, lease: Lease) -> bool:

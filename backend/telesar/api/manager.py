@@ -1,5 +1,6 @@
 """The session manager: creates and deletes sessions and attaches them to the runner, the
-viewer hub, the control lock and the recordings folder."""
+viewer hub, the control lock and the recordings folder; starts and stops recordings (the
+folder, `RecordingStore`, only keeps the files and their index)."""
 
 from __future__ import annotations
 
@@ -11,17 +12,19 @@ import time
 import uuid
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import PurePath
 from typing import Any, Protocol
 
 import anyio.to_thread
 import numpy as np
 
 from telesar.api.driving import ControlLock
-from telesar.api.recording_store import RecordingStore
-from telesar.api.schemas import SessionCreate
+from telesar.api.recording_store import RecordingMeta, RecordingStore
+from telesar.api.schemas import OperatorUpdate, SessionCreate
 from telesar.arms.rotation import mat_to_quat
 from telesar.config import Settings
 from telesar.errors import StateError
+from telesar.recording.writer import McapRecorder
 from telesar.sim.runner import Runner, SessionRunner
 from telesar.sim.session import Environment, Session, SessionConfig, Snapshot
 
@@ -63,16 +66,31 @@ class ManagedSession:
     default: bool = False
     lock: threading.Lock = field(default_factory=threading.Lock)  # serialises edits
     driving: ControlLock = field(init=False)  # the control lock (telesar.api.driving)
-    recording: str | None = None  # id of the recording in progress (telesar.api.recordings)
     lease_timeout: float = 10.0  # [s] a REST control lease lasts without a write
     frame: tuple[Snapshot, bool, str] | None = None  # last stream frame: (snapshot, paused, JSON)
 
     def __post_init__(self) -> None:
-        self.driving = ControlLock(self, self.lease_timeout)
+        self.driving = ControlLock(self.id, self.lease_timeout, self._driver_changed)
+
+    def _driver_changed(self, holder: str | None) -> None:
+        """The control lock changed hands: the holder drives the session (None: nobody;
+        the master holds)."""
+        if holder is None:
+            self.session.detach_driver()
+        else:
+            self.session.attach_driver(holder)
+        self.handle.invalidate()  # attach_driver emits no event
 
     @property
     def clock(self) -> str:
         return self.handle.clock
+
+    @property
+    def recording(self) -> str | None:
+        """The id of the recording in progress (the stem of its file), or None. The
+        session's recorder is the only record of it."""
+        path = self.session.recording_path
+        return None if path is None else PurePath(path).stem
 
     def snapshot(self) -> Snapshot:
         return self.handle.snapshot()
@@ -94,6 +112,15 @@ class ManagedSession:
                 "swivel": float(op.goal_swivel),
             }
 
+    def set_goal(self, body: OperatorUpdate) -> None:
+        """Give the session the operator goal `body`; omitted wxyz / swivel keep the current
+        goal's (ParameterError: nothing changes)."""
+        with self.lock:
+            goal = self.operator_goal()
+            wxyz = body.wxyz if body.wxyz is not None else goal["wxyz"]
+            swivel = body.swivel if body.swivel is not None else goal["swivel"]
+            self.session.set_operator_goal(np.asarray(body.position), np.asarray(wxyz), swivel)
+
 
 class SessionManager:
     """All sessions of the process."""
@@ -104,6 +131,7 @@ class SessionManager:
         self.sessions: dict[str, ManagedSession] = {}
         self.shared = Runner(batch=settings.batch_ticks, max_lag=settings.max_lag_s, mode=settings.runner)
         self.recordings = RecordingStore(settings.recordings_dir)
+        self._recording_lock = threading.Lock()  # serialises starting and stopping recordings
         self._lock = asyncio.Lock()
         self._sweeper: asyncio.Task[None] | None = None
 
@@ -210,7 +238,7 @@ class SessionManager:
             return
         self._detach(entry)
         try:  # nothing recorded is lost: the recording is closed with its summary
-            await anyio.to_thread.run_sync(self.recordings.stop, entry)
+            await anyio.to_thread.run_sync(self.stop_recording, entry)
         except Exception:
             log.exception("recording of session %s failed to close", session_id)
         if self.hub is not None:
@@ -218,6 +246,37 @@ class SessionManager:
                 await anyio.to_thread.run_sync(self.hub.close, session_id)
             except Exception:
                 log.exception("viewer for session %s failed to close", session_id)
+
+    # -- recordings (blocking: call from a worker thread) -------------------------------------
+    def start_recording(self, entry: ManagedSession) -> RecordingMeta:
+        """Record `entry` to a new file in the recordings folder (StateError if it records
+        already; OSError if the folder is not writable: nothing is left behind)."""
+        with self._recording_lock:
+            if entry.recording is not None:
+                raise StateError(f"session {entry.id!r} is already recording ({entry.recording})")
+            store = self.recordings
+            meta = store.new(entry.id)
+            path = store.path(meta)
+            entry.session.start_recording(lambda header: McapRecorder(path, header))
+            try:
+                store.add(meta)
+            except BaseException:
+                entry.session.stop_recording()
+                with contextlib.suppress(OSError):
+                    path.unlink()
+                raise
+            entry.handle.invalidate()
+            return meta
+
+    def stop_recording(self, entry: ManagedSession) -> RecordingMeta | None:
+        """Stop and close `entry`'s recording; its meta, or None if it recorded nothing
+        the folder knows of (a recording started another way is closed all the same)."""
+        with self._recording_lock:
+            rec = entry.session.stop_recording()
+            entry.handle.invalidate()
+            if rec is None:
+                return None
+            return self.recordings.finish(PurePath(rec.path).stem, int(rec.messages))
 
     def _detach(self, entry: ManagedSession) -> None:
         if entry.runner is not None:

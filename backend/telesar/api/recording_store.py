@@ -1,5 +1,6 @@
 """The recordings folder: MCAP files of sessions under `<data_dir>/recordings/`, indexed
-by JSON sidecars (the routes are in `telesar.api.recordings`).
+by JSON sidecars (the routes are in `telesar.api.routes.recordings`; the manager starts
+and stops recordings, this module only keeps the files and their index).
 
 Each recording `ID.mcap` has a JSON sidecar `ID.json` (written atomically: a temporary
 file, then a rename), so the list survives restarts. A recording still marked in progress
@@ -20,12 +21,9 @@ import threading
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal
+from typing import Any, Literal
 
 from telesar.errors import StateError
-
-if TYPE_CHECKING:
-    from telesar.api.manager import ManagedSession
 
 log = logging.getLogger("telesar.api")
 
@@ -52,7 +50,6 @@ class RecordingStore:
     def __init__(self, root: Path) -> None:
         self.root = Path(root)
         self._index: dict[str, RecordingMeta] = {}
-        self._active: dict[str, ManagedSession] = {}  # recording id -> its session
         self._lock = threading.Lock()
 
     # -- the index --------------------------------------------------------------------------
@@ -102,7 +99,8 @@ class RecordingStore:
         return sorted(self._index.values(), key=lambda m: (m.started, m.id))
 
     def is_active(self, rec_id: str) -> bool:
-        return rec_id in self._active
+        meta = self._index.get(rec_id)
+        return meta is not None and meta.state == "recording"
 
     def size(self, meta: RecordingMeta) -> int:
         """Bytes on disk now (a recording in progress grows)."""
@@ -125,44 +123,31 @@ class RecordingStore:
             "url": f"/api/recordings/{meta.id}",
         }
 
-    # -- start, stop, delete (blocking: call from a worker thread) -------------------------------
-    def start(self, entry: ManagedSession) -> RecordingMeta:
-        """Start recording `entry` (StateError if it already records)."""
-        with self._lock:
-            if entry.recording is not None:
-                raise StateError(f"session {entry.id!r} is already recording ({entry.recording})")
-            stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
-            rec_id = f"{stamp}-{secrets.token_hex(4)}"
-            meta = RecordingMeta(id=rec_id, session=entry.id, file=f"{rec_id}.mcap", started=time.time())
-            self.root.mkdir(parents=True, exist_ok=True)
-            entry.session.start_recording(str(self.path(meta)))  # StateError: nothing is written
-            try:
-                self._write_sidecar(meta)
-            except BaseException:
-                entry.session.stop_recording()
-                with contextlib.suppress(OSError):
-                    self.path(meta).unlink()
-                raise
-            entry.recording = rec_id
-            self._index[rec_id] = meta
-            self._active[rec_id] = entry
-            entry.handle.invalidate()
-            return meta
+    # -- new, add, finish, delete (blocking: call from a worker thread) --------------------------
+    def new(self, session_id: str) -> RecordingMeta:
+        """The meta of a new recording of `session_id` (not in the index until `add`); the
+        folder exists afterwards."""
+        stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+        rec_id = f"{stamp}-{secrets.token_hex(4)}"
+        self.root.mkdir(parents=True, exist_ok=True)
+        return RecordingMeta(id=rec_id, session=session_id, file=f"{rec_id}.mcap", started=time.time())
 
-    def stop(self, entry: ManagedSession) -> RecordingMeta | None:
-        """Stop and close `entry`'s recording; its meta, or None if it recorded nothing
-        through the store (a recording started another way is closed all the same)."""
+    def add(self, meta: RecordingMeta) -> None:
+        """Index a recording that has started (its sidecar is written first)."""
         with self._lock:
-            rec_id, entry.recording = entry.recording, None
-            rec = entry.session.stop_recording()
-            entry.handle.invalidate()
-            if rec_id is None:
+            self._write_sidecar(meta)
+            self._index[meta.id] = meta
+
+    def finish(self, rec_id: str, messages: int | None) -> RecordingMeta | None:
+        """Mark a recording whose file was closed complete; None if `rec_id` is not one of
+        the folder's."""
+        with self._lock:
+            meta = self._index.get(rec_id)
+            if meta is None:
                 return None
-            self._active.pop(rec_id, None)
-            meta = self._index[rec_id]
             meta.ended = time.time()
             meta.state = "complete"
-            meta.messages = None if rec is None else int(rec.messages)
+            meta.messages = messages
             with contextlib.suppress(OSError):
                 meta.bytes = self.path(meta).stat().st_size
             self._write_sidecar(meta)
@@ -173,7 +158,7 @@ class RecordingStore:
             meta = self._index.get(rec_id)
             if meta is None:
                 raise KeyError(rec_id)
-            if rec_id in self._active:
+            if meta.state == "recording":
                 raise StateError(
                     f"recording {rec_id!r} is in progress (session {meta.session!r}); stop it first"
                 )

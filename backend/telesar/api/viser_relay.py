@@ -1,12 +1,7 @@
-"""The 3D viewer through the public port: GET /viewer/{id}/ serves viser's client page and
-a WebSocket at /viewer/{id} (the page connects to its own URL, http -> ws, trailing slash
-removed) is relayed both ways to the session's viser server on ws://127.0.0.1:{port},
-with the client's subprotocol (`viser-v<version>`) passed through: viser rejects a
-connection whose version does not match its own.
-
-With a token configured both need it (`telesar.api.security`): open the page as
-/viewer/{id}/?token=TOKEN; viser's client connects to the page URL without its query
-string, so its websocket is authenticated by the cookie the page response sets.
+"""The viewer relay: one browser WebSocket piped both ways to a session's viser server on
+ws://127.0.0.1:{port}, with the client's subprotocol (`viser-v<version>`) passed through:
+viser rejects a connection whose version does not match its own. The routes that serve
+the page and accept the socket are in `telesar.api.routes.viewer`.
 """
 
 from __future__ import annotations
@@ -18,16 +13,12 @@ import logging
 from functools import lru_cache
 
 import websockets
-from fastapi import APIRouter, HTTPException, Request, WebSocket
-from fastapi.responses import HTMLResponse, RedirectResponse
+from fastapi import WebSocket
 from starlette.websockets import WebSocketDisconnect
 from websockets.asyncio.client import ClientConnection, connect
 from websockets.exceptions import ConnectionClosed
 from websockets.typing import Subprotocol
 
-from telesar.api.manager import SessionManager
-
-router = APIRouter(tags=["viewer"])
 log = logging.getLogger("telesar.api")
 
 #: Largest message relayed [bytes] (viser's own limit).
@@ -40,30 +31,6 @@ _RESERVED = {1005, 1006, 1015}
 def client_page() -> bytes:
     """viser's self-contained client page from the installed wheel."""
     return (importlib.resources.files("viser") / "client" / "build" / "index.html").read_bytes()
-
-
-def _manager(app: object) -> SessionManager:
-    return app.state.manager  # type: ignore[attr-defined]
-
-
-@router.get("/viewer/{session_id}", include_in_schema=False)
-async def viewer_redirect(session_id: str) -> RedirectResponse:
-    return RedirectResponse(f"/viewer/{session_id}/")
-
-
-@router.get(
-    "/viewer/{session_id}/",
-    response_class=HTMLResponse,
-    summary="The 3D viewer of a session (viser client page)",
-)
-async def viewer_page(session_id: str, request: Request) -> HTMLResponse:
-    manager = _manager(request.app)
-    if manager.get(session_id) is None:
-        ids = ", ".join(sorted(manager.sessions)) or "none"
-        raise HTTPException(404, f"unknown session {session_id!r}; sessions: {ids}")
-    if manager.hub is None:
-        raise HTTPException(503, "the 3D viewer is disabled on this server")
-    return HTMLResponse(client_page(), headers={"Cache-Control": "no-cache"})
 
 
 def _close_code(code: int | None, fallback: int = 1011) -> int:
@@ -97,16 +64,9 @@ async def _viser_to_client(ws: WebSocket, upstream: ClientConnection) -> None:
         await ws.close(code, upstream.close_reason or "")
 
 
-@router.websocket("/viewer/{session_id}")
-@router.websocket("/viewer/{session_id}/")
-async def viewer_socket(ws: WebSocket, session_id: str) -> None:
-    """Relay one viewer connection to the session's viser server."""
-    manager = _manager(ws.app)
-    hub = manager.hub
-    port = hub.port_of(session_id) if hub is not None and manager.get(session_id) else None
-    if port is None:
-        await ws.close(4404, f"no viewer for session {session_id!r}")
-        return
+async def relay(ws: WebSocket, port: int, session_id: str) -> None:
+    """Connect to viser on `port`, accept `ws` with viser's subprotocol and pipe both ways
+    until either side closes (1011 if viser cannot be reached)."""
     offered = list(ws.scope.get("subprotocols") or [])
     try:
         upstream = await connect(

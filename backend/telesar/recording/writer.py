@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import time
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
 
 import mujoco
 import numpy as np
@@ -20,6 +20,9 @@ from mcap.writer import CompressionType, Writer
 
 import telesar
 from telesar.recording.schema import FORMAT_VERSION, TOPICS
+
+if TYPE_CHECKING:
+    from telesar.sim.session import Session
 
 Array = np.ndarray
 
@@ -103,3 +106,9 @@ class McapRecorder:
     @property
     def bytes(self) -> int:
         return self.path.stat().st_size if self.path.exists() else 0
+
+
+def start_recording(session: Session, path: str | Path) -> McapRecorder:
+    """Record `session` to a new MCAP file at `path` (`Session.start_recording`); stop
+    with `session.stop_recording()`."""
+    return session.start_recording(lambda header: McapRecorder(path, header))

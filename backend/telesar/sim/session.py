@@ -27,7 +27,7 @@ import math
 import threading
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field, replace
-from typing import Any
+from typing import Any, Protocol, TypeVar
 
 import mujoco
 import numpy as np
@@ -72,6 +72,20 @@ HOLD_DAMPING = 0.02
 #: replayably): ~0.75 KB an entry, so <= ~190 MB, 3.5 h of a gizmo at 20 Hz.
 MAX_INPUT_LOG = 250_000
 STATUSES = ("running", "aligning", "paused", "faulted", "estopped")
+
+
+class Recorder(Protocol):
+    """Where a recording goes (`telesar.recording.writer.McapRecorder`)."""
+
+    @property
+    def path(self) -> Any: ...
+    @property
+    def messages(self) -> int: ...
+    def write(self, topic: str, tick: int, payload: dict[str, Any]) -> None: ...
+    def close(self) -> None: ...
+
+
+R = TypeVar("R", bound=Recorder)
 
 _PI = math.pi
 _TWO_PI = 2.0 * math.pi
@@ -222,7 +236,7 @@ class Session:
         self.total_ticks = 0
         self.inputs: list[dict[str, Any]] = []  # every applied input: tick, kind, data
         self.replayable = True
-        self.recorder: Any = None  # telesar.recording.writer.McapRecorder while recording
+        self.recorder: Recorder | None = None  # while recording
         self.paused = False  # set by the runner
         self._scheduled: list[dict[str, Any]] = []  # inputs to apply at given ticks (playback)
         self.driver: str | None = None
@@ -777,12 +791,13 @@ class Session:
             out[key] = row[key][0].tolist() if len(row["t"]) else []
         return out
 
-    def start_recording(self, path: str) -> Any:
-        """Start recording to an MCAP file at `path`; returns the recorder. The file gets
-        the configuration, the versions and every input since the session was created, so
-        `telesar replay` can re-run it."""
-        from telesar.recording.writer import McapRecorder
-
+    def start_recording(self, open_recorder: Callable[[dict[str, Any]], R]) -> R:
+        """Start recording: `open_recorder(header)` opens the recorder (e.g. an MCAP file,
+        `telesar.recording.writer.start_recording`) with the header {"session": the
+        configuration, "start_tick"}; it then gets every input since the session was
+        created and the state now, so `telesar replay` can re-run it. StateError (and
+        `open_recorder` is not called) if the session records already or cannot be
+        recorded replayably."""
         with self.lock:
             if self.recorder is not None:
                 raise StateError(f"already recording to {self.recorder.path}")
@@ -790,14 +805,20 @@ class Session:
                 raise StateError(
                     "the input log overflowed: this session can no longer be recorded replayably"
                 )
-            rec = McapRecorder(path, {"session": config_to_dict(self.config), "start_tick": self.total_ticks})
+            rec = open_recorder({"session": config_to_dict(self.config), "start_tick": self.total_ticks})
             for entry in self.inputs:
                 rec.write("/telesar/input", entry["tick"], entry)
             rec.write("/telesar/state", self.total_ticks, self.record_state())
             self.recorder = rec
             return rec
 
-    def stop_recording(self) -> Any:
+    @property
+    def recording_path(self) -> str | None:
+        """Where the recording in progress goes, or None."""
+        rec = self.recorder
+        return None if rec is None else str(rec.path)
+
+    def stop_recording(self) -> Recorder | None:
         """Stop and close the recording in progress; returns its recorder (or None)."""
         with self.lock:
             rec, self.recorder = self.recorder, None
@@ -840,7 +861,7 @@ class Session:
                 saturated=self.saturated,
                 operator_state=self.operator_state,
                 driver=self.driver,
-                recording=None if self.recorder is None else str(self.recorder.path),
+                recording=self.recording_path,
                 total_ticks=self.total_ticks,
                 goal_position=self.operator.goal_p.copy(),
                 goal_wxyz=mat_to_quat(self.operator.goal_R),

@@ -32,12 +32,12 @@ from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from pydantic import ValidationError
 from websockets.exceptions import ConnectionClosed
 
+from telesar.api.deps import get_manager, get_settings
 from telesar.api.driving import CLIENT_PATTERN, Lease, LockHeldError
 from telesar.api.jsonutil import dumps, loads_strict
 from telesar.api.manager import ManagedSession, SessionManager
 from telesar.api.schemas import OperatorUpdate
 from telesar.api.security import TokenBucket
-from telesar.api.sessions import set_goal
 from telesar.api.state import state_dict
 from telesar.config import Settings
 from telesar.errors import TelesarError
@@ -203,7 +203,7 @@ class _Stream:
         token = self.lease.token if self.lease is not None else None
         lease = driving.acquire(self.client, "stream", takeover=takeover, token=token)
         try:
-            set_goal(self.entry, goal)
+            self.entry.set_goal(goal)
         except BaseException:
             if not held:  # a refused goal does not leave us holding a lock we just took
                 driving.release(lease)
@@ -219,8 +219,8 @@ class _Stream:
 @router.websocket("/api/sessions/{session_id}/stream")
 async def stream(ws: WebSocket, session_id: str) -> None:
     """State frames of one session at `hz` frames per second."""
-    manager: SessionManager = ws.app.state.manager
-    settings: Settings = ws.app.state.settings
+    manager = get_manager(ws)
+    settings = get_settings(ws)
     await ws.accept()
     entry = manager.get(session_id)
     if entry is None:

@@ -10,7 +10,6 @@ from __future__ import annotations
 from typing import Annotated, Any
 
 import anyio.to_thread
-import numpy as np
 from fastapi import APIRouter, Query, Response
 
 from telesar.api import schemas
@@ -110,17 +109,8 @@ async def put_control(entry: Driven, body: schemas.ControlUpdate) -> dict[str, A
 async def put_operator(entry: Driven, body: schemas.OperatorUpdate) -> dict[str, Any]:
     """Set the operator's intended hand pose (operator shoulder frame); the hand moves there
     smoothly and drags the master grip. Omitted wxyz / swivel keep the current goal's."""
-    set_goal(entry, body)
+    entry.set_goal(body)
     return entry.operator_goal()
-
-
-def set_goal(entry: ManagedSession, body: schemas.OperatorUpdate) -> None:
-    """Give the session the operator goal `body` (ParameterError: nothing changes)."""
-    with entry.lock:
-        goal = entry.operator_goal()
-        wxyz = body.wxyz if body.wxyz is not None else goal["wxyz"]
-        swivel = body.swivel if body.swivel is not None else goal["swivel"]
-        entry.session.set_operator_goal(np.asarray(body.position), np.asarray(wxyz), swivel)
 
 
 @router.get("/{session_id}/environment", response_model=schemas.Environment, responses=_404)

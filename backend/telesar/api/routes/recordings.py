@@ -1,4 +1,5 @@
-"""Routes of the recordings (the folder and its index: `telesar.api.recording_store`).
+"""Routes of the recordings (the folder and its index: `telesar.api.recording_store`;
+starting and stopping: `SessionManager.start_recording` / `stop_recording`).
 
 POST /api/sessions/{id}/recording {"action": "start" | "stop"} starts or stops a session's
 recording and returns it (its `id`); GET /api/recordings lists them (id, session, bytes,
@@ -21,8 +22,10 @@ from fastapi.responses import Response, StreamingResponse
 from telesar.api import schemas
 from telesar.api.deps import Entry, Manager
 from telesar.api.errors import StrictJSONRoute
+from telesar.api.state import info_dict
 from telesar.errors import StateError
 from telesar.recording import reader
+from telesar.recording.replay import playback_session
 
 router = APIRouter(tags=["recordings"], route_class=StrictJSONRoute)
 log = logging.getLogger("telesar.api")
@@ -58,14 +61,14 @@ async def recording(entry: Entry, manager: Manager, body: schemas.RecordingActio
     store = manager.recordings
     if body.action == "start":
         try:
-            meta = await anyio.to_thread.run_sync(store.start, entry)
+            meta = await anyio.to_thread.run_sync(manager.start_recording, entry)
         except OSError as exc:
             log.error("cannot start a recording in %s: %r", store.root, exc)
             raise HTTPException(
                 503, f"cannot write a recording in the data folder ({exc.strerror or type(exc).__name__})"
             ) from None
     else:
-        stopped = await anyio.to_thread.run_sync(store.stop, entry) if entry.recording else None
+        stopped = await anyio.to_thread.run_sync(manager.stop_recording, entry) if entry.recording else None
         if stopped is None:
             raise StateError(f"session {entry.id!r} is not recording")
         meta = stopped
@@ -114,9 +117,6 @@ async def play(recording_id: str, manager: Manager) -> dict[str, Any]:
     """A new realtime session that re-enacts the recording: the recorded configuration,
     fast-forwarded to where the recording started, then the recorded inputs at their ticks
     (`telesar.recording.replay.playback_session`). Its 3D view shows the recorded run."""
-    from telesar.api.state import info_dict
-    from telesar.recording.replay import playback_session
-
     meta = manager.recordings.get(recording_id)
     if meta is None:
         raise _unknown(recording_id)
