@@ -48,8 +48,9 @@ import viser._messages as vm
 import zstandard
 
 from telesar.control.base import DT
+from telesar.sim.config import SessionConfig
 from telesar.sim.runner import Runner
-from telesar.sim.session import Session, SessionConfig
+from telesar.sim.session import Session
 from telesar.viz.hub import ViewerHub
 from telesar.viz.viewer import RESPONSE_TICKS, SessionViewer, ViewerOptions, sim_time_of_status
 from telesar.viz.wire import SUBPROTOCOL, encode

@@ -39,7 +39,8 @@ import mujoco
 import numpy as np
 import pinocchio as pin
 
-from telesar.sim.session import Environment, Session, SessionConfig
+from telesar.sim.config import Environment, SessionConfig
+from telesar.sim.session import Session
 
 #: (label, scenario, axes, law); the first row is the headline figure.
 ROWS: tuple[tuple[str, str, str, str], ...] = (

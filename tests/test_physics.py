@@ -13,7 +13,8 @@ import pytest
 
 from telesar.experiments.base import rms, run_scripted, window
 from telesar.experiments.motion import rotate_about_z, waypoints
-from telesar.sim.session import Environment, Session, SessionConfig
+from telesar.sim.config import Environment, SessionConfig
+from telesar.sim.session import Session
 
 #: Stiffer than the paper's 19.6 N/m so that contact forces (~10 N) dwarf the gears' static
 #: friction (~1 N at the grip), which no smooth friction model cancels at rest. eq 5 does

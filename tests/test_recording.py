@@ -19,7 +19,8 @@ from telesar import cli
 from telesar.recording import reader
 from telesar.recording.replay import replay
 from telesar.recording.writer import start_recording
-from telesar.sim.session import Environment, Session, SessionConfig
+from telesar.sim.config import Environment, SessionConfig
+from telesar.sim.session import Session
 
 
 def _drive(s: Session, steps: int = 1500) -> None:
@@ -96,7 +97,8 @@ CHILD = textwrap.dedent(
     """
     import sys, time
     from telesar.recording.writer import start_recording
-    from telesar.sim.session import Session, SessionConfig
+    from telesar.sim.config import SessionConfig
+    from telesar.sim.session import Session
     s = Session(SessionConfig(scenario="dual_master"))
     start_recording(s, sys.argv[1])
     s.set_operator_goal(s.snapshot().target_position + [0.03, 0, 0], [1, 0, 0, 0], 0.0)

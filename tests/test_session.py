@@ -9,7 +9,8 @@ import pytest
 
 from telesar.errors import ParameterError, UnknownNameError
 from telesar.sim import session as session_mod
-from telesar.sim.session import Environment, Session, SessionConfig
+from telesar.sim.config import Environment, SessionConfig
+from telesar.sim.session import Session
 
 
 def _goal(s: Session, dp=(0.05, 0.03, 0.04)) -> np.ndarray:

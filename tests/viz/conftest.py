@@ -9,7 +9,8 @@ from typing import Any
 
 import pytest
 
-from telesar.sim.session import Session, SessionConfig
+from telesar.sim.config import SessionConfig
+from telesar.sim.session import Session
 from telesar.viz.hub import ViewerHub
 from telesar.viz.viewer import SessionViewer
 from telesar.viz.wire import ViserClient

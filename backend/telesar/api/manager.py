@@ -25,8 +25,10 @@ from telesar.arms.rotation import mat_to_quat
 from telesar.config import Settings
 from telesar.errors import StateError
 from telesar.recording.writer import McapRecorder
+from telesar.sim.config import Environment, SessionConfig
 from telesar.sim.runner import Runner, SessionRunner
-from telesar.sim.session import Environment, Session, SessionConfig, Snapshot
+from telesar.sim.session import Session
+from telesar.sim.snapshot import Snapshot
 
 log = logging.getLogger("telesar.api")
 

@@ -1,6 +1,6 @@
 """Request and response bodies of the REST API, with SI units on every field.
 
-Frames and signs (as `telesar.sim.session` states them):
+Frames and signs (as `telesar.sim.snapshot` states them):
 - master pose: the grip (master_wrist site) in the operator's shoulder frame; slave pose:
   the wrist (slave_wrist site) in the slave's shoulder frame; x forward, y left, z up [m].
   In the `dual_master` scenario the right master is the master and the left master the

@@ -10,7 +10,7 @@ import numpy as np
 
 from telesar.api.jsonutil import array, sanitize
 from telesar.api.manager import ManagedSession
-from telesar.sim.session import ArmSnapshot, Snapshot
+from telesar.sim.snapshot import ArmSnapshot, Snapshot
 
 
 def _num(x: float) -> float | None:

@@ -10,7 +10,8 @@ import numpy as np
 
 from telesar.control.base import DT
 from telesar.experiments.motion import Trajectory
-from telesar.sim.session import Session, SessionConfig
+from telesar.sim.config import SessionConfig
+from telesar.sim.session import Session
 
 Array = np.ndarray
 Event = tuple[float, Callable[[Session], object]]

@@ -6,7 +6,7 @@ All laws run with their defaults: the impedance law with the paper's M = 6 kg,
 B = 19.6 N s/m, K = 19.6 N/m, the position servos of the other two laws with the same
 stiffness and damping (Kp = K, Kv = B), so the comparison is of the control structures.
 Forces are the F/T sensors' (filtered) readings; F_e is the force the slave applies to
-the environment (see telesar.sim.session).
+the environment (see telesar.sim.config).
 """
 
 from __future__ import annotations
@@ -19,7 +19,8 @@ from telesar.control.task import ArcTask
 from telesar.experiments.base import norm3, rms, run_scripted, series, window
 from telesar.experiments.motion import HandSample, min_jerk, rotate_about_z, waypoints
 from telesar.experiments.registry import Result, experiment
-from telesar.sim.session import Environment, Session, SessionConfig
+from telesar.sim.config import Environment, SessionConfig
+from telesar.sim.session import Session
 
 Array = np.ndarray
 LAWS3 = ("symmetric", "force_feedback", "impedance")

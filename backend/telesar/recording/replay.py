@@ -11,7 +11,8 @@ import numpy as np
 
 from telesar.recording import reader
 from telesar.recording.writer import versions
-from telesar.sim.session import Session, config_from_dict
+from telesar.sim.config import config_from_dict
+from telesar.sim.session import Session
 
 #: Signals compared between the recording and the replay, with their units.
 COMPARED = {

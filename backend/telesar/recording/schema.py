@@ -25,7 +25,7 @@ TOPICS: dict[str, dict[str, Any]] = {
     "/telesar/state": {
         "title": "telesar.State",
         "description": "Both arms' joint states [rad, rad/s], applied torques [N m], wrist poses [m], F_o and F_e "
-        "[N, N m] (see telesar.sim.session for frames and signs).",
+        "[N, N m] (see telesar.sim.snapshot for frames and signs).",
         "type": "object",
         "properties": {
             "tick": {"type": "integer"},

@@ -8,6 +8,9 @@
   frame shifted so that both grips coincide at home: "when the right arm is moved to the
   left, the left arm also moves to the left". With `axes="yaw"` every joint but the
   shoulder yaw is locked (experiment 1) and the task is the grip's arc about the yaw axis.
+
+The rig owns the ids of the environment's objects (wall, partner, forearm weight): it
+checks an `Environment` and writes it into the remote world.
 """
 
 from __future__ import annotations
@@ -20,8 +23,9 @@ import numpy as np
 from telesar.arms.model import ArmModel
 from telesar.arms.spec import LEFT_MASTER, MASTER, RIGHT_MASTER, SLAVE, ArmSpec
 from telesar.control.base import SideContext
-from telesar.control.task import ArcTask, Task, WristTask
-from telesar.errors import UnknownNameError
+from telesar.control.task import ArcTask, Task, TaskPose, TaskState, WristTask
+from telesar.errors import ParameterError, UnknownNameError
+from telesar.sim.config import Environment
 from telesar.sim.sensors import Encoders, WristFT
 from telesar.sim.world import ArmBinding, World
 
@@ -54,6 +58,10 @@ class Side:
     home_q: Array
     wire: Array | None  # constant wire wrench on the arm [N, N m], world axes
 
+    def task_error(self, a: TaskState, b: TaskState) -> Array:
+        """The task error a - b (position [m], rotation vector [rad]) in this side's task."""
+        return self.task.error(a, TaskPose(b.x, b.R))
+
 
 @dataclass
 class Rig:
@@ -70,6 +78,50 @@ class Rig:
     wall_geom: int
     partner_mocap: int
     partner_home: Array | None
+
+    def check_environment(self, env: Environment) -> None:
+        """ParameterError naming the option unless `env` fits this rig."""
+        for key in ("wall", "forearm_weight", "partner"):
+            if not isinstance(getattr(env, key), bool):
+                raise ParameterError(key, f"{getattr(env, key)!r} is not a boolean", "true or false")
+        if isinstance(env.wall_x, bool) or not isinstance(env.wall_x, (int, float)):
+            raise ParameterError("wall_x", f"{env.wall_x!r} is not a number", "0.2 <= wall_x <= 0.9 m")
+        if not np.isfinite(env.wall_x) or not 0.2 <= env.wall_x <= 0.9:
+            raise ParameterError("wall_x", f"{env.wall_x!r} m", "0.2 <= wall_x <= 0.9 m")
+        if env.partner and self.partner_mocap < 0:
+            raise ParameterError("partner", "this scenario has no handshake partner", "false")
+
+    def apply_environment(self, env: Environment) -> None:
+        """Write `env` into the remote world (and the forearm weight into the slave's
+        model, which its controllers use)."""
+        m, d = self.remote.model, self.remote.data
+        if self.wall_mocap >= 0:
+            pos = d.mocap_pos[self.wall_mocap]
+            # The wall face is 10 mm in front of its body origin; x is in the slave's task frame.
+            offset = self.slave.task.offset[0] if hasattr(self.slave.task, "offset") else 0.0
+            base_x = self.slave.binding.world.model.body_pos[0][0]
+            pos[0] = (env.wall_x + 0.01 + base_x - offset) if env.wall else 5.0
+            m.geom_rgba[self.wall_geom, 3] = 0.6 if env.wall else 0.0
+        if self.partner_mocap >= 0 and self.partner_home is not None:
+            # Removed = parked 5 m to the side (not below: the floor plane would catch it).
+            d.mocap_pos[self.partner_mocap] = (
+                self.partner_home if env.partner else self.partner_home + np.array([0.0, -5.0, 0.0])
+            )
+            pg = m.geom("partner_hand").id
+            m.geom_rgba[pg, 3] = 1.0 if env.partner else 0.0
+            m.geom_rgba[m.geom("partner_arm").id, 3] = 1.0 if env.partner else 0.0
+        if self.weight_body >= 0:
+            mass = self.weight_mass if env.forearm_weight else 0.0
+            r, h = 0.055, 0.04
+            m.body_mass[self.weight_body] = mass
+            m.body_inertia[self.weight_body] = [
+                mass * (3 * r * r + h * h) / 12,
+                mass * (3 * r * r + h * h) / 12,
+                0.5 * mass * r * r,
+            ]
+            m.geom_rgba[self.weight_geom, 3] = 1.0 if env.forearm_weight else 0.0
+            # The controllers' model knows the weight (section 4.3, third experiment).
+            self.slave.model.set_payload("forearm_weight", mass)
 
 
 def _joints(model: ArmModel) -> tuple[str, ...]:

@@ -9,16 +9,23 @@ Per arm, on the commanded torques:
 Watchdogs (checked every tick) return a reason to safe-stop the session:
 - torque pinned at saturation for longer than `SATURATION_TIME`;
 - kinetic energy above `ENERGY_LIMIT` (an arm running away);
-Non-finite commands and states are caught by the session itself.
+- (`StateGuard`, over the whole rig) a simulation state that became non-finite (the
+  last finite one is restored) and a joint faster than `UNSTABLE_SPEED`;
+- (`commands_finite`) a non-finite torque command.
+A safe-stopped arm gets `safe_torque`: torques off, damping on, gravity compensated.
 """
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
+import mujoco
 import numpy as np
 
 from telesar.arms.model import ArmModel
+from telesar.control.base import Measurement
+from telesar.sim.rig import Rig, Side
 
 Array = np.ndarray
 
@@ -31,6 +38,14 @@ SATURATION_TIME = 1.0
 #: Kinetic energy [J] above which an arm counts as running away: ~6x that of the slave's
 #: 7.3 kg moving as a whole at its 1.2 m/s tip speed.
 ENERGY_LIMIT = 30.0
+#: Joint speed [rad/s] above which the state counts as unstable: ~10x the slave's
+#: 1.2 m/s tip speed over its 0.57 m reach.
+UNSTABLE_SPEED = 20.0
+#: Damping [N m s/rad] per joint in the safe stop (torques off, damping on), scaled by
+#: each joint's torque limit so small wrist motors do not saturate.
+SAFE_DAMPING = 0.05
+
+_BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
 
 
 @dataclass(frozen=True)
@@ -144,3 +159,59 @@ class SafetyLayer:
         if energy > ENERGY_LIMIT:
             return f"{self.arm.spec.name}: kinetic energy {energy:.1f} J > {ENERGY_LIMIT:g} J"
         return None
+
+
+def commands_finite(tau_m: Array, tau_s: Array) -> bool:
+    """Both arms' torque commands are finite."""
+    # One sum per arm: it is finite iff every torque is (short of 1e308 N m).
+    return math.isfinite(sum(tau_m.tolist()) + sum(tau_s.tolist()))
+
+
+def safe_torque(side: Side, m: Measurement) -> Array:
+    """Torques off, damping on: tau = -c tau_max qd, plus gravity (the master's net of its
+    wire) so the arm comes to rest instead of falling [N m]."""
+    tau = -SAFE_DAMPING * side.model.tau_max * m.qd + side.model.gravity(m.q)
+    if side.wire is not None:
+        tau -= m.task.J_full[:3].T @ side.wire[:3]
+    return tau
+
+
+class StateGuard:
+    """Watches a rig's simulation state after each step: a non-finite state (or MuJoCo's
+    bad-acceleration warning) restores the last finite one; a joint faster than
+    `UNSTABLE_SPEED` is a runaway. Call `reset` after the worlds are reset."""
+
+    def __init__(self, rig: Rig) -> None:
+        self.rig = rig
+        self.reset()
+
+    def reset(self) -> None:
+        # Per world: the MjData arrays and the bad-qacc warning counter (live views into
+        # the MjData), and the last finite state.
+        self._watch = [
+            (w, w.data.qpos, w.data.qvel, w.data.warning[_BADQACC], w.data.qpos.copy(), w.data.qvel.copy())
+            for w in self.rig.worlds
+        ]
+
+    def check(self) -> list[str]:
+        """Reasons to safe-stop (empty: the state is sound)."""
+        reasons: list[str] = []
+        for w, qpos, qvel, warn, good_q, good_v in self._watch:
+            # One sum: finite iff every entry is.
+            if warn.number > 0 or not math.isfinite(sum(qpos.tolist()) + sum(qvel.tolist())):
+                qpos[:], qvel[:] = good_q, 0.0
+                warn.number = 0
+                mujoco.mj_forward(w.model, w.data)
+                reasons.append(f"{w.scene}: simulation became non-finite; restored the last finite state")
+            else:
+                good_q[:] = qpos
+                good_v[:] = qvel
+        for side in (self.rig.master, self.rig.slave):
+            speed = side.binding.qd_view().tolist()
+            top = max(map(abs, speed))
+            if top > UNSTABLE_SPEED:
+                j = side.model.joint_names[int(np.argmax(np.abs(speed)))]
+                reasons.append(
+                    f"{side.spec.name} {j}: joint speed {top:.1f} rad/s > {UNSTABLE_SPEED:g} rad/s"
+                )
+        return reasons

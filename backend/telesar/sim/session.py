@@ -1,24 +1,16 @@
 """A session: one simulated master-slave system, ticking at 1 kHz.
 
-It owns the worlds, both controllers, the channel, the sensors, the operator model, the
-safety layer and the telemetry. Inputs (operator goal, law and parameters, environment,
-e-stop) are validated when they are given and applied under the session lock, i.e. between
-two ticks, so a change is atomic; every applied input is logged with the tick it took
-effect at, which makes a run replayable. A tick does no I/O and is deterministic for a
-given seed.
+It owns the worlds (`Rig`), both controllers, the channel, the sensors, the operator model,
+the safety layer and the telemetry. Inputs (operator goal, law and parameters,
+environment, e-stop) are validated when they are given and applied under the session
+lock, i.e. between two ticks, so a change is atomic; every applied input is logged with
+the tick it took effect at (`InputJournal`), which makes a run replayable. A tick does no
+I/O and is deterministic for a given seed.
 
 Status, most severe first: `estopped` (latched until reset), `faulted` (a watchdog tripped;
 until reset), `paused` (the runner does not step it), `aligning` (the slave walks to the
 master before tracking), `running`. Estopped and faulted arms get damping-only torques.
-
-Frames and signs of what a snapshot reports:
-- master pose: the grip (master_wrist site) in the operator's shoulder frame; slave pose:
-  the wrist (slave_wrist site) in the slave's shoulder frame. x forward, y left, z up [m].
-- F_o: the wrench the operator's hand applies to the master grip, as the grip's F/T
-  sensor measures it (filtered), operator shoulder-frame axes, about the grip point.
-- F_e: the wrench the slave applies to its environment (the negative of what acts on
-  the slave's hand), slave shoulder-frame axes, about the wrist point. Steady contact
-  under the impedance law gives F_o = F_e (eq 5).
+Frames and signs of what a snapshot reports: `telesar.sim.snapshot`.
 """
 
 from __future__ import annotations
@@ -26,12 +18,11 @@ from __future__ import annotations
 import math
 import threading
 from collections.abc import Callable, Mapping
-from dataclasses import asdict, dataclass, field, replace
-from typing import Any, Protocol, TypeVar
+from dataclasses import replace
+from typing import Any
 
 import mujoco
 import numpy as np
-import pinocchio as pin
 
 from telesar.arms.rotation import mat_to_quat, quat_to_mat
 from telesar.control import registry
@@ -42,22 +33,26 @@ from telesar.kinematics import swivel as swivel_ik
 from telesar.kinematics.accelerometer import ElbowAccelerometer
 from telesar.sim.align import Aligner
 from telesar.sim.channel import Channel
-from telesar.sim.operator import HandImpedance, Operator
+from telesar.sim.config import Environment, SessionConfig, config_to_dict
+from telesar.sim.journal import InputJournal, R, Recorder
+from telesar.sim.operator import Operator
 from telesar.sim.rig import Rig, Side, build_rig
-from telesar.sim.safety import SafetyLayer, limits_for, tip_speed_limits
-from telesar.sim.telemetry import Telemetry
+from telesar.sim.safety import (
+    SafetyLayer,
+    StateGuard,
+    commands_finite,
+    limits_for,
+    safe_torque,
+    tip_speed_limits,
+)
+from telesar.sim.snapshot import ArmSnapshot, Snapshot
+from telesar.sim.telemetry import SessionRow, Telemetry, session_fields
+from telesar.sim.watchdog import OperatorWatchdog
 
 Array = np.ndarray
 
 #: Duration [s] over which a law or parameter change is blended in (bumpless switching).
 BLEND_TIME = 0.1
-#: Joint speed [rad/s] above which the state counts as unstable: ~10x the slave's
-#: 1.2 m/s tip speed over its 0.57 m reach.
-UNSTABLE_SPEED = 20.0
-#: Damping [N m s/rad] per joint in the safe stop (torques off, damping on), scaled by
-#: each joint's torque limit so small wrist motors do not saturate.
-SAFE_DAMPING = 0.05
-
 #: Largest distance [m] of the operator's hand goal from the shoulder: the operator's (and
 #: the slave's) reach L1 + L2 = 0.57 m, less 2 cm so the arms never reach full extension.
 REACH = 0.55
@@ -68,132 +63,10 @@ MASTER_TIP_SPEED = 2.0
 #: Extra joint damping of the master, per N m of torque limit [s/rad], once the operator
 #: watchdog has frozen the target and the inputs still do not come back.
 HOLD_DAMPING = 0.02
-#: Input-log length beyond which a session stops logging (and can no longer be recorded
-#: replayably): ~0.75 KB an entry, so <= ~190 MB, 3.5 h of a gizmo at 20 Hz.
-MAX_INPUT_LOG = 250_000
 STATUSES = ("running", "aligning", "paused", "faulted", "estopped")
-
-
-class Recorder(Protocol):
-    """Where a recording goes (`telesar.recording.writer.McapRecorder`)."""
-
-    @property
-    def path(self) -> Any: ...
-    @property
-    def messages(self) -> int: ...
-    def write(self, topic: str, tick: int, payload: dict[str, Any]) -> None: ...
-    def close(self) -> None: ...
-
-
-R = TypeVar("R", bound=Recorder)
 
 _PI = math.pi
 _TWO_PI = 2.0 * math.pi
-_BADQACC = int(mujoco.mjtWarning.mjWARN_BADQACC)
-
-
-@dataclass
-class Environment:
-    """Remote-site options: the wall (on/off, `wall_x`: x [m] of its face in the slave's
-    shoulder frame; dual_master: the virtual slave's task frame), the 0.5 kg forearm weight
-    and the handshake partner (telesar only)."""
-
-    wall: bool = True
-    wall_x: float = 0.49
-    forearm_weight: bool = False
-    partner: bool = False
-
-
-@dataclass
-class SessionConfig:
-    """Everything that defines a session; `seed` makes the noise reproducible."""
-
-    scenario: str = "telesar"
-    law: str = "impedance"
-    params: dict[str, Any] | None = None
-    seed: int = 0
-    axes: str = "all"
-    environment: Environment = field(default_factory=Environment)
-    ft_cutoff_hz: float = 100.0
-    ft_noise: tuple[float, float] = (0.0, 0.0)  # std [N], [N m]
-    accel_noise: float = 0.0  # std [m/s^2]
-    accel_bias: float = 0.0  # [m/s^2]
-    channel_delay_ticks: int = 0
-    hand: HandImpedance = field(default_factory=HandImpedance)
-    smoothing_hz: float = 3.0
-    telemetry_seconds: float = 10.0
-    operator_timeout: float = 1.0  # [s] without operator input before the master holds
-    record_every: int = 10  # ticks between recorded states (10 = 100 Hz)
-
-
-@dataclass(frozen=True)
-class ArmSnapshot:
-    q: Array  # [rad]
-    qd: Array  # [rad/s]
-    tau: Array  # applied joint torques [N m]
-    position: Array  # wrist position [m], own shoulder frame
-    wxyz: Array  # wrist orientation, unit quaternion
-
-
-@dataclass(frozen=True)
-class Snapshot:
-    """A consistent copy of the session state after a tick."""
-
-    t: float
-    tick: int
-    status: str
-    fault: str | None
-    law: str
-    params: dict[str, list[float]]
-    master: ArmSnapshot
-    slave: ArmSnapshot
-    F_o: Array
-    F_e: Array
-    tracking_error: Array  # task error X_m - X_s (position [m], rotation vector [rad])
-    target_position: Array
-    target_wxyz: Array
-    swivel: float  # the operator's swivel [rad]
-    theta3: float | None  # the operator's shoulder roll from the swivel IK [rad]
-    operator_q: Array | None  # the operator's arm (swivel IK), for the ghost
-    environment: Environment
-    bodies: dict[str, tuple[Array, Array]]  # world scene -> (xpos (nbody,3), xquat (nbody,4))
-    saturated: bool
-    operator_state: str = "active"  # active | frozen | damped (operator watchdog)
-    driver: str | None = None  # who holds the control lock, if anyone
-    recording: str | None = None  # path of the recording in progress
-    total_ticks: int = 0  # ticks since creation (never reset)
-    goal_position: Array | None = None  # the operator's intended hand position [m]
-    goal_wxyz: Array | None = None
-    goal_swivel: float = 0.0  # [rad]
-
-
-def _telemetry_fields(rig: Rig) -> dict[str, int]:
-    nm, ns = rig.master.model.nv, rig.slave.model.nv
-    dm, ds = rig.master.task.dim, rig.slave.task.dim
-    return {
-        "t": 1,
-        "q_m": nm,
-        "qd_m": nm,
-        "tau_m": nm,
-        "q_s": ns,
-        "qd_s": ns,
-        "tau_s": ns,
-        "x_m": 6,
-        "x_s": 6,
-        "F_o": 6,
-        "F_e": 6,
-        "F_o_true": 6,
-        "F_e_true": 6,
-        "f_task_m": dm,
-        "f_task_s": ds,
-        "x_task_m": dm if dm == 1 else 3,
-        "x_task_s": ds if ds == 1 else 3,
-        "error": dm,
-        "target": 6,
-        "swivel": 1,
-        "theta3": 1,
-        "phi_measured": 1,
-    }
 
 
 class Session:
@@ -213,35 +86,25 @@ class Session:
             config.scenario, config.axes, self.rng, config.ft_cutoff_hz, config.ft_noise
         )
         self.env = replace(config.environment)
-        self._check_environment(self.env)
+        self.rig.check_environment(self.env)
         self.operator = Operator(self.rig.master.binding, config.hand, config.smoothing_hz, DT)
         self.accelerometer = ElbowAccelerometer(
             rng=self.rng, noise_std=config.accel_noise, bias=config.accel_bias
         )
         self.channel = Channel(config.channel_delay_ticks)
-        self.telemetry = Telemetry(_telemetry_fields(self.rig), int(config.telemetry_seconds / DT))
-        # `_record` writes "t", then q_m..target as one block, then the three scalars.
-        names = list(self.telemetry.fields)
-        if names[:2] != ["t", "q_m"] or names[-4:] != ["target", "swivel", "theta3", "phi_measured"]:
-            raise AssertionError(f"telemetry layout changed: {names}")
-        self._row_block = self.telemetry.row[
-            self.telemetry.slot("q_m").start : self.telemetry.slot("target").stop
-        ]
+        self.telemetry = Telemetry(session_fields(self.rig), int(config.telemetry_seconds / DT))
+        self._row = SessionRow(self.telemetry, self.rig)
         self.safety = tuple(
             self._safety_layer(side, speed)
             for side, speed in ((self.rig.master, MASTER_TIP_SPEED), (self.rig.slave, SLAVE_TIP_SPEED))
         )
+        self.guard = StateGuard(self.rig)
         self.aligner = Aligner()
         self.listeners: list[Callable[[str, dict[str, Any]], None]] = []
         self.total_ticks = 0
-        self.inputs: list[dict[str, Any]] = []  # every applied input: tick, kind, data
-        self.replayable = True
-        self.recorder: Recorder | None = None  # while recording
+        self.journal = InputJournal()
         self.paused = False  # set by the runner
-        self._scheduled: list[dict[str, Any]] = []  # inputs to apply at given ticks (playback)
-        self.driver: str | None = None
-        self._driver_seen = 0  # total_ticks of the driver's last input
-        self.operator_state = "active"
+        self.watchdog = OperatorWatchdog(config.operator_timeout, DT)
         self._reset_state()
 
     def _safety_layer(self, side: Side, tip_speed: float) -> SafetyLayer:
@@ -280,16 +143,9 @@ class Session:
         self.phi_measured = 0.0
         self.operator_q: Array | None = None
         self._operator_q: tuple[float, ...] | None = None  # operator_q as floats (IK reference)
-        self._good = [(w.data.qpos.copy(), w.data.qvel.copy()) for w in self.rig.worlds]
-        # What `_check_state` watches per world: the MjData arrays and the bad-qacc warning
-        # counter (live views into the MjData), and the last finite state.
-        self._watch = [
-            (w, w.data.qpos, w.data.qvel, w.data.warning[_BADQACC], good[0], good[1])
-            for w, good in zip(self.rig.worlds, self._good, strict=True)
-        ]
-        self.operator_state = "active"
-        self._driver_seen = self.total_ticks
-        self._apply_environment()
+        self.guard.reset()
+        self.watchdog.reset(self.total_ticks)
+        self.rig.apply_environment(self.env)
         self._hold_at_rest()
         self._start_alignment()
 
@@ -343,17 +199,30 @@ class Session:
         m, s = self.rig.master, self.rig.slave
         return law.master(m.model, m.task, params, m.ctx), law.slave(s.model, s.task, params, s.ctx)
 
+    # -- what the journal and the watchdog hold --------------------------------------------------
+    @property
+    def inputs(self) -> list[dict[str, Any]]:
+        """Every applied input since creation: {"tick", "kind", "data"} (`InputJournal`)."""
+        return self.journal.entries
+
+    @property
+    def recorder(self) -> Recorder | None:
+        """The recorder of the recording in progress, or None."""
+        return self.journal.recorder
+
+    @property
+    def driver(self) -> str | None:
+        """Who drives the operator (holds the control lock), if anyone."""
+        return self.watchdog.driver
+
+    @property
+    def operator_state(self) -> str:
+        """The operator watchdog's state: active, frozen or damped."""
+        return self.watchdog.state
+
     def _log(self, kind: str, data: dict[str, Any]) -> None:
         """Log an applied input (call with the lock held)."""
-        entry = {"tick": self.total_ticks, "kind": kind, "data": data}
-        if self.replayable:
-            if len(self.inputs) >= MAX_INPUT_LOG:
-                self.replayable = False
-                self.inputs.clear()
-            else:
-                self.inputs.append(entry)
-        if self.recorder is not None:
-            self.recorder.write("/telesar/input", self.total_ticks, entry)
+        self.journal.log(self.total_ticks, kind, data)
 
     def _emit(self, event: str, data: dict[str, Any]) -> None:
         """Tell the listeners. Some calls come under the session lock (watchdog, faults):
@@ -389,8 +258,7 @@ class Session:
         self._emit("operator", data)
 
     def _operator_input(self) -> None:
-        self._driver_seen = self.total_ticks
-        self.operator_state = "active"
+        self.watchdog.input(self.total_ticks)
 
     def set_control(self, law: str | None = None, params: Mapping[str, Any] | None = None) -> dict[str, Any]:
         """Switch law and/or change parameters; validated first (ParameterError /
@@ -413,17 +281,6 @@ class Session:
         self._emit("control", out)
         return out
 
-    def _check_environment(self, env: Environment) -> None:
-        for key in ("wall", "forearm_weight", "partner"):
-            if not isinstance(getattr(env, key), bool):
-                raise ParameterError(key, f"{getattr(env, key)!r} is not a boolean", "true or false")
-        if isinstance(env.wall_x, bool) or not isinstance(env.wall_x, (int, float)):
-            raise ParameterError("wall_x", f"{env.wall_x!r} is not a number", "0.2 <= wall_x <= 0.9 m")
-        if not np.isfinite(env.wall_x) or not 0.2 <= env.wall_x <= 0.9:
-            raise ParameterError("wall_x", f"{env.wall_x!r} m", "0.2 <= wall_x <= 0.9 m")
-        if env.partner and self.rig.partner_mocap < 0:
-            raise ParameterError("partner", "this scenario has no handshake partner", "false")
-
     def set_environment(self, **changes: Any) -> Environment:
         """Change remote-site options (fields of `Environment`)."""
         env = replace(self.env)
@@ -435,11 +292,11 @@ class Session:
                     key, "unknown environment option", ", ".join(Environment.__dataclass_fields__)
                 )
             setattr(env, key, value)
-        self._check_environment(env)
+        self.rig.check_environment(env)
         env.wall_x = float(env.wall_x)
         with self.lock:
             self.env = env
-            self._apply_environment()
+            self.rig.apply_environment(env)
             self._log("environment", env.__dict__.copy())
         self._emit("environment", env.__dict__.copy())
         return env
@@ -474,37 +331,34 @@ class Session:
             if not self.estopped:
                 self.estopped = True
                 self._log("estop", {"source": source})
-                self._record_event("estop", source)
+                self.journal.event(self.total_ticks, "estop", source)
         self._emit("estop", {"source": source})
 
     def attach_driver(self, name: str) -> None:
         """A client now drives the operator (the operator watchdog watches its inputs)."""
         with self.lock:
-            self.driver = name
-            self._operator_input()
+            self.watchdog.attach(name, self.total_ticks)
         self._emit("driver", {"driver": name})
 
     def detach_driver(self) -> None:
         """The driving client left: the master holds at once (target frozen)."""
         with self.lock:
-            if self.driver is None:
+            if not self.watchdog.detach():
                 return
-            self.driver = None
             self._freeze_operator()
         self._emit("driver", {"driver": None})
 
     def _freeze_operator(self) -> None:
         """Hold the target where it is; damping follows after another timeout."""
+        self.watchdog.freeze(self.total_ticks)
+        self._operator_frozen()
+
+    def _operator_frozen(self) -> None:
         self.operator.freeze()
-        self.operator_state = "frozen"
-        self._driver_seen = min(
-            self._driver_seen, self.total_ticks - round(self.config.operator_timeout / DT)
-        )
         self._log("freeze", {})
         self._emit("operator_state", {"state": "frozen"})
 
-    def _damp_operator(self) -> None:
-        self.operator_state = "damped"
+    def _operator_damped(self) -> None:
         self._log("damp", {})
         self._emit("operator_state", {"state": "damped"})
 
@@ -526,49 +380,19 @@ class Session:
             self.reset()
         elif kind == "freeze":
             with self.lock:
-                if self.operator_state == "active":
+                if self.watchdog.state == "active":
                     self._freeze_operator()
         elif kind == "damp":
             with self.lock:
-                if self.operator_state != "damped":
-                    self._damp_operator()
+                if self.watchdog.state != "damped":
+                    self.watchdog.damp()
+                    self._operator_damped()
         else:
             raise ParameterError(
                 "kind",
                 f"unknown input kind {kind!r}",
                 "goal, target, control, environment, estop, reset, freeze, damp",
             )
-
-    def _apply_environment(self) -> None:
-        rig, env = self.rig, self.env
-        m, d = rig.remote.model, rig.remote.data
-        if rig.wall_mocap >= 0:
-            pos = d.mocap_pos[rig.wall_mocap]
-            # The wall face is 10 mm in front of its body origin; x is in the slave's task frame.
-            offset = rig.slave.task.offset[0] if hasattr(rig.slave.task, "offset") else 0.0
-            base_x = rig.slave.binding.world.model.body_pos[0][0]
-            pos[0] = (env.wall_x + 0.01 + base_x - offset) if env.wall else 5.0
-            m.geom_rgba[rig.wall_geom, 3] = 0.6 if env.wall else 0.0
-        if rig.partner_mocap >= 0 and rig.partner_home is not None:
-            # Removed = parked 5 m to the side (not below: the floor plane would catch it).
-            d.mocap_pos[rig.partner_mocap] = (
-                rig.partner_home if env.partner else rig.partner_home + np.array([0.0, -5.0, 0.0])
-            )
-            pg = m.geom("partner_hand").id
-            m.geom_rgba[pg, 3] = 1.0 if env.partner else 0.0
-            m.geom_rgba[m.geom("partner_arm").id, 3] = 1.0 if env.partner else 0.0
-        if rig.weight_body >= 0:
-            mass = rig.weight_mass if env.forearm_weight else 0.0
-            r, h = 0.055, 0.04
-            m.body_mass[rig.weight_body] = mass
-            m.body_inertia[rig.weight_body] = [
-                mass * (3 * r * r + h * h) / 12,
-                mass * (3 * r * r + h * h) / 12,
-                0.5 * mass * r * r,
-            ]
-            m.geom_rgba[rig.weight_geom, 3] = 1.0 if env.forearm_weight else 0.0
-            # The controllers' model knows the weight (section 4.3, third experiment).
-            rig.slave.model.set_payload("forearm_weight", mass)
 
     def reset(self) -> None:
         """Back to the home pose, time 0, faults and e-stop cleared, noise reseeded; law,
@@ -594,7 +418,7 @@ class Session:
         if R is None:
             raise StateError("the telesar master's task has no orientation")
         try:
-            # The master's pose is finite (`_check_state`): the unchecked entry of `solve`.
+            # The master's pose is finite (`StateGuard`): the unchecked entry of `solve`.
             q, _ = swivel_ik.solve_unchecked(
                 m.task.x, R, self.phi_measured, q_ref=self._operator_q, check_limits=False
             )
@@ -619,15 +443,18 @@ class Session:
         """Apply logged inputs ({"tick", "kind", "data"}) when `total_ticks` reaches their
         tick: a recording played back in real time shows the recorded run."""
         with self.lock:
-            self._scheduled = sorted([*self._scheduled, *inputs], key=lambda m: int(m["tick"]), reverse=True)
+            self.journal.schedule(inputs)
 
     def _tick(self) -> None:
-        while self._scheduled and int(self._scheduled[-1]["tick"]) <= self.total_ticks:
-            msg = self._scheduled.pop()
+        for msg in self.journal.due(self.total_ticks):
             self.apply_input(msg["kind"], msg["data"])
         rig = self.rig
         ms, ss = rig.master, rig.slave
-        self._watch_operator()
+        for state in self.watchdog.check(self.total_ticks):
+            if state == "frozen":
+                self._operator_frozen()
+            else:
+                self._operator_damped()
         self.operator.advance()
         mm, sm = self._measure(ms), self._measure(ss)
         self._update_swivel(mm)
@@ -641,7 +468,7 @@ class Session:
             to_slave = self.aligner.slave_frame(to_slave)
             to_master = ChannelFrame(from_master.pose, from_master.xd, -mm.f_ext)
         if self.estopped or self.fault is not None:
-            tau_m, tau_s = self._safe_torque(ms, mm), self._safe_torque(ss, sm)
+            tau_m, tau_s = safe_torque(ms, mm), safe_torque(ss, sm)
         else:
             cm, cs = self.controllers
             tau_m, tau_s = cm.torque(mm, to_master), cs.torque(sm, to_slave)
@@ -653,12 +480,11 @@ class Session:
                 self._blend_left -= 1
                 if self._blend_left <= 0:
                     self._blend_from = None
-            if self.operator_state == "damped":
+            if self.watchdog.state == "damped":
                 tau_m = tau_m - HOLD_DAMPING * ms.model.tau_max * mm.qd
-            # One sum per arm: it is finite iff every torque is (short of 1e308 N m).
-            if not math.isfinite(sum(tau_m.tolist()) + sum(tau_s.tolist())):
+            if not commands_finite(tau_m, tau_s):
                 self._trip("non-finite torque command")
-                tau_m, tau_s = self._safe_torque(ms, mm), self._safe_torque(ss, sm)
+                tau_m, tau_s = safe_torque(ms, mm), safe_torque(ss, sm)
         # The safety layer: virtual walls before the hard stops, speed limits, saturation at
         # the motor limits (Tables 3 and 5).
         sm_layer, ss_layer = self.safety
@@ -673,7 +499,8 @@ class Session:
                 side.binding.apply_wrench(side.binding.wire_body, side.wire)
         for w in rig.worlds:
             w.step()
-        self._check_state()
+        for broken in self.guard.check():
+            self._trip(broken)
         if self.fault is None and not self.estopped:
             for layer, m in ((sm_layer, mm), (ss_layer, sm)):
                 reason = layer.check(m.q, m.qd)
@@ -681,102 +508,17 @@ class Session:
                     self._trip(reason)
         self.tick += 1
         self.total_ticks += 1
-        self._record(mm, sm)
-        rec = self.recorder
-        if rec is not None and self.total_ticks % self.config.record_every == 0:
-            rec.write("/telesar/state", self.total_ticks, self.record_state())
-
-    def _watch_operator(self) -> None:
-        """Operator watchdog: with a driver attached, no input for `operator_timeout`
-        freezes the target; twice that adds damping on the master. Never drifts."""
-        if self.driver is None and self.operator_state == "active":
-            return
-        idle = (self.total_ticks - self._driver_seen) * DT
-        timeout = self.config.operator_timeout
-        if self.operator_state == "active" and idle > timeout:
-            self._freeze_operator()
-        if self.operator_state == "frozen" and idle > 2 * timeout:
-            self._damp_operator()
-
-    def _safe_torque(self, side: Side, m: Measurement) -> Array:
-        """Torques off, damping on: tau = -c tau_max qd, plus gravity (the master's net of
-        its wire) so the arm comes to rest instead of falling."""
-        tau = -SAFE_DAMPING * side.model.tau_max * m.qd + side.model.gravity(m.q)
-        if side.wire is not None:
-            tau -= m.task.J_full[:3].T @ side.wire[:3]
-        return tau
-
-    def _check_state(self) -> None:
-        for w, qpos, qvel, warn, good_q, good_v in self._watch:
-            # One sum: finite iff every entry is.
-            if warn.number > 0 or not math.isfinite(sum(qpos.tolist()) + sum(qvel.tolist())):
-                qpos[:], qvel[:] = good_q, 0.0
-                warn.number = 0
-                mujoco.mj_forward(w.model, w.data)
-                self._trip(f"{w.scene}: simulation became non-finite; restored the last finite state")
-            else:
-                good_q[:] = qpos
-                good_v[:] = qvel
-
-        for side in (self.rig.master, self.rig.slave):
-            speed = side.binding.qd_view().tolist()
-            top = max(map(abs, speed))
-            if top > UNSTABLE_SPEED:
-                j = side.model.joint_names[int(np.argmax(np.abs(speed)))]
-                self._trip(f"{side.spec.name} {j}: joint speed {top:.1f} rad/s > {UNSTABLE_SPEED:g} rad/s")
+        self._row.write(
+            self.tick * DT, mm, sm, self.tau_m, self.tau_s, self.operator, self.theta3, self.phi_measured
+        )
+        if self.journal.recorder is not None and self.total_ticks % self.config.record_every == 0:
+            self.journal.state(self.total_ticks, self.record_state())
 
     def _trip(self, reason: str) -> None:
         if self.fault is None:
             self.fault = reason
-            self._record_event("fault", reason)
+            self.journal.event(self.total_ticks, "fault", reason)
             self._emit("fault", {"reason": reason})
-
-    def _record_event(self, kind: str, reason: str) -> None:
-        """Write a status event to the recording in progress, if any."""
-        if self.recorder is not None:
-            self.recorder.write(
-                "/telesar/event", self.total_ticks, {"tick": self.total_ticks, "kind": kind, "reason": reason}
-            )
-
-    def _record(self, mm: Measurement, sm: Measurement) -> None:
-        rig, op, row = self.rig, self.operator, self.telemetry.row
-        ms, ss = rig.master, rig.slave
-        bm, bs = ms.binding, ss.binding
-        dm, ds = bm.world.data, bs.world.data
-        i, j = bm.wrist_site, bs.wrist_site
-        row[0] = self.tick * DT
-        # The signals from q_m to target, in `_telemetry_fields` order, in one copy; the
-        # wrists x_m, x_s as MuJoCo has them (position, rotation vector).
-        np.concatenate(
-            (
-                mm.q,
-                mm.qd,
-                self.tau_m,
-                sm.q,
-                sm.qd,
-                self.tau_s,
-                dm.site_xpos[i],
-                pin.log3(dm.site_xmat[i].reshape(3, 3)),
-                ds.site_xpos[j],
-                pin.log3(ds.site_xmat[j].reshape(3, 3)),
-                ms.ft.filter.y,
-                -ss.ft.filter.y,
-                op.wrench,
-                -ss.ft.last_true,
-                mm.f_ext,
-                sm.f_ext,
-                mm.task.x,
-                sm.task.x,
-                _task_error(ms, mm.task, sm.task),
-                op.p,
-                pin.log3(op.R),
-            ),
-            out=self._row_block,
-        )
-        row[-3] = op.swivel
-        row[-2] = np.nan if self.theta3 is None else self.theta3
-        row[-1] = self.phi_measured
-        self.telemetry.commit()
 
     def require_manual(self) -> None:
         if self.status == "faulted":
@@ -792,36 +534,27 @@ class Session:
         return out
 
     def start_recording(self, open_recorder: Callable[[dict[str, Any]], R]) -> R:
-        """Start recording: `open_recorder(header)` opens the recorder (e.g. an MCAP file,
+        """Start recording: `open_recorder(header)` opens the recorder (an MCAP file:
         `telesar.recording.writer.start_recording`) with the header {"session": the
         configuration, "start_tick"}; it then gets every input since the session was
         created and the state now, so `telesar replay` can re-run it. StateError (and
         `open_recorder` is not called) if the session records already or cannot be
         recorded replayably."""
         with self.lock:
-            if self.recorder is not None:
-                raise StateError(f"already recording to {self.recorder.path}")
-            if not self.replayable:
-                raise StateError(
-                    "the input log overflowed: this session can no longer be recorded replayably"
-                )
+            self.journal.check_recordable()
             rec = open_recorder({"session": config_to_dict(self.config), "start_tick": self.total_ticks})
-            for entry in self.inputs:
-                rec.write("/telesar/input", entry["tick"], entry)
-            rec.write("/telesar/state", self.total_ticks, self.record_state())
-            self.recorder = rec
-            return rec
+            return self.journal.attach(rec, self.total_ticks, self.record_state())
 
     @property
     def recording_path(self) -> str | None:
         """Where the recording in progress goes, or None."""
-        rec = self.recorder
+        rec = self.journal.recorder
         return None if rec is None else str(rec.path)
 
     def stop_recording(self) -> Recorder | None:
         """Stop and close the recording in progress; returns its recorder (or None)."""
         with self.lock:
-            rec, self.recorder = self.recorder, None
+            rec = self.journal.detach()
         if rec is not None:
             rec.close()
         return rec
@@ -850,7 +583,7 @@ class Session:
                 slave=arms[1],
                 F_o=rig.master.ft.filter.y.copy(),
                 F_e=-rig.slave.ft.filter.y.copy(),
-                tracking_error=_task_error(rig.master, mstate, sstate),
+                tracking_error=rig.master.task_error(mstate, sstate),
                 target_position=self.operator.p.copy(),
                 target_wxyz=mat_to_quat(self.operator.R),
                 swivel=float(self.operator.swivel),
@@ -859,18 +592,14 @@ class Session:
                 environment=replace(self.env),
                 bodies=bodies,
                 saturated=self.saturated,
-                operator_state=self.operator_state,
-                driver=self.driver,
+                operator_state=self.watchdog.state,
+                driver=self.watchdog.driver,
                 recording=self.recording_path,
                 total_ticks=self.total_ticks,
                 goal_position=self.operator.goal_p.copy(),
                 goal_wxyz=mat_to_quat(self.operator.goal_R),
                 goal_swivel=float(self.operator.goal_swivel),
             )
-
-
-def _task_error(side: Side, a: TaskState, b: TaskState) -> Array:
-    return side.task.error(a, TaskPose(b.x, b.R))
 
 
 def _unit_quaternion(wxyz: object) -> Array:
@@ -895,25 +624,3 @@ def _finite_vector(name: str, value: object, size: int) -> Array:
     if not np.all(np.isfinite(arr)):
         raise ParameterError(name, f"not finite: {arr.tolist()}", "finite numbers")
     return arr
-
-
-def config_to_dict(config: SessionConfig) -> dict[str, Any]:
-    """A JSON-ready description of a session configuration."""
-    out = asdict(config)
-    out["params"] = (
-        None
-        if config.params is None
-        else {k: np.asarray(v, float).tolist() for k, v in config.params.items()}
-    )
-    out["ft_noise"] = list(config.ft_noise)
-    return out
-
-
-def config_from_dict(data: Mapping[str, Any]) -> SessionConfig:
-    """The inverse of `config_to_dict`."""
-    d = dict(data)
-    d["environment"] = Environment(**d.get("environment", {}))
-    d["hand"] = HandImpedance(**d.get("hand", {}))
-    d["ft_noise"] = tuple(d.get("ft_noise", (0.0, 0.0)))
-    known = SessionConfig.__dataclass_fields__
-    return SessionConfig(**{k: v for k, v in d.items() if k in known})

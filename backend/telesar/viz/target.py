@@ -18,7 +18,8 @@ import numpy as np
 import viser
 
 from telesar.errors import TelesarError
-from telesar.sim.session import Session, Snapshot
+from telesar.sim.session import Session
+from telesar.sim.snapshot import Snapshot
 from telesar.viz.gui import set_value
 from telesar.viz.state import require_undriven
 

@@ -31,7 +31,9 @@ from typing import Any, Protocol
 import numpy as np
 import viser
 
-from telesar.sim.session import Environment, Session, Snapshot
+from telesar.sim.config import Environment
+from telesar.sim.session import Session
+from telesar.sim.snapshot import Snapshot
 from telesar.viz.gui import ControlPanel
 from telesar.viz.overlays import F_E_COLOR, F_O_COLOR, ForceArrow, Ghost
 from telesar.viz.plots import Plots

@@ -1,0 +1,62 @@
+"""A consistent copy of a session's state after a tick (`Session.snapshot()`).
+
+Frames and signs:
+- master pose: the grip (master_wrist site) in the operator's shoulder frame; slave pose:
+  the wrist (slave_wrist site) in the slave's shoulder frame. x forward, y left, z up [m].
+- F_o: the wrench the operator's hand applies to the master grip, as the grip's F/T
+  sensor measures it (filtered), operator shoulder-frame axes, about the grip point.
+- F_e: the wrench the slave applies to its environment (the negative of what acts on
+  the slave's hand), slave shoulder-frame axes, about the wrist point. Steady contact
+  under the impedance law gives F_o = F_e (eq 5).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from telesar.sim.config import Environment
+
+Array = np.ndarray
+
+
+@dataclass(frozen=True)
+class ArmSnapshot:
+    q: Array  # [rad]
+    qd: Array  # [rad/s]
+    tau: Array  # applied joint torques [N m]
+    position: Array  # wrist position [m], own shoulder frame
+    wxyz: Array  # wrist orientation, unit quaternion
+
+
+@dataclass(frozen=True)
+class Snapshot:
+    """A consistent copy of the session state after a tick."""
+
+    t: float
+    tick: int
+    status: str
+    fault: str | None
+    law: str
+    params: dict[str, list[float]]
+    master: ArmSnapshot
+    slave: ArmSnapshot
+    F_o: Array
+    F_e: Array
+    tracking_error: Array  # task error X_m - X_s (position [m], rotation vector [rad])
+    target_position: Array
+    target_wxyz: Array
+    swivel: float  # the operator's swivel [rad]
+    theta3: float | None  # the operator's shoulder roll from the swivel IK [rad]
+    operator_q: Array | None  # the operator's arm (swivel IK), for the ghost
+    environment: Environment
+    bodies: dict[str, tuple[Array, Array]]  # world scene -> (xpos (nbody,3), xquat (nbody,4))
+    saturated: bool
+    operator_state: str = "active"  # active | frozen | damped (operator watchdog)
+    driver: str | None = None  # who holds the control lock, if anyone
+    recording: str | None = None  # path of the recording in progress
+    total_ticks: int = 0  # ticks since creation (never reset)
+    goal_position: Array | None = None  # the operator's intended hand position [m]
+    goal_wxyz: Array | None = None
+    goal_swivel: float = 0.0  # [rad]
