@@ -13,7 +13,7 @@ import uuid
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import PurePath
-from typing import Any, Protocol
+from typing import Protocol
 
 import anyio.to_thread
 import numpy as np
@@ -21,11 +21,11 @@ import numpy as np
 from telesar.api.driving import ControlLock
 from telesar.api.recording_store import RecordingMeta, RecordingStore
 from telesar.api.schemas import OperatorUpdate, SessionCreate
-from telesar.arms.rotation import mat_to_quat
 from telesar.config import Settings
 from telesar.errors import StateError
 from telesar.recording.writer import McapRecorder
 from telesar.sim.config import Environment, SessionConfig
+from telesar.sim.controls import Controls
 from telesar.sim.runner import Runner, SessionRunner
 from telesar.sim.session import Session
 from telesar.sim.snapshot import Snapshot
@@ -33,17 +33,6 @@ from telesar.sim.snapshot import Snapshot
 log = logging.getLogger("telesar.api")
 
 DEFAULT_ID = "default"
-
-
-class Controls(Protocol):
-    """What a viewer may do to its session (provided by `SessionRunner`)."""
-
-    @property
-    def paused(self) -> bool: ...
-    def pause(self) -> None: ...
-    def resume(self) -> None: ...
-    def reset(self) -> None: ...
-    def stats(self) -> dict[str, Any]: ...
 
 
 class Hub(Protocol):
@@ -97,28 +86,11 @@ class ManagedSession:
     def snapshot(self) -> Snapshot:
         return self.handle.snapshot()
 
-    def control(self) -> dict[str, Any]:
-        """The law and parameters in effect."""
-        with self.session.lock:
-            s = self.session
-            return {"law": s.law.name, "params": {k: v.tolist() for k, v in s.params.items()}}
-
-    def operator_goal(self) -> dict[str, Any]:
-        """The operator's goal (from REST, a stream or the viewer): position [m], wxyz,
-        swivel [rad]."""
-        with self.session.lock:
-            op = self.session.operator
-            return {
-                "position": np.asarray(op.goal_p, float).tolist(),
-                "wxyz": mat_to_quat(op.goal_R).tolist(),
-                "swivel": float(op.goal_swivel),
-            }
-
     def set_goal(self, body: OperatorUpdate) -> None:
         """Give the session the operator goal `body`; omitted wxyz / swivel keep the current
         goal's (ParameterError: nothing changes)."""
         with self.lock:
-            goal = self.operator_goal()
+            goal = self.session.operator_goal()
             wxyz = body.wxyz if body.wxyz is not None else goal["wxyz"]
             swivel = body.swivel if body.swivel is not None else goal["swivel"]
             self.session.set_operator_goal(np.asarray(body.position), np.asarray(wxyz), swivel)

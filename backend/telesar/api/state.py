@@ -57,9 +57,13 @@ def state_dict(entry: ManagedSession, snap: Snapshot | None = None) -> dict[str,
             "wxyz": array(s.target_wxyz),
             "swivel": _num(s.swivel),
             "theta3": None if s.theta3 is None else _num(s.theta3),
-            "goal": _goal(entry, s),
+            "goal": {
+                "position": array(s.goal_position),
+                "wxyz": array(s.goal_wxyz),
+                "swivel": _num(s.goal_swivel),
+            },
             "q": None if s.operator_q is None else array(s.operator_q),
-            "state": str(getattr(s, "operator_state", "active")),
+            "state": s.operator_state,
         },
         "environment": {
             "wall": bool(env.wall),
@@ -68,29 +72,11 @@ def state_dict(entry: ManagedSession, snap: Snapshot | None = None) -> dict[str,
             "partner": bool(env.partner),
         },
         "saturated": bool(s.saturated),
-        "driver": getattr(s, "driver", None),
-        "recording": _recording(entry, s),
-        "total_ticks": int(getattr(s, "total_ticks", s.tick)),
+        "driver": s.driver,
+        "recording": None if s.recording is None else PurePath(s.recording).stem,
+        "total_ticks": s.total_ticks,
         "runner": sanitize(entry.handle.stats()),
     }
-
-
-def _goal(entry: ManagedSession, s: Snapshot) -> dict[str, Any]:
-    """The operator's goal as of the snapshot (older snapshots: read from the session)."""
-    position = getattr(s, "goal_position", None)
-    wxyz = getattr(s, "goal_wxyz", None)
-    if position is None or wxyz is None:
-        return dict(sanitize(entry.operator_goal()))
-    return {"position": array(position), "wxyz": array(wxyz), "swivel": _num(getattr(s, "goal_swivel", 0.0))}
-
-
-def _recording(entry: ManagedSession, s: Snapshot) -> str | None:
-    """The id of the recording in progress (a recording not started through the API: the
-    name of its file)."""
-    path = getattr(s, "recording", None)
-    if path is None:
-        return None
-    return entry.recording or PurePath(path).stem
 
 
 def info_dict(entry: ManagedSession) -> dict[str, Any]:

@@ -559,7 +559,43 @@ class Session:
             rec.close()
         return rec
 
-    # -- outputs ------------------------------------------------------------------------------
+    # -- outputs (each takes the lock: callers never need it) ---------------------------------
+    def control_state(self) -> dict[str, Any]:
+        """The law and parameters in effect: {"law", "params": {name: list}}."""
+        with self.lock:
+            return {"law": self.law.name, "params": {k: v.tolist() for k, v in self.params.items()}}
+
+    def operator_goal(self) -> dict[str, Any]:
+        """The operator's goal (from REST, a stream or the viewer): position [m] and wxyz in
+        the operator's shoulder frame, swivel [rad]."""
+        with self.lock:
+            op = self.operator
+            return {
+                "position": np.asarray(op.goal_p, float).tolist(),
+                "wxyz": mat_to_quat(op.goal_R).tolist(),
+                "swivel": float(op.goal_swivel),
+            }
+
+    def telemetry_window(self, rows: int | None = None) -> dict[str, Array]:
+        """The most recent `rows` telemetry rows (all stored if None), oldest first."""
+        with self.lock:
+            return self.telemetry.window(rows)
+
+    def telemetry_since(self, seen: int, most: int) -> tuple[int, dict[str, Array] | None]:
+        """Telemetry rows written after the first `seen` (at most the newest `most`):
+        (rows written so far, the new rows or None). A count below `seen` means the
+        session was reset; the rows are then those since the reset."""
+        with self.lock:
+            tl = self.telemetry
+            count = tl.count
+            new = min(count - (seen if count >= seen else 0), tl.capacity, most)
+            return count, tl.window(new) if new > 0 else None
+
+    def geom_alphas(self) -> list[Array]:
+        """Each world's geom opacities (`Rig.worlds` order; the environment changes them)."""
+        with self.lock:
+            return [w.model.geom_rgba[:, 3].copy() for w in self.rig.worlds]
+
     def snapshot(self) -> Snapshot:
         """A consistent copy of the state (call from any thread)."""
         with self.lock:

@@ -53,10 +53,10 @@ class Snapshot:
     environment: Environment
     bodies: dict[str, tuple[Array, Array]]  # world scene -> (xpos (nbody,3), xquat (nbody,4))
     saturated: bool
-    operator_state: str = "active"  # active | frozen | damped (operator watchdog)
-    driver: str | None = None  # who holds the control lock, if anyone
-    recording: str | None = None  # path of the recording in progress
-    total_ticks: int = 0  # ticks since creation (never reset)
-    goal_position: Array | None = None  # the operator's intended hand position [m]
-    goal_wxyz: Array | None = None
-    goal_swivel: float = 0.0  # [rad]
+    operator_state: str  # active | frozen | damped (operator watchdog)
+    driver: str | None  # who holds the control lock, if anyone
+    recording: str | None  # path of the recording in progress
+    total_ticks: int  # ticks since creation (never reset)
+    goal_position: Array  # the operator's intended hand position [m]
+    goal_wxyz: Array  # its orientation, unit quaternion
+    goal_swivel: float  # [rad]

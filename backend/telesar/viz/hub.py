@@ -13,8 +13,9 @@ from dataclasses import dataclass
 
 import viser
 
+from telesar.sim.controls import Controls
 from telesar.sim.session import Session
-from telesar.viz.viewer import Controls, SessionViewer, ViewerOptions
+from telesar.viz.viewer import SessionViewer, ViewerOptions
 
 
 @dataclass

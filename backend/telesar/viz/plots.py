@@ -1,7 +1,7 @@
 """Live uPlot charts: F_o against F_e (x, y, z and the norm) and the tracking error.
 
 Data come from the session's 1 kHz telemetry, read incrementally (only the rows added
-since the last read, under the session lock) and block-averaged to `rate_hz`; each update
+since the last read: `Session.telemetry_since`) and block-averaged to `rate_hz`; each update
 replaces the charts' data with the last `seconds`.
 """
 
@@ -40,17 +40,13 @@ class TelemetryTail:
 
     def pull(self) -> bool:
         """Read new telemetry rows; True if the window changed."""
-        with self.session.lock:
-            tl = self.session.telemetry
-            count = tl.count
-            if count < self._count:  # the session was reset
-                self.clear()
-                self._count = 0
-            new = min(count - self._count, tl.capacity, self.capacity * self.block)
-            rows = tl.window(new) if new > 0 else None
-            self._count = count
+        count, rows = self.session.telemetry_since(self._count, self.capacity * self.block)
+        if count < self._count:  # the session was reset
+            self.clear()
+        self._count = count
         if rows is None:
             return False
+        new = len(rows["t"])
         block = np.concatenate([rows[name].reshape(new, -1) for name in _FIELDS], axis=1)
         t = self.slices["t"].start
         last = self._partial if len(self._partial) else self.data

@@ -26,12 +26,13 @@ from collections import deque
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 import viser
 
 from telesar.sim.config import Environment
+from telesar.sim.controls import Controls
 from telesar.sim.session import Session
 from telesar.sim.snapshot import Snapshot
 from telesar.viz.gui import ControlPanel
@@ -56,17 +57,6 @@ ALPHA_REFRESH = 1.0
 STATS_INTERVAL = 0.25
 #: How long [s] a rejected input stays in the status line.
 REJECTION_SHOWN = 10.0
-
-
-class Controls(Protocol):
-    """The runner-side controls of a session (provided by the server)."""
-
-    def pause(self) -> None: ...
-    def resume(self) -> None: ...
-    def reset(self) -> None: ...
-    @property
-    def paused(self) -> bool: ...
-    def stats(self) -> dict[str, Any]: ...
 
 
 @dataclass(frozen=True)
@@ -313,8 +303,7 @@ class SessionViewer:
             next_frame = max(start + period, last + MIN_FRAME_INTERVAL)
 
     def _read_alpha(self) -> list[np.ndarray]:
-        with self.session.lock:
-            return [v.model.geom_rgba[:, 3].copy() for v in self.views]
+        return self.session.geom_alphas()  # the views are in `Rig.worlds` order
 
     def frame(self) -> None:
         """Take a snapshot and send one frame (the frame thread calls this at `fps`)."""

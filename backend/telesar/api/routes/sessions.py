@@ -92,7 +92,7 @@ async def release_lock(
 @router.get("/{session_id}/control", response_model=schemas.ControlState, responses=_404)
 async def get_control(entry: Entry) -> dict[str, Any]:
     """The law and parameters in effect."""
-    return entry.control()
+    return entry.session.control_state()
 
 
 @router.put("/{session_id}/control", response_model=schemas.ControlState, responses={**_404, **_422, **_LOCK})
@@ -110,7 +110,7 @@ async def put_operator(entry: Driven, body: schemas.OperatorUpdate) -> dict[str,
     """Set the operator's intended hand pose (operator shoulder frame); the hand moves there
     smoothly and drags the master grip. Omitted wxyz / swivel keep the current goal's."""
     entry.set_goal(body)
-    return entry.operator_goal()
+    return entry.session.operator_goal()
 
 
 @router.get("/{session_id}/environment", response_model=schemas.Environment, responses=_404)
@@ -231,8 +231,7 @@ def _telemetry(entry: ManagedSession, seconds: float, hz: float, fields: str | N
             f"{values} values requested (ask for fewer seconds, a lower hz or fewer fields)",
             f"at most {MAX_TELEMETRY_VALUES} values",
         )
-    with entry.session.lock:
-        window = tl.window(rows)
+    window = entry.session.telemetry_window(rows)
     data: dict[str, Any] = {}
     for name in names:
         a = window[name]
