@@ -8,7 +8,7 @@ import sys
 
 
 def _experiment(args: argparse.Namespace) -> int:
-    from telesar.experiments import registry
+    from telesar.experiments import registry, report
 
     names = registry.names() if args.name == "all" else [args.name]
     for name in names:
@@ -19,7 +19,7 @@ def _experiment(args: argparse.Namespace) -> int:
         print(json.dumps(out, allow_nan=False))
     else:
         for name in names:
-            print(registry.format_table(results[name]))
+            print(report.format_table(results[name]))
             print()
     return 0
 

@@ -1,29 +1,21 @@
 // The experiments panel: run the paper's experiments (E1..E5, all) on the server, show our
 // metrics beside the paper's numbers, and plot the time series the result carries.
 //
-// A result is {"experiment": NAME, "metrics": {...}, "paper": {...}, "protocol": "...",
-// "series": {...}}. Metrics shaped {group: {metric: value}} (one group per law) become one
-// row per metric with an (ours, paper) column pair per group. A paper value belongs to a
-// metric when its key path names the same group and its last key is the metric's name or a
-// prefix of it (paper.table_6.impedance.following ~ metrics.impedance.following_rms_error).
-// Other result keys the paper also has (e.g. `ranking`) are compared in a second table.
-// Any object holding numeric arrays (e.g. series.impedance = {t: [...], F_o_N: [...]})
-// becomes a uPlot plot; an array called t/time is the x axis [s].
+// A result is an ExperimentResult (GET /openapi.json; telesar.experiments.result):
+// {"experiment", "title", "source", "laws", "metrics", "units", "paper", "paper_notes",
+//  "ranking", "protocol", "series"}. With `laws`, metrics are {law: {name: value}} and
+// show as one row per metric with an (ours, paper) column pair per law; without, as one
+// row per key path (max_overshoot_mm.x). A metric's unit is `units[name]`; the paper's
+// value sits at the same key path in `paper`. `series` is {law: {t, units, signals}}:
+// one plot per law and pair of units, t [s] on the x axis.
 
 import { post } from "./api.js";
 import { destroyPlot, linePlot, PALETTE } from "./plots.js";
 import { $, clearMessage, fmt, h, showError } from "./ui.js";
 
 const NAMES = ["E1", "E2", "E3", "E4", "E5"];
-/** Arrays at least this long are time series (plotted); shorter ones are table values. */
-const MIN_SERIES = 8;
 const MAX_LINES = 8;
 const MAX_POINTS = 20000;
-const X_KEYS = ["t", "time", "t_s", "time_s"];
-/** Result keys shown elsewhere (not as notes or comparisons). */
-const STRUCTURAL = new Set(["experiment", "title", "description", "metrics", "paper", "series", "units"]);
-/** Paper keys that cite where the numbers come from ("Fig. 20"), shown in the card header. */
-const SOURCE_KEYS = ["figure", "table", "source"];
 
 let running = null; // {name, controller, timer}
 
@@ -95,9 +87,7 @@ function showResult(result, seconds) {
   const old = results.querySelector(`.exp-card[data-experiment="${CSS.escape(name)}"]`);
   old?.querySelectorAll("[data-plot]").forEach((el) => destroyPlot(el.dataset.plot));
 
-  const paper = isObject(result.paper) ? result.paper : {};
-  const source = SOURCE_KEYS.map((k) => paper[k]).filter((v) => typeof v === "string");
-  const groups = findSeries(result, name);
+  const plots = seriesPlots(result, name);
   const json = new Blob([JSON.stringify(result, null, 2)], { type: "application/json" });
   const card = h(
     "article",
@@ -105,7 +95,13 @@ function showResult(result, seconds) {
     h(
       "header",
       {},
-      h("h3", {}, name, result.title ? ` — ${result.title}` : "", source.length ? h("span", { class: "muted" }, ` · paper: ${source.join(", ")}`) : null),
+      h(
+        "h3",
+        {},
+        name,
+        result.title ? ` — ${result.title}` : "",
+        result.source ? h("span", { class: "muted" }, ` · paper: ${result.source}`) : null,
+      ),
       h(
         "span",
         { class: "hint" },
@@ -113,145 +109,59 @@ function showResult(result, seconds) {
         h("a", { href: URL.createObjectURL(json), download: `telesar-${name}.json` }, "result JSON"),
       ),
     ),
-    result.description ? h("p", { class: "hint" }, String(result.description)) : null,
     h(
       "div",
-      { class: `exp-body${groups.length ? "" : " no-plots"}` },
-      h("div", {}, comparisonTables(result), notes(result)),
-      groups.length ? h("div", { class: "exp-plots" }) : null,
+      { class: `exp-body${plots.length ? "" : " no-plots"}` },
+      h("div", {}, h("div", { class: "exp-tables" }, metricsTable(result), rankingTable(result)), notes(result)),
+      plots.length ? h("div", { class: "exp-plots" }) : null,
     ),
   );
   if (old) old.replaceWith(card);
   else results.prepend(card);
 
   // Plots after the card is in the DOM, so they take its width.
-  const plots = card.querySelector(".exp-plots");
-  groups.forEach((g, i) => {
+  const box = card.querySelector(".exp-plots");
+  plots.forEach((g, i) => {
     const key = `exp:${name}:${i}`;
     const el = h("div", { class: "plot", dataset: { plot: key } });
-    plots.append(h("figure", { class: "plot-figure" }, el, h("figcaption", {}, g.caption)));
+    box.append(h("figure", { class: "plot-figure" }, el, h("figcaption", {}, g.caption)));
     linePlot(el, key, { title: g.title, xLabel: g.xLabel, series: g.series, scales: g.scales, height: 190, data: g.data });
   });
 }
 
-/** Free-text fields of a result (the scripted operator motion, notes, ...). */
+/** The protocol (the scripted operator motion, the metric definitions). */
 function notes(result) {
-  const paper = isObject(result.paper) ? result.paper : {};
-  const items = Object.entries(result).filter(
-    ([k, v]) => !STRUCTURAL.has(k) && !(k in paper) && (typeof v === "string" || typeof v === "number"),
-  );
-  if (!items.length) return null;
-  return h("dl", { class: "notes" }, items.flatMap(([k, v]) => [h("dt", {}, k), h("dd", {}, String(v))]));
+  if (!result.protocol) return null;
+  return h("dl", { class: "notes" }, h("dt", {}, "protocol"), h("dd", {}, String(result.protocol)));
 }
 
 // -- metrics beside the paper ------------------------------------------------------------------
 
 const isObject = (v) => v != null && typeof v === "object" && !Array.isArray(v);
-const isNumArray = (v) => Array.isArray(v) && v.length > 0 && v.every((x) => typeof x === "number" || x === null);
-const isScalar = (v) => !isObject(v) && !(Array.isArray(v) && v.length >= MIN_SERIES);
-
-/** Flatten to Map("a.b.c" -> scalar | short array); long arrays (series) are skipped. */
-function flatten(obj, prefix = [], out = new Map()) {
-  if (!isObject(obj)) return out;
-  for (const [k, v] of Object.entries(obj)) {
-    const path = [...prefix, k];
-    if (isObject(v)) flatten(v, path, out);
-    else if (isScalar(v)) out.set(path.join("."), v);
-  }
-  return out;
-}
-
-const UNIT_SUFFIX = [
-  [/_Nm$/, "N m"], [/_N$/, "N"], [/_mm$/, "mm"], [/_m$/, "m"], [/_ms$/, "ms"], [/_s$/, "s"],
-  [/_rad$/, "rad"], [/_deg$/, "deg"], [/_kg$/, "kg"], [/_Hz$/i, "Hz"], [/_mps$/, "m/s"],
-];
-
-/** The unit of a key path from its suffix (max_overshoot_mm.x -> mm, peak_N -> N). */
-function unitOf(path, units) {
-  const parts = path.split(".");
-  const given = units?.[path] ?? units?.[parts[parts.length - 1]];
-  if (given) return given;
-  for (let i = parts.length - 1; i >= 0; i--) {
-    for (const [re, u] of UNIT_SUFFIX) if (re.test(parts[i])) return u;
-  }
-  return "";
-}
-
-const show = (v) =>
-  Array.isArray(v) ? `[${v.map((x) => fmt(x, 4)).join(", ")}]` : typeof v === "number" ? fmt(v, 4) : v == null ? "—" : String(v);
+const show = (v) => (typeof v === "number" ? fmt(v, 4) : v == null ? "—" : String(v));
 const ratio = (a, b) => (typeof a === "number" && typeof b === "number" && b !== 0 ? fmt(a / b, 3) : "");
+/** The value at a key path ("max_overshoot_mm.x") of a nested object. */
+const at = (obj, path) => path.split(".").reduce((o, k) => (isObject(o) ? o[k] : undefined), obj);
 
-/** Paper values by key path, with lookup that records what was used. */
-class PaperIndex {
-  constructor(paper) {
-    this.values = flatten(paper);
-    for (const k of SOURCE_KEYS) this.values.delete(k);
-    this.used = new Set();
-  }
-
-  take(path) {
-    this.used.add(path);
-    return this.values.get(path);
-  }
-
-  /** The paper's value of `metric` (a key path), exact or by the group/prefix rule. */
-  find(metric) {
-    if (this.values.has(metric)) return this.take(metric);
-    const parts = metric.split(".");
-    const last = parts[parts.length - 1];
-    const context = parts.slice(0, -1);
-    for (const path of this.values.keys()) {
-      const p = path.split(".");
-      const key = p[p.length - 1];
-      const prefix = key === last || (last.startsWith(key) && last[key.length] === "_");
-      if (prefix && context.every((c) => p.slice(0, -1).includes(c))) return this.take(path);
-    }
-    return undefined;
-  }
-
-  /** A paper value that describes a whole group (e.g. paper.impedance = "stable trace"). */
-  about(group) {
-    return typeof this.values.get(group) === "string" ? this.take(group) : undefined;
-  }
-
-  rest() {
-    return [...this.values].filter(([path]) => !this.used.has(path));
-  }
+/** Key paths of the leaves of a metrics object: "name" or "name.axis". */
+function leaves(obj, prefix = "") {
+  return Object.entries(isObject(obj) ? obj : {}).flatMap(([k, v]) =>
+    isObject(v) ? leaves(v, `${prefix}${k}.`) : [`${prefix}${k}`],
+  );
 }
 
-/** The metrics table, then comparisons of other keys (e.g. ranking), then paper leftovers. */
-function comparisonTables(result) {
-  const paper = new PaperIndex(isObject(result.paper) ? result.paper : {});
+function metricsTable(result) {
+  const laws = Array.isArray(result.laws) ? result.laws : [];
+  return laws.length ? lawTable(result, laws) : flatTable(result);
+}
+
+/** One row per metric; an (ours, paper) column pair per law; the paper's notes per law. */
+function lawTable(result, laws) {
   const metrics = isObject(result.metrics) ? result.metrics : {};
-  const groups = Object.entries(metrics);
-  const pivot = groups.length >= 2 && groups.every(([, v]) => isObject(v) && Object.values(v).every((x) => !isObject(x)));
-  const out = [pivot ? pivotTable(result, groups, paper) : flatTable(result.experiment, flatten(metrics), paper, result.units)];
-
-  // Result keys the paper also reports (e.g. which law is best at what).
-  for (const key of Object.keys(isObject(result.paper) ? result.paper : {})) {
-    if (STRUCTURAL.has(key) || !(key in result)) continue;
-    const ours = flatten({ [key]: result[key] });
-    if (ours.size) out.push(flatTable(`${result.experiment} ${key}`, ours, paper, result.units, key));
-  }
-
-  const rest = paper.rest();
-  if (rest.length) {
-    out.push(
-      h(
-        "table",
-        { class: "data paper-only" },
-        h("caption", {}, "paper values without a matching metric"),
-        h("tbody", {}, rest.map(([path, v]) => h("tr", {}, h("th", { scope: "row", class: "mono" }, path), h("td", { class: "num paper" }, show(v))))),
-      ),
-    );
-  }
-  return h("div", { class: "exp-tables" }, out);
-}
-
-/** One row per metric; an (ours, paper) column pair per group (law). */
-function pivotTable(result, groups, paper) {
-  const names = [...new Set(groups.flatMap(([, v]) => Object.keys(v).filter((n) => isScalar(v[n]))))];
-  const about = groups.map(([g]) => paper.about(g));
+  const paper = isObject(result.paper) ? result.paper : {};
+  const units = isObject(result.units) ? result.units : {};
+  const notesByLaw = isObject(result.paper_notes) ? result.paper_notes : {};
+  const names = [...new Set(laws.flatMap((law) => leaves(metrics[law])))];
   const head = h(
     "thead",
     {},
@@ -260,30 +170,30 @@ function pivotTable(result, groups, paper) {
       {},
       h("th", { scope: "col", rowspan: 2 }, "metric"),
       h("th", { scope: "col", rowspan: 2 }, "unit"),
-      groups.map(([g]) => h("th", { scope: "colgroup", colspan: 2, class: "group mono" }, g)),
+      laws.map((law) => h("th", { scope: "colgroup", colspan: 2, class: "group mono" }, law)),
     ),
-    h("tr", {}, groups.flatMap(() => [h("th", { scope: "col", class: "num group-start" }, "ours"), h("th", { scope: "col", class: "num" }, "paper")])),
+    h("tr", {}, laws.flatMap(() => [h("th", { scope: "col", class: "num group-start" }, "ours"), h("th", { scope: "col", class: "num" }, "paper")])),
   );
   const rows = names.map((n) =>
     h(
       "tr",
       { dataset: { metric: n } },
       h("th", { scope: "row", class: "mono" }, n),
-      h("td", {}, unitOf(n, result.units)),
-      groups.flatMap(([g, v]) => [
-        h("td", { class: "num ours group-start" }, show(v[n])),
-        h("td", { class: "num paper" }, show(paper.find(`${g}.${n}`))),
+      h("td", {}, units[n.split(".")[0]] ?? ""),
+      laws.flatMap((law) => [
+        h("td", { class: "num ours group-start" }, show(at(metrics[law], n))),
+        h("td", { class: "num paper" }, show(at(paper[law], n))),
       ]),
     ),
   );
-  if (about.some((a) => a !== undefined)) {
+  if (laws.some((law) => notesByLaw[law])) {
     rows.push(
       h(
         "tr",
         { class: "paper-notes" },
         h("th", { scope: "row" }, "paper says"),
         h("td", {}),
-        about.map((a) => h("td", { colspan: 2, class: "paper group-start" }, a ?? "")),
+        laws.map((law) => h("td", { colspan: 2, class: "paper group-start" }, notesByLaw[law] ?? "")),
       ),
     );
   }
@@ -297,14 +207,17 @@ function pivotTable(result, groups, paper) {
 }
 
 /** One row per key path: metric, unit, ours, paper, ours / paper. */
-function flatTable(caption, values, paper, units, heading = "metric") {
-  const rows = [...values].map(([path, v]) => {
-    const p = paper.find(path);
+function flatTable(result) {
+  const metrics = isObject(result.metrics) ? result.metrics : {};
+  const units = isObject(result.units) ? result.units : {};
+  const rows = leaves(metrics).map((path) => {
+    const v = at(metrics, path);
+    const p = at(result.paper, path);
     return h(
       "tr",
       { dataset: { metric: path } },
       h("th", { scope: "row", class: "mono" }, path),
-      h("td", {}, unitOf(path, units)),
+      h("td", {}, units[path.split(".")[0]] ?? ""),
       h("td", { class: "num ours" }, show(v)),
       h("td", { class: "num paper" }, show(p)),
       h("td", { class: "num" }, ratio(v, p)),
@@ -313,41 +226,33 @@ function flatTable(caption, values, paper, units, heading = "metric") {
   return h(
     "table",
     { class: "data metrics" },
-    h("caption", { class: "sr-only" }, `${caption}: ours beside the paper's`),
-    h("thead", {}, h("tr", {}, [heading, "unit", "ours", "paper", "ours / paper"].map((c, i) => h("th", { scope: "col", class: i >= 2 ? "num" : "" }, c)))),
+    h("caption", { class: "sr-only" }, `${result.experiment}: ours beside the paper's`),
+    h("thead", {}, h("tr", {}, ["metric", "unit", "ours", "paper", "ours / paper"].map((c, i) => h("th", { scope: "col", class: i >= 2 ? "num" : "" }, c)))),
     h("tbody", {}, rows.length ? rows : h("tr", { class: "empty" }, h("td", { colspan: 5 }, "no metrics in the result"))),
   );
 }
 
+/** Which law is best or worst at what, ours beside the paper's. */
+function rankingTable(result) {
+  const ranking = isObject(result.ranking) ? Object.entries(result.ranking) : [];
+  if (!ranking.length) return null;
+  const paper = isObject(result.paper?.ranking) ? result.paper.ranking : {};
+  return h(
+    "table",
+    { class: "data metrics" },
+    h("caption", { class: "sr-only" }, `${result.experiment}: ranking of the laws, ours beside the paper's`),
+    h("thead", {}, h("tr", {}, ["ranking", "ours", "paper"].map((c) => h("th", { scope: "col" }, c)))),
+    h(
+      "tbody",
+      {},
+      ranking.map(([k, v]) =>
+        h("tr", { dataset: { metric: `ranking.${k}` } }, h("th", { scope: "row", class: "mono" }, k), h("td", { class: "ours" }, String(v)), h("td", { class: "paper" }, show(paper[k]))),
+      ),
+    ),
+  );
+}
+
 // -- time series ----------------------------------------------------------------------------
-
-/** Columns of an array of rows ([[fx, fy, ...], ...] -> [[fx...], [fy...], ...]). */
-function columns(rows) {
-  const n = Math.min(6, rows[0].length);
-  return Array.from({ length: n }, (_, j) => rows.map((r) => r[j] ?? null));
-}
-
-/** Every object in the result holding numeric arrays of >= MIN_SERIES points, as plots. */
-function findSeries(result, name) {
-  const groups = [];
-  const visit = (node, path) => {
-    if (Array.isArray(node)) {
-      node.forEach((v, i) => isObject(v) && visit(v, [...path, v.name ?? v.label ?? String(i)]));
-      return;
-    }
-    if (!isObject(node)) return;
-    const lines = [];
-    for (const [k, v] of Object.entries(node)) {
-      if (isNumArray(v) && v.length >= MIN_SERIES) lines.push({ label: k, y: v });
-      else if (Array.isArray(v) && v.length >= MIN_SERIES && v.every(isNumArray)) {
-        columns(v).forEach((y, j) => lines.push({ label: `${k}[${j}]`, y }));
-      } else if (isObject(v) || (Array.isArray(v) && v.some(isObject))) visit(v, [...path, k]);
-    }
-    if (lines.length) groups.push(...toPlots(lines, path, name));
-  };
-  visit(result, []);
-  return groups;
-}
 
 /**
  * Stroke and dash of a line: F_o orange and F_e blue (as in the live plot), components
@@ -364,37 +269,31 @@ function style(label, i, labels) {
   return { stroke: PALETTE[i % PALETTE.length] };
 }
 
-/** Lines of one object -> plots: split by length, t/time as x, one y scale per unit (<= 2). */
-function toPlots(lines, path, name) {
-  const byLength = new Map();
-  for (const l of lines) byLength.set(l.y.length, [...(byLength.get(l.y.length) ?? []), l]);
-  const where = path.filter((p) => p !== "series").join(" / ");
+/** Plots of `result.series`: per law, its signals against t, one y scale per unit (two
+ * units a plot at most). */
+function seriesPlots(result, name) {
   const out = [];
-  for (const [n, ls] of byLength) {
-    const xLine = ls.find((l) => X_KEYS.includes(l.label));
-    const ys = ls.filter((l) => l !== xLine).slice(0, MAX_LINES);
-    if (!ys.length) continue;
-    const stride = Math.ceil(n / MAX_POINTS);
+  for (const [law, s] of Object.entries(isObject(result.series) ? result.series : {})) {
+    if (!isObject(s) || !Array.isArray(s.t) || !isObject(s.signals)) continue;
+    const units = isObject(s.units) ? s.units : {};
+    const stride = Math.ceil(s.t.length / MAX_POINTS);
     const thin = (a) => (stride > 1 ? a.filter((_, i) => i % stride === 0) : a);
-    const xLabel = xLine ? `${xLine.label} [s]` : "sample";
-    // Lines sharing a unit share a y scale; a third unit starts another plot.
     const byUnit = new Map();
-    for (const l of ys) {
-      const u = unitOf(l.label);
-      byUnit.set(u, [...(byUnit.get(u) ?? []), l]);
+    for (const label of Object.keys(s.signals).slice(0, MAX_LINES)) {
+      const u = units[label] ?? "";
+      byUnit.set(u, [...(byUnit.get(u) ?? []), label]);
     }
-    const units = [...byUnit.keys()];
-    for (let k = 0; k < units.length; k += 2) {
-      const pair = units.slice(k, k + 2);
-      const members = pair.flatMap((u) => byUnit.get(u));
-      const labels = members.map((l) => l.label);
+    const unitList = [...byUnit.keys()];
+    for (let k = 0; k < unitList.length; k += 2) {
+      const pair = unitList.slice(k, k + 2);
+      const labels = pair.flatMap((u) => byUnit.get(u));
       out.push({
-        title: `${name}${where ? ` · ${where}` : ""}`,
-        caption: `${labels.join(", ")} vs ${xLabel}${stride > 1 ? ` (every ${stride}th point)` : ""}`,
-        xLabel,
+        title: `${name} · ${law}`,
+        caption: `${labels.join(", ")} vs t [s]${stride > 1 ? ` (every ${stride}th point)` : ""}`,
+        xLabel: "t [s]",
         scales: Object.fromEntries(pair.map((u, j) => [`u${j}`, { label: u ? `[${u}]` : "", side: j ? "right" : "left" }])),
-        series: members.map((l, i) => ({ label: l.label, scale: `u${pair.indexOf(unitOf(l.label))}`, ...style(l.label, i, labels) })),
-        data: [thin(xLine ? xLine.y : Array.from({ length: n }, (_, i) => i)), ...members.map((l) => thin(l.y))],
+        series: labels.map((l, i) => ({ label: `${l} [${units[l] ?? ""}]`, scale: `u${pair.indexOf(units[l] ?? "")}`, ...style(l, i, labels) })),
+        data: [thin(s.t), ...labels.map((l) => thin(s.signals[l]))],
       });
     }
   }

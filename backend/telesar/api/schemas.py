@@ -399,3 +399,27 @@ class ErrorBody(BaseModel):
 class LockConflict(BaseModel):
     detail: str
     holder: str = Field(description="the client that holds the control lock")
+
+
+class ExperimentSeries(BaseModel):
+    t: list[float] = Field(description="sim time [s]")
+    units: dict[str, str] = Field(description="unit of each signal")
+    signals: dict[str, list[float | None]] = Field(description="signal name -> values at t")
+
+
+class ExperimentResult(BaseModel):
+    """One experiment's outcome (`telesar.experiments.result.ExperimentResult`)."""
+
+    experiment: str = Field(description="E1..E5")
+    title: str
+    source: str = Field(description="where the paper reports it, e.g. 'Fig. 20'")
+    laws: list[str] = Field(description="the laws `metrics` is grouped by (empty: not per law)")
+    metrics: dict[str, Any] = Field(
+        description="{law: {name: value}} or {name: value}; a value is a number or {axis: number}"
+    )
+    units: dict[str, str] = Field(description="unit of every metric name ('1': dimensionless)")
+    paper: dict[str, Any] = Field(description="the paper's values under the key paths of `metrics`")
+    paper_notes: dict[str, str] = Field(description="what the paper says about a law as a whole")
+    ranking: dict[str, str] = Field(description="best / worst law per criterion (may be empty)")
+    protocol: str = Field(description="the scripted operator motion and the metric definitions")
+    series: dict[str, ExperimentSeries] = Field(description="per law: its time series")

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import replace
-from typing import Any
 
 import numpy as np
 
 from telesar.control.base import DT
 from telesar.experiments.motion import Trajectory
+from telesar.experiments.result import Series
 from telesar.sim.config import SessionConfig
 from telesar.sim.session import Session
 
@@ -55,11 +55,17 @@ def window(tel: dict[str, Array], t0: float, t1: float) -> Array:
 
 
 def series(
-    tel: dict[str, Array], names: dict[str, Callable[[dict[str, Array]], Array]], hz: float = 50.0
-) -> dict[str, Any]:
-    """Downsampled time series for plotting: {"t": [...], name: [...]} at `hz`."""
+    tel: dict[str, Array],
+    signals: dict[str, tuple[str, Callable[[dict[str, Array]], Array]]],
+    hz: float = 50.0,
+) -> Series:
+    """Downsampled time series for plotting at `hz`: `signals` maps a name to its unit and
+    the function that computes it from the telemetry."""
     step = max(1, round(1.0 / (hz * DT)))
-    out: dict[str, Any] = {"t": np.round(tel["t"][::step, 0], 4).tolist()}
-    for name, fn in names.items():
-        out[name] = np.round(np.asarray(fn(tel))[::step], 5).tolist()
-    return out
+    return Series(
+        t=np.round(tel["t"][::step, 0], 4).tolist(),
+        signals={
+            name: np.round(np.asarray(fn(tel))[::step], 5).tolist() for name, (_, fn) in signals.items()
+        },
+        units={name: unit for name, (unit, _) in signals.items()},
+    )

@@ -1,5 +1,6 @@
-"""The paper's experiments E1-E5 (section 4.3): `run(name)` returns the JSON-ready result
-`{"experiment": NAME, "metrics": {...}, "paper": {...}, ...}`."""
+"""The paper's experiments E1-E5 (section 4.3), listed explicitly (as
+`telesar.control.registry` lists the laws): `run(name)` returns the JSON-ready
+`ExperimentResult.as_dict()`."""
 
 from __future__ import annotations
 
@@ -7,44 +8,32 @@ from collections.abc import Callable
 from typing import Any
 
 from telesar.errors import UnknownNameError
+from telesar.experiments import scenarios
+from telesar.experiments.result import ExperimentResult
 
 Result = dict[str, Any]
-_EXPERIMENTS: dict[str, Callable[[], Result]] = {}
 
-
-def experiment(name: str) -> Callable[[Callable[[], Result]], Callable[[], Result]]:
-    def deco(fn: Callable[[], Result]) -> Callable[[], Result]:
-        _EXPERIMENTS[name] = fn
-        return fn
-
-    return deco
-
-
-def _load() -> None:
-    if not _EXPERIMENTS:
-        from telesar.experiments import scenarios  # noqa: F401  (registers E1-E5)
+EXPERIMENTS: dict[str, Callable[[], ExperimentResult]] = {
+    "E1": scenarios.e1,
+    "E2": scenarios.e2,
+    "E3": scenarios.e3,
+    "E4": scenarios.e4,
+    "E5": scenarios.e5,
+}
 
 
 def names() -> list[str]:
-    _load()
-    return sorted(_EXPERIMENTS)
+    return sorted(EXPERIMENTS)
 
 
-def get(name: str) -> Callable[[], Result]:
-    _load()
+def get(name: str) -> Callable[[], ExperimentResult]:
     try:
-        return _EXPERIMENTS[name]
+        return EXPERIMENTS[name]
     except KeyError:
-        raise UnknownNameError("experiment", name, [*_EXPERIMENTS, "all"]) from None
+        raise UnknownNameError("experiment", name, [*EXPERIMENTS, "all"]) from None
 
 
 def run(name: str) -> Result:
-    """Run experiment `name` headless (deterministic) and return its result."""
-    return get(name)()
-
-
-def format_table(result: Result) -> str:
-    """A readable table of a result: our metrics beside the paper's."""
-    from telesar.experiments.report import format_table as fmt
-
-    return fmt(result)
+    """Run experiment `name` headless (deterministic) and return its result as JSON-ready
+    data (`ExperimentResult.as_dict`)."""
+    return get(name)().as_dict()

@@ -1,4 +1,5 @@
-"""Readable tables of experiment results: ours beside the paper's."""
+"""Readable tables of experiment results (`ExperimentResult.as_dict()`): ours beside the
+paper's."""
 
 from __future__ import annotations
 
@@ -13,43 +14,44 @@ def _fmt(v: Any) -> str:
     return str(v)
 
 
-def _rows(metrics: dict[str, Any], paper: dict[str, Any], prefix: str = "") -> list[tuple[str, str, str]]:
-    rows: list[tuple[str, str, str]] = []
+def _rows(
+    metrics: dict[str, Any], paper: dict[str, Any], units: dict[str, str], prefix: str = ""
+) -> list[tuple[str, str, str, str]]:
+    """(key path, unit, ours, paper) per metric leaf; a unit is that of the metric's name
+    (the first key below a law, or a top-level key)."""
+    rows: list[tuple[str, str, str, str]] = []
     for key, value in metrics.items():
         name = f"{prefix}{key}"
         ref = paper.get(key) if isinstance(paper, dict) else None
         if isinstance(value, dict):
-            rows.extend(_rows(value, ref if isinstance(ref, dict) else {}, name + "."))
+            rows.extend(_rows(value, ref if isinstance(ref, dict) else {}, units, name + "."))
         else:
-            rows.append((name, _fmt(value), _fmt(ref)))
+            unit = next((units[p] for p in name.split(".") if p in units), "")
+            rows.append((name, unit, _fmt(value), _fmt(ref)))
     return rows
 
 
 def format_table(result: dict[str, Any]) -> str:
-    """Our metrics beside the paper's numbers (or its qualitative statement)."""
+    """Our metrics beside the paper's numbers (or its grades), then the ranking, the paper's
+    notes and the protocol."""
     name = result.get("experiment", "?")
+    title = f"{name}: {result['title']}" if result.get("title") else str(name)
+    if result.get("source"):
+        title += f" (paper: {result['source']})"
     paper = dict(result.get("paper", {}))
-    if "table_6" in paper:  # E1: the paper's classification per law
-        paper = {law: {k: paper["table_6"][law] for k in ("following",)} for law in paper["table_6"]} | paper
-    rows = _rows(result.get("metrics", {}), paper)
+    rows = _rows(result.get("metrics", {}), paper, dict(result.get("units", {})))
     w0 = max([len("metric")] + [len(r[0]) for r in rows])
-    w1 = max([len("telesar")] + [len(r[1]) for r in rows])
-    lines = [f"{name}", f"{'metric':<{w0}}  {'telesar':>{w1}}  paper", "-" * (w0 + w1 + 9)]
-    lines += [f"{a:<{w0}}  {b:>{w1}}  {c}" for a, b, c in rows]
-    if "ranking" in result:
+    w1 = max([len("unit")] + [len(r[1]) for r in rows])
+    w2 = max([len("telesar")] + [len(r[2]) for r in rows])
+    lines = [title, f"{'metric':<{w0}}  {'unit':<{w1}}  {'telesar':>{w2}}  paper", "-" * (w0 + w1 + w2 + 11)]
+    lines += [f"{a:<{w0}}  {u:<{w1}}  {b:>{w2}}  {c}" for a, u, b, c in rows]
+    ranking = result.get("ranking") or {}
+    if ranking:
         lines.append("")
-        ref = result.get("paper", {}).get("ranking", {})
-        for k, v in result["ranking"].items():
-            lines.append(f"{k}: {v} (paper: {ref.get(k, '-')})")
-        t6 = result.get("paper", {}).get("table_6")
-        if t6:
-            lines.append(
-                "paper Table 6: "
-                + "; ".join(f"{law}: " + ", ".join(f"{k} {v}" for k, v in d.items()) for law, d in t6.items())
-            )
-    for key, text in result.get("paper", {}).items():
-        if isinstance(text, str):
-            lines.append(f"paper {key}: {text}")
-    if "protocol" in result:
+        ref = paper.get("ranking", {})
+        lines += [f"{k}: {v} (paper: {ref.get(k, '-')})" for k, v in ranking.items()]
+    for law, text in (result.get("paper_notes") or {}).items():
+        lines.append(f"paper on {law}: {text}")
+    if result.get("protocol"):
         lines += ["", "protocol: " + result["protocol"]]
     return "\n".join(lines)

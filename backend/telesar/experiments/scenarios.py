@@ -6,7 +6,8 @@ All laws run with their defaults: the impedance law with the paper's M = 6 kg,
 B = 19.6 N s/m, K = 19.6 N/m, the position servos of the other two laws with the same
 stiffness and damping (Kp = K, Kv = B), so the comparison is of the control structures.
 Forces are the F/T sensors' (filtered) readings; F_e is the force the slave applies to
-the environment (see telesar.sim.config).
+the environment (see telesar.sim.snapshot). Each returns an `ExperimentResult`; the
+registry (`telesar.experiments.registry`) lists them.
 """
 
 from __future__ import annotations
@@ -18,12 +19,19 @@ import numpy as np
 from telesar.control.task import ArcTask
 from telesar.experiments.base import norm3, rms, run_scripted, series, window
 from telesar.experiments.motion import HandSample, min_jerk, rotate_about_z, waypoints
-from telesar.experiments.registry import Result, experiment
+from telesar.experiments.result import ExperimentResult, Series
 from telesar.sim.config import Environment, SessionConfig
 from telesar.sim.session import Session
 
 Array = np.ndarray
 LAWS3 = ("symmetric", "force_feedback", "impedance")
+#: Units of the wall-tracing metrics (E2, E5).
+TRACE_UNITS = {
+    "operational_force_rms_N": "N",
+    "wall_force_rms_N": "N",
+    "force_tracking_rms_N": "N",
+    "contact_fraction": "1",
+}
 
 
 def _home(scenario: str, axes: str = "all") -> Session:
@@ -43,8 +51,7 @@ E1_WALL_X = 0.30  # [m] wall face in the virtual slave's task frame
 E1_HOLD = 8.0  # [s] contact phase; the last 3 s are measured
 
 
-@experiment("E1")
-def e1() -> Result:
+def e1() -> ExperimentResult:
     """Single shoulder-yaw axis, right master drives left master (Figs. 17-19, Table 6)."""
     ref = _home("dual_master", "yaw")
     p0, R0 = ref.rig.master.binding.wrist_pose()
@@ -62,7 +69,7 @@ def e1() -> Result:
 
     traj = rotate_about_z(p0, R0, axis, angle)
     metrics: dict[str, Any] = {}
-    plots: dict[str, Any] = {}
+    plots: dict[str, Series] = {}
     for law in LAWS3:
         _, tel = run_scripted(
             SessionConfig(scenario="dual_master", axes="yaw", law=law, environment=Environment(wall=False)),
@@ -86,9 +93,9 @@ def e1() -> Result:
         plots[law] = series(
             tel,
             {
-                "F_o_N": lambda d: d["f_task_m"][:, 0],
-                "F_e_N": lambda d: -d["f_task_s"][:, 0],
-                "yaw_error_rad": lambda d: (d["x_task_m"][:, 0] - d["x_task_s"][:, 0]) / r,
+                "F_o": ("N", lambda d: d["f_task_m"][:, 0]),
+                "F_e": ("N", lambda d: -d["f_task_s"][:, 0]),
+                "yaw_error": ("rad", lambda d: (d["x_task_m"][:, 0] - d["x_task_s"][:, 0]) / r),
             },
             hz=25,
         )
@@ -97,39 +104,43 @@ def e1() -> Result:
         "operational_force_worst": max(LAWS3, key=lambda k: metrics[k]["operational_force_peak_N"]),
         "force_presentation_worst": max(LAWS3, key=lambda k: metrics[k]["force_presentation_error"]),
     }
-    return {
-        "experiment": "E1",
-        "metrics": metrics,
-        "paper": {
-            "table_6": {
-                "symmetric": {
-                    "following": "Moderate",
-                    "operational_force": "Bad",
-                    "force_presentation": "Good",
-                },
-                "force_feedback": {
-                    "following": "Moderate",
-                    "operational_force": "Good",
-                    "force_presentation": "Bad",
-                },
-                "impedance": {"following": "Good", "operational_force": "Good", "force_presentation": "Good"},
-            },
+    table_6 = {  # the paper's grades: following, operational force, force presentation
+        "symmetric": ("Moderate", "Bad", "Good"),
+        "force_feedback": ("Moderate", "Good", "Bad"),
+        "impedance": ("Good", "Good", "Good"),
+    }
+    graded = ("following_rms_error", "operational_force_peak_N", "force_presentation_error")
+    return ExperimentResult(
+        experiment="E1",
+        title="Single shoulder-yaw axis, right master drives left master",
+        source="Figs. 17-19, Table 6",
+        laws=LAWS3,
+        metrics=metrics,
+        units={
+            "following_rms_error": "rad",
+            "operational_force_peak_N": "N",
+            "force_presentation_error": "1",
+            "contact_F_o_N": "N",
+            "contact_F_e_N": "N",
+        },
+        paper={
+            **{law: dict(zip(graded, grades, strict=True)) for law, grades in table_6.items()},
             "ranking": {
                 "following_best": "impedance",
                 "operational_force_worst": "symmetric",
                 "force_presentation_worst": "force_feedback",
             },
         },
-        "ranking": ranking,
-        "protocol": (
+        ranking=ranking,
+        protocol=(
             f"dual_master scenario, all joints but the shoulder yaw locked; task = grip arc length about the yaw "
             f"axis (r = {r:.3f} m). Free motion: the hand swings {E1_AMPLITUDE} rad at {E1_FREQUENCY} Hz for "
             f"{E1_FREE:g} s (metrics over 1-{E1_FREE:g} s); then a wall at x = {E1_WALL_X} m blocks the virtual "
             f"slave and the hand pushes to {E1_PUSH} rad; force presentation = mean|F_o - F_e| / mean|F_e| over "
             f"the last 3 s. following_rms_error in rad of shoulder yaw; forces tangential [N]."
         ),
-        "series": plots,
-    }
+        series=plots,
+    )
 
 
 # -- E2 / E5: tracing a wall ------------------------------------------------------------------
@@ -140,8 +151,10 @@ def _trace(
     sweep: float,
     laws: tuple[str, ...],
     name: str,
-    paper: dict[str, Any],
-) -> Result:
+    title: str,
+    source: str,
+    paper_notes: dict[str, str],
+) -> ExperimentResult:
     ref = _home(scenario)
     p0, R0 = ref.rig.master.binding.wrist_pose()
     press = p0 + np.array([push, 0.0, 0.0])
@@ -154,7 +167,7 @@ def _trace(
     traj = waypoints(p0, R0, moves, swivel=ref.operator.swivel)
     duration = 14.5
     metrics: dict[str, Any] = {}
-    plots: dict[str, Any] = {}
+    plots: dict[str, Series] = {}
     for law in laws:
         _, tel = run_scripted(
             SessionConfig(scenario=scenario, law=law, environment=Environment(wall=True, wall_x=wall_x)),
@@ -174,28 +187,32 @@ def _trace(
         plots[law] = series(
             tel,
             {
-                "F_o_N": lambda d: norm3(d["F_o"]),
-                "F_e_N": lambda d: norm3(d["F_e"]),
-                "F_o_x_N": lambda d: d["F_o"][:, 0],
-                "F_e_x_N": lambda d: d["F_e"][:, 0],
+                "F_o": ("N", lambda d: norm3(d["F_o"])),
+                "F_e": ("N", lambda d: norm3(d["F_e"])),
+                "F_o_x": ("N", lambda d: d["F_o"][:, 0]),
+                "F_e_x": ("N", lambda d: d["F_e"][:, 0]),
             },
             hz=25,
         )
-    return {
-        "experiment": name,
-        "metrics": metrics,
-        "paper": paper,
-        "protocol": (
+    return ExperimentResult(
+        experiment=name,
+        title=title,
+        source=source,
+        laws=laws,
+        metrics=metrics,
+        units=TRACE_UNITS,
+        paper_notes=paper_notes,
+        protocol=(
             f"{scenario} scenario, wall face at x = {wall_x} m. The hand pushes {push} m forward from home (0.5-2.5 s), "
             f"then sweeps +-{sweep} m along y (3-14 s, minimum-jerk). Metrics over t >= 3 s while |F_e| > 0.2 N: "
-            "RMS of |F_o|, |F_e| and |F_o - F_e| (force vectors, N)."
+            "RMS of |F_o|, |F_e| and |F_o - F_e| (force vectors, N); contact_fraction = the share of "
+            "t >= 3 s in contact."
         ),
-        "series": plots,
-    }
+        series=plots,
+    )
 
 
-@experiment("E2")
-def e2() -> Result:
+def e2() -> ExperimentResult:
     """All six axes of both masters; the virtual slave traces a wall (Fig. 20)."""
     return _trace(
         "dual_master",
@@ -204,8 +221,9 @@ def e2() -> Result:
         0.06,
         LAWS3,
         "E2",
+        "All six axes of both masters; the virtual slave traces a wall",
+        "Fig. 20",
         {
-            "figure": "Fig. 20",
             "symmetric": "operational force large: the operation itself requires large force",
             "force_feedback": "the virtual slave pushes the wall with superfluous force the operator cannot feel",
             "impedance": "tracing with stable force",
@@ -213,8 +231,7 @@ def e2() -> Result:
     )
 
 
-@experiment("E5")
-def e5() -> Result:
+def e5() -> ExperimentResult:
     """The 7-DOF slave traces a wall (Fig. 23)."""
     return _trace(
         "telesar",
@@ -223,16 +240,16 @@ def e5() -> Result:
         0.06,
         LAWS3,
         "E5",
+        "The 7-DOF slave traces a wall",
+        "Fig. 23",
         {
-            "figure": "Fig. 23",
             "impedance": "small operational force; master and slave forces comparatively close; stable trace",
         },
     )
 
 
 # -- E3 ---------------------------------------------------------------------------------------
-@experiment("E3")
-def e3() -> Result:
+def e3() -> ExperimentResult:
     """0.5 kg on the virtual slave's forearm: operational force without and with it (Fig. 21)."""
     ref = _home("dual_master")
     p0, R0 = ref.rig.master.binding.wrist_pose()
@@ -245,9 +262,12 @@ def e3() -> Result:
         return HandSample(p, R0, v, np.zeros(3))
 
     duration = 9.0
+    laws = ("symmetric", "impedance")
     metrics: dict[str, Any] = {}
-    for law in ("symmetric", "impedance"):
+    plots: dict[str, Series] = {}
+    for law in laws:
         out = {}
+        runs: list[Series] = []
         for weight in (False, True):
             _, tel = run_scripted(
                 SessionConfig(
@@ -260,26 +280,36 @@ def e3() -> Result:
             )
             fo = norm3(tel["F_o"])[window(tel, 1.0, duration)]
             out["with_weight_N" if weight else "without_weight_N"] = _r(float(np.max(fo)))
+            name = "F_o_with_weight" if weight else "F_o_without_weight"
+            runs.append(series(tel, {name: ("N", lambda d: norm3(d["F_o"]))}, hz=25))
         out["increase_N"] = _r(out["with_weight_N"] - out["without_weight_N"])
         metrics[law] = out
-    return {
-        "experiment": "E3",
-        "metrics": metrics,
-        "paper": {
+        # Both runs sample the same times: one series per law with both.
+        plots[law] = Series(
+            runs[0].t, {**runs[0].signals, **runs[1].signals}, {**runs[0].units, **runs[1].units}
+        )
+    return ExperimentResult(
+        experiment="E3",
+        title="0.5 kg on the virtual slave's forearm: operational force without and with it",
+        source="Fig. 21",
+        laws=laws,
+        metrics=metrics,
+        units={"without_weight_N": "N", "with_weight_N": "N", "increase_N": "N"},
+        paper={
             "symmetric": {"without_weight_N": 7.4, "with_weight_N": 9.3, "increase_N": 1.9},
             "impedance": {"without_weight_N": 3.7, "with_weight_N": 3.9, "increase_N": 0.2},
         },
-        "protocol": (
+        protocol=(
             f"dual_master scenario, no wall. The hand moves in the x-z plane: x = {ax} sin(wt), z = {az} (1 - cos wt), "
             f"f = {f} Hz, for {duration:g} s, without and with 0.5 kg on the virtual slave's forearm (in the controllers' "
             "model too). Metric: peak |F_o| (force-vector norm, N) over 1-9 s, the same definition for both."
         ),
-    }
+        series=plots,
+    )
 
 
 # -- E4 ---------------------------------------------------------------------------------------
-@experiment("E4")
-def e4() -> Result:
+def e4() -> ExperimentResult:
     """The 7-DOF slave in free space: maximum wrist overshoot per axis (Table 7)."""
     ref = _home("telesar")
     p0, R0 = ref.rig.master.binding.wrist_pose()
@@ -305,29 +335,34 @@ def e4() -> Result:
         final = np.mean(xm[window(tel, t1 - 0.5, t1), k])
         over[k] = max(over[k], float(np.max(direction * (xs[sel, k] - final))))
     err = np.linalg.norm(xm - xs, axis=1)
-    return {
-        "experiment": "E4",
-        "metrics": {
+    return ExperimentResult(
+        experiment="E4",
+        title="The 7-DOF slave in free space: maximum wrist overshoot per axis (impedance law)",
+        source="Table 7",
+        metrics={
             "max_overshoot_mm": {ax: _r(1000 * max(o, 0.0), 2) for ax, o in zip("xyz", over, strict=True)},
             "following_rms_error_mm": _r(1000 * rms(err), 2),
         },
-        "paper": {"max_overshoot_mm": {"x": 11.6, "y": 21.9, "z": 26.8}},
-        "protocol": (
+        units={"max_overshoot_mm": "mm", "following_rms_error_mm": "mm"},
+        paper={"max_overshoot_mm": {"x": 11.6, "y": 21.9, "z": 26.8}},
+        protocol=(
             f"telesar scenario (7-DOF slave, modified impedance law, paper defaults), free space. The hand makes "
             f"{d} m minimum-jerk moves (1 s) out and back along x, y and z, holding {hold:g} s after each. Overshoot of a "
             "move = how far the slave wrist goes past the master's final position along the move's axis; the table "
             "gives the maximum per axis [mm]."
         ),
-        "series": series(
-            tel,
-            {
-                "slave_x_m": lambda d: d["x_s"][:, 0],
-                "slave_y_m": lambda d: d["x_s"][:, 1],
-                "slave_z_m": lambda d: d["x_s"][:, 2],
-                "master_x_m": lambda d: d["x_m"][:, 0],
-                "master_y_m": lambda d: d["x_m"][:, 1],
-                "master_z_m": lambda d: d["x_m"][:, 2],
-            },
-            hz=25,
-        ),
-    }
+        series={
+            "impedance": series(
+                tel,
+                {
+                    "slave_x": ("m", lambda d: d["x_s"][:, 0]),
+                    "slave_y": ("m", lambda d: d["x_s"][:, 1]),
+                    "slave_z": ("m", lambda d: d["x_s"][:, 2]),
+                    "master_x": ("m", lambda d: d["x_m"][:, 0]),
+                    "master_y": ("m", lambda d: d["x_m"][:, 1]),
+                    "master_z": ("m", lambda d: d["x_m"][:, 2]),
+                },
+                hz=25,
+            )
+        },
+    )

@@ -13,6 +13,7 @@ from fastapi.responses import Response
 from telesar.api import schemas
 from telesar.api.errors import StrictJSONRoute
 from telesar.api.jsonutil import SafeJSONResponse
+from telesar.experiments import registry
 
 router = APIRouter(prefix="/api/experiments", tags=["experiments"], route_class=StrictJSONRoute)
 
@@ -45,28 +46,23 @@ def _set(future: asyncio.Future[Any], result: Any, exc: BaseException | None) ->
         future.set_result(result)
 
 
-def _names() -> list[str]:
-    from telesar.experiments import registry
-
-    try:
-        return registry.names()
-    except ImportError as exc:
-        raise HTTPException(503, f"experiments are not available: {exc}") from None
-
-
 @router.get("", response_model=list[str])
 async def list_experiments() -> list[str]:
     """Names of the experiments."""
-    return _names()
+    return registry.names()
 
 
-@router.post("/{name}", responses={404: {"model": schemas.ErrorBody, "description": "unknown experiment"}})
+@router.post(
+    "/{name}",
+    responses={
+        200: {"model": schemas.ExperimentResult, "description": "the result"},
+        404: {"model": schemas.ErrorBody, "description": "unknown experiment"},
+    },
+)
 async def run_experiment(name: str, request: Request) -> Response:
     """Run one experiment headless (deterministic; seconds to a minute) and return the same
-    JSON object as `telesar experiment NAME --json`: {"experiment", "metrics", "paper", ...}."""
-    from telesar.experiments import registry
-
-    names = _names()
+    JSON object as `telesar experiment NAME --json` (`ExperimentResult`)."""
+    names = registry.names()
     if name not in names:
         raise HTTPException(404, f"unknown experiment {name!r}; valid: {', '.join(names)}")
     async with request.app.state.experiments:  # one at a time: each keeps a core busy
