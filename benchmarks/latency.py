@@ -40,6 +40,7 @@ import sys
 import threading
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import msgpack
@@ -47,13 +48,15 @@ import numpy as np
 import viser._messages as vm
 import zstandard
 
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "support"))
+from viser_wire import SUBPROTOCOL, encode
+
 from telesar.control.base import DT
 from telesar.sim.config import SessionConfig
 from telesar.sim.runner import Runner
 from telesar.sim.session import Session
 from telesar.viz.hub import ViewerHub
 from telesar.viz.viewer import RESPONSE_TICKS, SessionViewer, ViewerOptions, sim_time_of_status
-from telesar.viz.wire import SUBPROTOCOL, encode
 
 TARGET = "/operator/hand_target"
 SLAVE_PREFIX = "/remote/slave_"

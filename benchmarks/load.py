@@ -24,14 +24,10 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import contextlib
 import json
 import math
 import os
-import signal
-import socket
 import statistics
-import subprocess
 import sys
 import tempfile
 import time
@@ -42,15 +38,10 @@ import httpx
 from websockets.asyncio.client import ClientConnection, connect
 from websockets.exceptions import ConnectionClosed
 
-HOST = "127.0.0.1"
+from _server import HOST, Server, free_port
+
 #: Lines in the server's log that count as server errors.
 LOG_ERRORS = ("Traceback", "ERROR", "Exception in ASGI")
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind((HOST, 0))
-        return int(s.getsockname()[1])
 
 
 def rss_mb(pid: int) -> float | None:
@@ -156,48 +147,6 @@ async def sample_rss(pid: int, out: list[tuple[float, float]], t0: float) -> Non
         await asyncio.sleep(0.5)
 
 
-def start_server(port: int, data_dir: str, viewer: bool, log_path: Path) -> subprocess.Popen[bytes]:
-    env = dict(os.environ)
-    for key in [k for k in env if k.startswith("TELESAR_")]:
-        del env[key]
-    env.update(
-        TELESAR_DEFAULT_SESSION="false",
-        TELESAR_VIEWER="true" if viewer else "false",
-        TELESAR_DATA_DIR=data_dir,
-        TELESAR_LOG_LEVEL="warning",
-        TELESAR_MAX_SESSIONS="64",
-    )
-    cmd = [sys.executable, "-m", "telesar", "serve", "--host", HOST, "--port", str(port)]
-    log = open(log_path, "wb")  # noqa: SIM115  (closed by the caller through proc.log)
-    proc = subprocess.Popen(cmd, env=env, stdout=log, stderr=subprocess.STDOUT)
-    proc.log = log  # type: ignore[attr-defined]
-    return proc
-
-
-def stop_server(proc: subprocess.Popen[bytes]) -> int:
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGTERM)  # uvicorn shuts down gracefully (lifespan)
-        try:
-            proc.wait(30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-    proc.log.close()  # type: ignore[attr-defined]
-    return int(proc.returncode)
-
-
-async def wait_up(client: httpx.AsyncClient, proc: subprocess.Popen[bytes], timeout: float = 90) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            raise RuntimeError(f"server exited with {proc.returncode}")
-        with contextlib.suppress(httpx.HTTPError):
-            if (await client.get("/api/health")).status_code == 200:
-                return
-        await asyncio.sleep(0.2)
-    raise RuntimeError("server did not start")
-
-
 def _summary(values: list[float]) -> dict[str, float] | None:
     if not values:
         return None
@@ -225,16 +174,26 @@ async def run(
     stats = Stats()
     tmp = tempfile.TemporaryDirectory(prefix="telesar-load-")
     log_path = Path(tmp.name) / "server.log"
-    proc = start_server(port, tmp.name, viewer, log_path)
+    server = Server(
+        port,
+        {
+            "TELESAR_DEFAULT_SESSION": "false",
+            "TELESAR_VIEWER": "true" if viewer else "false",
+            "TELESAR_DATA_DIR": tmp.name,
+            "TELESAR_LOG_LEVEL": "warning",
+            "TELESAR_MAX_SESSIONS": "64",
+        },
+        log_path,
+    )
     streams: list[StreamClient] = []
     tasks: list[asyncio.Task[None]] = []
     rss: list[tuple[float, float]] = []
     report: dict[str, Any] = {}
     try:
         async with httpx.AsyncClient(base_url=base, timeout=60) as client:
-            await wait_up(client, proc)
+            await server.wait_up(client, timeout=90)
             t0 = time.monotonic()
-            tasks.append(asyncio.create_task(sample_rss(proc.pid, rss, t0)))
+            tasks.append(asyncio.create_task(sample_rss(server.pid, rss, t0)))
             ids: list[str] = []
             for i in range(sessions):
                 r = await client.post("/api/sessions", json={"clock": "realtime", "seed": i})
@@ -258,7 +217,7 @@ async def run(
             start = time.monotonic()
             warmup = min(10.0, 0.2 * seconds)
             await asyncio.sleep(warmup)
-            baseline = rss_mb(proc.pid) or 0.0
+            baseline = rss_mb(server.pid) or 0.0
             frames0 = [s.frames for s in streams]
             await asyncio.sleep(max(0.0, seconds - warmup))
             elapsed = time.monotonic() - start
@@ -272,7 +231,7 @@ async def run(
                     stats.http_5xx.append(f"GET state {r.status_code}")
                 states.append(r.json() if r.status_code == 200 else {})
             health = (await client.get("/api/health")).json()
-            end_rss = rss_mb(proc.pid) or 0.0
+            end_rss = rss_mb(server.pid) or 0.0
             for s in streams:
                 s.stopping = True
             runner = {sid: st.get("runner") for sid, st in zip(ids, states, strict=True)}
@@ -317,7 +276,7 @@ async def run(
         for t in tasks:
             t.cancel()
         await asyncio.gather(*tasks, return_exceptions=True)
-        code = await asyncio.to_thread(stop_server, proc)
+        code = await asyncio.to_thread(server.stop)
         log = log_path.read_text(errors="replace") if log_path.exists() else ""
         tmp.cleanup()
     errors = [line for line in log.splitlines() if any(m in line for m in LOG_ERRORS)]

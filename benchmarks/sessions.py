@@ -17,9 +17,7 @@ import argparse
 import asyncio
 import json
 import os
-import socket
 import statistics
-import subprocess
 import sys
 import time
 from typing import Any
@@ -27,40 +25,7 @@ from typing import Any
 import httpx
 from websockets.asyncio.client import connect
 
-HOST = "127.0.0.1"
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind((HOST, 0))
-        return int(s.getsockname()[1])
-
-
-def start_server(port: int, runner: str, viser: bool, max_sessions: int) -> subprocess.Popen[bytes]:
-    env = dict(os.environ)
-    env.update(
-        TELESAR_DEFAULT_SESSION="false",
-        TELESAR_VIEWER="true" if viser else "false",
-        TELESAR_RUNNER=runner,
-        TELESAR_MAX_SESSIONS=str(max_sessions),
-        TELESAR_LOG_LEVEL="warning",
-    )
-    cmd = [sys.executable, "-m", "telesar", "serve", "--host", HOST, "--port", str(port)]
-    return subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-
-
-async def wait_up(client: httpx.AsyncClient, proc: subprocess.Popen[bytes], timeout: float = 120) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            raise RuntimeError(f"server exited with {proc.returncode}")
-        try:
-            if (await client.get("/api/health")).status_code == 200:
-                return
-        except httpx.HTTPError:
-            pass
-        await asyncio.sleep(0.2)
-    raise RuntimeError("server did not start")
+from _server import HOST, Server, free_port
 
 
 class Viewer:
@@ -88,13 +53,22 @@ async def sample(client: httpx.AsyncClient, ids: list[str]) -> list[dict[str, An
 async def sweep(args: argparse.Namespace) -> dict[str, Any]:
     port = free_port()
     base = f"http://{HOST}:{port}"
-    proc = start_server(port, args.runner, args.viser, args.max)
+    server = Server(
+        port,
+        {
+            "TELESAR_DEFAULT_SESSION": "false",
+            "TELESAR_VIEWER": "true" if args.viser else "false",
+            "TELESAR_RUNNER": args.runner,
+            "TELESAR_MAX_SESSIONS": str(args.max),
+            "TELESAR_LOG_LEVEL": "warning",
+        },
+    )
     steps: list[dict[str, Any]] = []
     viewers: list[Viewer] = []
     started = time.monotonic()
     try:
         async with httpx.AsyncClient(base_url=base, timeout=60) as client:
-            await wait_up(client, proc)
+            await server.wait_up(client)
             ids: list[str] = []
             while len(ids) < args.max and time.monotonic() - started < args.timeout:
                 r = await client.post("/api/sessions", json={"clock": "realtime", "seed": len(ids)})
@@ -147,12 +121,7 @@ async def sweep(args: argparse.Namespace) -> dict[str, Any]:
             if v.task is not None:
                 v.task.cancel()
         await asyncio.gather(*(v.task for v in viewers if v.task is not None), return_exceptions=True)
-        proc.terminate()
-        try:
-            proc.wait(15)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
+        server.stop(15)
     held = [s for s in steps if s["p99_lateness_ms"] <= args.threshold]
     best = held[-1] if held else None
     return {

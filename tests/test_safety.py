@@ -9,8 +9,9 @@ import pytest
 from telesar.errors import ParameterError
 from telesar.sim import safety as safety_mod
 from telesar.sim.config import Environment, SessionConfig
+from telesar.sim.inputs import REACH
 from telesar.sim.operator import MAX_TARGET_SPEED
-from telesar.sim.session import REACH, Session
+from telesar.sim.session import Session
 
 
 def _at_rest(s: Session, ticks: int = 3000, speed: float = 0.05) -> None:

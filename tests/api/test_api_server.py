@@ -16,13 +16,13 @@ import numpy as np
 import pytest
 import viser
 import zstandard
+from viser_wire import camera_message
 from websockets.exceptions import ConnectionClosed, InvalidStatus
 from websockets.frames import Close
 from websockets.sync.client import connect
 from websockets.typing import Subprotocol
 
 from telesar.api.schemas import SessionState
-from telesar.viz.wire import camera_message
 
 PROTOCOL = Subprotocol(f"viser-v{viser.__version__}")
 Live = tuple[Any, Any]  # (LiveServer, FakeHub) of conftest

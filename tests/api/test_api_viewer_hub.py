@@ -12,12 +12,12 @@ import msgpack
 import pytest
 import viser
 import zstandard
+from viser_wire import camera_message
 from websockets.sync.client import connect
 from websockets.typing import Subprotocol
 
 from telesar.api.app import create_app
 from telesar.config import Settings
-from telesar.viz.wire import camera_message
 
 hub_module = pytest.importorskip("telesar.viz.hub")
 

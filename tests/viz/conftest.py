@@ -8,12 +8,12 @@ from collections.abc import Callable, Iterator
 from typing import Any
 
 import pytest
+from viser_wire import ViserClient
 
 from telesar.sim.config import SessionConfig
 from telesar.sim.session import Session
 from telesar.viz.hub import ViewerHub
 from telesar.viz.viewer import SessionViewer
-from telesar.viz.wire import ViserClient
 
 
 class FakeControls:

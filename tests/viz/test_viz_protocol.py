@@ -1,7 +1,7 @@
 """The 3D console over viser's wire protocol, driven from Python as a browser would.
 
 Each test opens a real viewer (ViewerHub -> viser server on 127.0.0.1) for a session that
-the test steps itself, connects protocol clients (`telesar.viz.wire.ViserClient`), and
+the test steps itself, connects protocol clients (`viser_wire.ViserClient`, in tests/support), and
 checks both directions of the one shared state: what a client does reaches the session
 (what REST reads: session.law / session.params / session.env / the operator goal), and what
 is done to the session (as REST does, through Session.set_*) reaches every client.
@@ -17,11 +17,11 @@ from typing import TYPE_CHECKING
 import mujoco
 import numpy as np
 import pytest
+from viser_wire import ViserClient
 
 from telesar.kinematics import swivel as swivel_ik
 from telesar.viz.overlays import FORCE_SCALE
 from telesar.viz.scene import site_pose
-from telesar.viz.wire import ViserClient
 
 if TYPE_CHECKING:
     from conftest import Twin

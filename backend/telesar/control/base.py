@@ -27,6 +27,7 @@ import numpy as np
 from telesar.arms.model import ArmModel
 from telesar.control.task import Task, TaskPose, TaskState
 from telesar.errors import ParameterError
+from telesar.validation import finite_array
 
 Array = np.ndarray
 
@@ -72,18 +73,9 @@ class ParamSpec:
 
     def validate(self, value: object) -> Array:
         """Return the value as a float array of `size`, or raise ParameterError."""
-        try:
-            arr = np.asarray(value, dtype=float).reshape(-1)
-        except (TypeError, ValueError):
-            raise ParameterError(
-                self.name, f"not a number or list of numbers: {value!r}", self.allowed()
-            ) from None
-        if arr.size == 1 and self.size == 6:
+        if self.size == 6 and _size(value) == 1:  # a scalar where six numbers belong
             raise ParameterError(self.name, "expected 6 numbers, got 1", self.allowed())
-        if arr.size != self.size:
-            raise ParameterError(self.name, f"expected {self.size} number(s), got {arr.size}", self.allowed())
-        if not np.all(np.isfinite(arr)):
-            raise ParameterError(self.name, f"not finite: {arr.tolist()}", self.allowed())
+        arr = finite_array(self.name, value, self.size, self.allowed())
         for i, v in enumerate(arr):
             lo, hi = self.bounds(i)
             if v > hi or v < lo or (self.lo_open and v <= lo):
@@ -105,6 +97,14 @@ class ParamSpec:
             "min_exclusive": self.lo_open,
             "description": self.description,
         }
+
+
+def _size(value: object) -> int | None:
+    """How many numbers `value` holds (None: not numbers)."""
+    try:
+        return int(np.asarray(value, dtype=float).size)
+    except (TypeError, ValueError):
+        return None
 
 
 @dataclass(frozen=True)
@@ -209,12 +209,16 @@ class SideController(ABC):
 
 
 class ControlLaw(ABC):
-    """A named pair of side controllers with declared, validated parameters."""
+    """A named pair of side controllers with declared, validated parameters. A law
+    declares its side classes (`master_side`, `slave_side`); `master` and `slave` build
+    them."""
 
     name: str = ""
     title: str = ""
     description: str = ""
     param_specs: tuple[ParamSpec, ...] = ()
+    master_side: type[SideController]
+    slave_side: type[SideController]
 
     def defaults(self) -> dict[str, Array]:
         return {p.name: np.array(p.default, dtype=float) for p in self.param_specs}
@@ -246,17 +250,17 @@ class ControlLaw(ABC):
             "params": [p.as_dict() for p in self.param_specs],
         }
 
-    @abstractmethod
     def master(
         self, arm: ArmModel, task: Task, params: Mapping[str, Array], ctx: SideContext
     ) -> SideController:
         """The master-side controller."""
+        return self.master_side(arm, task, params, ctx)
 
-    @abstractmethod
     def slave(
         self, arm: ArmModel, task: Task, params: Mapping[str, Array], ctx: SideContext
     ) -> SideController:
         """The slave-side controller."""
+        return self.slave_side(arm, task, params, ctx)
 
 
 #: Joint-acceleration norm [rad/s^2] beyond which J counts as near-singular: eq 10 then

@@ -13,18 +13,15 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from telesar.arms.model import ArmModel
 from telesar.control.base import (
     ROLL_PD,
     ChannelFrame,
     ControlLaw,
     Measurement,
     ParamSpec,
-    SideContext,
     SideController,
 )
 from telesar.control.position import POSITION_GAINS, PositionServoSlave
-from telesar.control.task import Task
 
 Array = np.ndarray
 
@@ -48,6 +45,8 @@ class ForceFeedbackMaster(SideController):
 
 class ForceFeedbackLaw(ControlLaw):
     name = "force_feedback"
+    master_side = ForceFeedbackMaster
+    slave_side = PositionServoSlave
     title = "Force-feedback type (position-force)"
     description = (
         "The slave servos to the master's pose (eq 26); the master is driven by K_f (F_o - F_e) "
@@ -60,13 +59,3 @@ class ForceFeedbackLaw(ControlLaw):
         ParamSpec("Kf", 1, (2.0,), "1", "", 0.0, 10.0, description="force feedback gain (dimensionless)"),
         *ROLL_PD,
     )
-
-    def master(
-        self, arm: ArmModel, task: Task, params: Mapping[str, Array], ctx: SideContext
-    ) -> SideController:
-        return ForceFeedbackMaster(arm, task, params, ctx)
-
-    def slave(
-        self, arm: ArmModel, task: Task, params: Mapping[str, Array], ctx: SideContext
-    ) -> SideController:
-        return PositionServoSlave(arm, task, params, ctx)

@@ -19,7 +19,6 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from telesar.arms.model import ArmModel
 from telesar.control.base import (
     ROLL_PD,
     ChannelFrame,
@@ -27,13 +26,11 @@ from telesar.control.base import (
     Measurement,
     ParameterError,
     ParamSpec,
-    SideContext,
     SideController,
     damping_spec,
     solve_task,
     stiffness_spec,
 )
-from telesar.control.task import Task
 
 Array = np.ndarray
 
@@ -69,6 +66,8 @@ class ImpedanceSide(SideController):
 
 class ImpedanceLaw(ControlLaw):
     name = "impedance"
+    master_side = ImpedanceSide
+    slave_side = ImpedanceSide
     title = "Bilateral impedance (Dual Motion Transmission)"
     description = (
         "Both arms get the target impedance M Xdd + B (Xd - Xd_other) + K (X - X_other) = F_EXT, "
@@ -110,13 +109,3 @@ class ImpedanceLaw(ControlLaw):
                     f"B/M = {B[i] / M[i]:.1f} 1/s is too large for M[{i}] = {M[i]:g}",
                     f"B[{i}] <= {MAX_DAMPING_RATE * M[i]:g} (B/M <= {MAX_DAMPING_RATE:g} 1/s)",
                 )
-
-    def master(
-        self, arm: ArmModel, task: Task, params: Mapping[str, Array], ctx: SideContext
-    ) -> SideController:
-        return ImpedanceSide(arm, task, params, ctx)
-
-    def slave(
-        self, arm: ArmModel, task: Task, params: Mapping[str, Array], ctx: SideContext
-    ) -> SideController:
-        return ImpedanceSide(arm, task, params, ctx)

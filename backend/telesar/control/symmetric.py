@@ -10,14 +10,10 @@ where M, B are the arms' own task-space inertia and friction (not compensated he
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-
 import numpy as np
 
-from telesar.arms.model import ArmModel
-from telesar.control.base import ROLL_PD, ChannelFrame, ControlLaw, Measurement, SideContext, SideController
+from telesar.control.base import ROLL_PD, ChannelFrame, ControlLaw, Measurement
 from telesar.control.position import POSITION_GAINS, PositionServoSlave
-from telesar.control.task import Task
 
 Array = np.ndarray
 
@@ -34,19 +30,11 @@ class SymmetricMaster(PositionServoSlave):
 
 class SymmetricLaw(ControlLaw):
     name = "symmetric"
+    master_side = SymmetricMaster
+    slave_side = PositionServoSlave
     title = "Symmetry type (position-position)"
     description = (
         "Master and slave servo to each other's pose with Kp, Kv (eqs 18-21); the operator feels "
         "both arms' inertia and friction (eq 22)."
     )
     param_specs = (*POSITION_GAINS, *ROLL_PD)
-
-    def master(
-        self, arm: ArmModel, task: Task, params: Mapping[str, Array], ctx: SideContext
-    ) -> SideController:
-        return SymmetricMaster(arm, task, params, ctx)
-
-    def slave(
-        self, arm: ArmModel, task: Task, params: Mapping[str, Array], ctx: SideContext
-    ) -> SideController:
-        return PositionServoSlave(arm, task, params, ctx)

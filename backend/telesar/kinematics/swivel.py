@@ -55,6 +55,7 @@ import numpy as np
 
 from telesar.arms.spec import SLAVE
 from telesar.errors import ParameterError, UnreachableError
+from telesar.validation import finite_array
 
 Array = np.ndarray
 
@@ -231,12 +232,7 @@ def _geometry(geometry: ArmGeometry | None) -> ArmGeometry:
 
 
 def _vector(name: str, x: object, shape: tuple[int, ...]) -> Array:
-    a = np.asarray(x, dtype=float)
-    if a.shape != shape:
-        raise ParameterError(name, f"shape {a.shape}", f"shape {shape}")
-    if not np.isfinite(a).all():
-        raise ParameterError(name, f"not finite: {a}")
-    return a
+    return finite_array(name, x, shape)
 
 
 def _swivel_frame(n: Array) -> tuple[Array, Array]:
@@ -371,13 +367,8 @@ def _distance(q: tuple[float, ...], ref: Sequence[float]) -> float:
 def _floats(name: str, x: object, shape: tuple[int, ...]) -> tuple[Array, list[float]]:
     """x as an array and its entries (row-major) as floats; ParameterError unless it has
     `shape` and is finite."""
-    a = np.asarray(x, dtype=float)
-    if a.shape != shape:
-        raise ParameterError(name, f"shape {a.shape}", f"shape {shape}")
-    values: list[float] = a.ravel().tolist()
-    if not math.isfinite(sum(values)) and not all(map(math.isfinite, values)):
-        raise ParameterError(name, f"not finite: {a}")
-    return a, values
+    a = finite_array(name, x, shape)
+    return a, a.ravel().tolist()
 
 
 def solve(

@@ -34,6 +34,7 @@ from telesar.kinematics.accelerometer import ElbowAccelerometer
 from telesar.sim.align import Aligner
 from telesar.sim.channel import Channel
 from telesar.sim.config import Environment, SessionConfig, config_to_dict
+from telesar.sim.inputs import environment_with, hand_position, swivel_angle, unit_quaternion
 from telesar.sim.journal import InputJournal, R, Recorder
 from telesar.sim.operator import Operator
 from telesar.sim.rig import Rig, Side, build_rig
@@ -48,14 +49,12 @@ from telesar.sim.safety import (
 from telesar.sim.snapshot import ArmSnapshot, Snapshot
 from telesar.sim.telemetry import SessionRow, Telemetry, session_fields
 from telesar.sim.watchdog import OperatorWatchdog
+from telesar.validation import finite_array
 
 Array = np.ndarray
 
 #: Duration [s] over which a law or parameter change is blended in (bumpless switching).
 BLEND_TIME = 0.1
-#: Largest distance [m] of the operator's hand goal from the shoulder: the operator's (and
-#: the slave's) reach L1 + L2 = 0.57 m, less 2 cm so the arms never reach full extension.
-REACH = 0.55
 #: Tip speeds [m/s] that set the joint speed limits: the slave's 1.2 m/s (section 3.3);
 #: the master follows a human hand, up to ~2 m/s.
 SLAVE_TIP_SPEED = 1.2
@@ -236,20 +235,7 @@ class Session:
         (|p| <= REACH = 0.55 m, the operator's reach), orientation as a quaternion
         (w, x, y, z) (normalised here), swivel [rad] (|swivel| <= pi). Smoothed into the 1 kHz
         loop, at most MAX_TARGET_SPEED."""
-        p = _finite_vector("position", position, 3)
-        # max |p_i| first: the norm of finite but huge entries would overflow.
-        reach = float(np.abs(p).max())
-        reach = reach if reach > REACH else float(np.linalg.norm(p))
-        if reach > REACH:
-            raise ParameterError(
-                "position",
-                f"|position| = {reach:.3f} m is beyond the operator's reach",
-                f"|position| <= {REACH} m from the shoulder",
-            )
-        q = _unit_quaternion(wxyz)
-        sw = float(_finite_vector("swivel", [swivel], 1)[0])
-        if abs(sw) > np.pi:
-            raise ParameterError("swivel", f"{sw:g} rad", "-pi <= swivel <= pi rad")
+        p, q, sw = hand_position(position), unit_quaternion(wxyz), swivel_angle(swivel)
         data = {"position": p.tolist(), "wxyz": q.tolist(), "swivel": sw}
         with self.lock:
             self.operator.set_goal(p, quat_to_mat(q), sw)
@@ -283,15 +269,7 @@ class Session:
 
     def set_environment(self, **changes: Any) -> Environment:
         """Change remote-site options (fields of `Environment`)."""
-        env = replace(self.env)
-        for key, value in changes.items():
-            if value is None:
-                continue
-            if key not in Environment.__dataclass_fields__:
-                raise ParameterError(
-                    key, "unknown environment option", ", ".join(Environment.__dataclass_fields__)
-                )
-            setattr(env, key, value)
+        env = environment_with(self.env, changes)
         self.rig.check_environment(env)
         env.wall_x = float(env.wall_x)
         with self.lock:
@@ -307,12 +285,9 @@ class Session:
         """Drive the operator target directly (scripts): pose, velocity [m/s], angular
         velocity [rad/s], swivel [rad]. No smoothing; the per-tick jump cap still applies
         through the safety layer's speed limits."""
-        p = _finite_vector("position", position, 3)
-        if float(np.abs(p).max()) > REACH or float(np.linalg.norm(p)) > REACH:
-            raise ParameterError("position", "beyond the operator's reach", f"|position| <= {REACH} m")
-        q = _unit_quaternion(wxyz)
-        v = _finite_vector("velocity", velocity, 3)
-        w = _finite_vector("angular_velocity", angular_velocity, 3)
+        p, q = hand_position(position), unit_quaternion(wxyz)
+        v = finite_array("velocity", velocity, 3)
+        w = finite_array("angular_velocity", angular_velocity, 3)
         data = {
             "position": p.tolist(),
             "wxyz": q.tolist(),
@@ -520,9 +495,14 @@ class Session:
             self.journal.event(self.total_ticks, "fault", reason)
             self._emit("fault", {"reason": reason})
 
-    def require_manual(self) -> None:
+    def require_not_faulted(self) -> None:
+        """StateError if a watchdog has faulted the session (stepping it is pointless until
+        reset)."""
         if self.status == "faulted":
             raise StateError(f"session is faulted: {self.fault}")
+
+    # The old name, which sim/runner.py still calls (its owner renames the call).
+    require_manual = require_not_faulted
 
     # -- recording -----------------------------------------------------------------------------
     def record_state(self) -> dict[str, Any]:
@@ -636,27 +616,3 @@ class Session:
                 goal_wxyz=mat_to_quat(self.operator.goal_R),
                 goal_swivel=float(self.operator.goal_swivel),
             )
-
-
-def _unit_quaternion(wxyz: object) -> Array:
-    """A finite, non-zero quaternion (w, x, y, z), normalised without overflow."""
-    q = _finite_vector("wxyz", wxyz, 4)
-    scale = float(np.abs(q).max())
-    if scale <= 1.0 and abs(float(q.dot(q)) - 1.0) < 1e-12:
-        return q  # already unit: kept bit for bit (a replay feeds back what was logged)
-    if scale < 1e-12:
-        raise ParameterError("wxyz", "zero quaternion", "a non-zero quaternion (w, x, y, z)")
-    q = q / scale
-    return q / np.linalg.norm(q)
-
-
-def _finite_vector(name: str, value: object, size: int) -> Array:
-    try:
-        arr = np.asarray(value, dtype=float).reshape(-1)
-    except (TypeError, ValueError):
-        raise ParameterError(name, f"not a list of {size} numbers: {value!r}") from None
-    if arr.size != size:
-        raise ParameterError(name, f"expected {size} numbers, got {arr.size}")
-    if not np.all(np.isfinite(arr)):
-        raise ParameterError(name, f"not finite: {arr.tolist()}", "finite numbers")
-    return arr

@@ -1,4 +1,5 @@
-"""A small viser protocol client, for tests and benchmarks (no browser).
+"""A small viser protocol client, for tests and benchmarks (no browser). Test support: on
+the path through pytest's `pythonpath` setting (benchmarks add tests/support themselves).
 
 It speaks the wire protocol of viser 1.1.1 the way the browser does: a websocket with
 subprotocol `viser-v<version>`; client messages are msgpack of the message dataclasses'
