@@ -12,6 +12,9 @@ Frames and signs (as `telesar.sim.snapshot` states them):
   negative of what acts on the slave's hand), slave shoulder-frame axes, about the wrist
   point. Steady contact under the impedance law gives F_o = F_e (eq 5).
 - Orientations are unit quaternions (w, x, y, z).
+
+(long because every body of the API is declared here, one small model per body, as the
+FastAPI template keeps them: the routes and the OpenAPI page read one module)
 """
 
 from __future__ import annotations

@@ -40,6 +40,9 @@ n is along +-y (the wrist straight to the side): `solve` and `swivel_angle` rais
 
 All angles are wrapped to (-pi, pi]. `solve` is pure numpy / math (no Pinocchio) so that it
 can run in the 1 kHz control loop.
+
+(long because the closed form, its scalar fast path for the 1 kHz loop and the joint-limit
+handling all follow one derivation, eqs 11-15, and read best together)
 """
 
 from __future__ import annotations

@@ -11,6 +11,10 @@ Status, most severe first: `estopped` (latched until reset), `faulted` (a watchd
 until reset), `paused` (the runner does not step it), `aligning` (the slave walks to the
 master before tracking), `running`. Estopped and faulted arms get damping-only torques.
 Frames and signs of what a snapshot reports: `telesar.sim.snapshot`.
+
+(long because the tick, the public inputs and the read surface share the session lock and
+the state it guards; every other concept has its own module: config, snapshot, journal,
+watchdog, inputs, rig, safety, telemetry)
 """
 
 from __future__ import annotations
