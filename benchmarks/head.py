@@ -20,18 +20,18 @@ motion-to-photon latency.
 from __future__ import annotations
 
 import argparse
+import asyncio
 import json
 import os
-import socket
-import subprocess
-import sys
 import tempfile
 import time
-import urllib.request
 from pathlib import Path
 from typing import Any
 
+import httpx
 import numpy as np
+
+from _server import Server, free_port
 
 CHROMIUM = "/usr/bin/chromium"
 CHROMIUM_ARGS = [
@@ -80,9 +80,7 @@ def render_ms(renders: int) -> dict[str, Any]:
     s = Session()
     s.set_head(yaw=BASE[0], pitch=BASE[1])
     s.step(1000)
-    world = s.rig.remote
-    with s.lock:
-        state = eyes.EyeState.capture(world.model, world.data)
+    state = s.eye_state()
     r = eyes.EyeRenderer()
     out: dict[str, Any] = {"backend": eyes.gl_backend()}
     try:
@@ -100,54 +98,31 @@ def render_ms(renders: int) -> dict[str, Any]:
     return out
 
 
-def _free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        return int(sock.getsockname()[1])
-
-
-def _request(url: str, method: str = "GET", body: Any = None) -> Any:
-    data = None if body is None else json.dumps(body).encode()
-    req = urllib.request.Request(url, data=data, method=method, headers={"Content-Type": "application/json"})
-    with urllib.request.urlopen(req, timeout=30) as res:
-        text = res.read()
-    return json.loads(text) if text else None
-
-
 def motion_to_photon(trials: int, step_deg: float) -> dict[str, Any]:
     from playwright.sync_api import sync_playwright
 
-    port = _free_port()
-    url = f"http://127.0.0.1:{port}"
     workdir = Path(tempfile.mkdtemp(prefix="telesar-bench-head-"))
     # One session and no viser viewer: the server does what an HMD session needs, no more.
-    env = {
-        **os.environ,
-        "TELESAR_DATA_DIR": str(workdir / "data"),
-        "TELESAR_LOG_LEVEL": "warning",
-        "TELESAR_DEFAULT_SESSION": "false",
-        "TELESAR_VIEWER": "false",
-    }
-    log = (workdir / "server.log").open("wb")
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "telesar", "serve", "--host", "127.0.0.1", "--port", str(port)],
-        stdout=log,
-        stderr=subprocess.STDOUT,
-        env=env,
+    server = Server(
+        free_port(),
+        {
+            "TELESAR_DATA_DIR": str(workdir / "data"),
+            "TELESAR_LOG_LEVEL": "warning",
+            "TELESAR_DEFAULT_SESSION": "false",
+            "TELESAR_VIEWER": "false",
+        },
+        workdir / "server.log",
     )
+    url = server.url
     try:
-        deadline = time.monotonic() + 90
-        while True:
-            try:
-                if _request(url + "/api/health").get("status") == "ok":
-                    break
-            except OSError:
-                pass
-            if proc.poll() is not None or time.monotonic() > deadline:
-                raise RuntimeError("telesar serve did not start")
-            time.sleep(0.25)
-        sid = _request(url + "/api/sessions", "POST", {})["id"]
-        _request(f"{url}/api/sessions/{sid}/head", "PUT", {"yaw": BASE[0], "pitch": BASE[1]})
+
+        async def up() -> None:
+            async with httpx.AsyncClient(base_url=url, timeout=10) as client:
+                await server.wait_up(client)
+
+        asyncio.run(up())
+        sid = httpx.post(url + "/api/sessions", json={}, timeout=30).json()["id"]
+        httpx.put(f"{url}/api/sessions/{sid}/head", json={"yaw": BASE[0], "pitch": BASE[1]}, timeout=30)
         time.sleep(1.0)
         with sync_playwright() as pw:
             browser = pw.chromium.launch(executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS)
@@ -176,12 +151,7 @@ def motion_to_photon(trials: int, step_deg: float) -> dict[str, Any]:
             scale = float(page.evaluate("() => window.__hmd.scale"))
             browser.close()
     finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=15)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-        log.close()
+        server.stop()
     p = np.asarray(photon)
     return {
         "motion_to_photon_p50_ms": round(float(np.percentile(p, 50)), 1) if p.size else None,

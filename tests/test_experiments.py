@@ -63,10 +63,14 @@ def test_e6_head_follows_and_stereo_is_within_1px() -> None:
     r = result("E6")
     m = r["metrics"]
     assert set(m) >= {"head_tracking_rms_deg", "head_lag_ms", "stereo_max_error_px"}
+    assert r["units"]["head_lag_ms"] == "ms"
     assert 0.0 < m["head_tracking_rms_deg"] < 3.0
     assert 5.0 <= m["head_lag_ms"] <= 60.0
-    assert m["stereo_within_1px"] and m["stereo_max_error_px"] <= 1.0
-    assert {row["baseline_m"] for row in r["stereo"]} == {0.054, 0.074}
+    assert m["stereo_max_error_px"] <= 1.0
+    assert set(m["stereo_disparity_px"]) == {"b54mm_z0.5m", "b54mm_z1m", "b74mm_z0.5m", "b74mm_z1m"}
+    for case, d in m["stereo_disparity_px"].items():
+        assert abs(d - m["stereo_expected_px"][case]) <= 1.0
+    assert set(r["series"]["head"]["signals"]) == {"yaw_input", "yaw_head", "pitch_input", "pitch_head"}
 
 
 def test_e3_weight_matters_for_symmetric_not_impedance() -> None:

@@ -35,8 +35,7 @@ def test_left_and_right_see_the_scene_from_two_points(renderer: eyes.EyeRenderer
     s = Session()
     s.set_head(yaw=-0.7, pitch=0.9)  # towards the slave's hand
     s.step(1200)
-    with s.lock:
-        state = eyes.EyeState.capture(s.rig.remote.model, s.rig.remote.data)
+    state = s.eye_state()
     left, right = renderer.render(state, ("left", "right"), 160, 120)
     assert left.shape == (120, 160, 3) and left.std() > 5
     assert np.abs(left.astype(int) - right.astype(int)).mean() > 1
@@ -61,8 +60,7 @@ def test_a_full_queue_is_refused(renderer: eyes.EyeRenderer, monkeypatch: pytest
     gate = threading.Event()
     monkeypatch.setattr(renderer, "_render", lambda *a: gate.wait(10) and [])
     s = Session()
-    with s.lock:
-        state = eyes.EyeState.capture(s.rig.remote.model, s.rig.remote.data)
+    state = s.eye_state()
     futures = [renderer.submit(state, ("left",), 32, 24) for _ in range(eyes.MAX_PENDING)]
     with pytest.raises(eyes.RendererBusyError):
         renderer.submit(state, ("left",), 32, 24)

@@ -180,9 +180,10 @@ def test_dual_master_has_no_head() -> None:
 def test_head_inputs_are_recorded_and_replay_exactly(tmp_path) -> None:
     from telesar.recording import reader
     from telesar.recording.replay import replay
+    from telesar.recording.writer import start_recording
 
     s = _session()
-    rec = s.start_recording(str(tmp_path / "head.mcap"))
+    rec = start_recording(s, tmp_path / "head.mcap")
     s.set_head(yaw=0.3, pitch=0.2, seq=1)
     s.step(300)
     s.set_head(wxyz=head_mod.wxyz_from_yaw_pitch(-0.2, 0.5, 0.3).tolist(), baseline=0.07)

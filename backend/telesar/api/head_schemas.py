@@ -10,13 +10,17 @@ three.js cameras do), orientation (w, x, y, z).
 from __future__ import annotations
 
 import math
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import mujoco
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
+from telesar.api.jsonutil import dumps
 from telesar.sim.head import BASELINE_MAX, BASELINE_MIN, HeadSnapshot
+
+if TYPE_CHECKING:
+    from telesar.api.manager import ManagedSession
 
 _PI = math.pi
 
@@ -131,3 +135,23 @@ def scene_dict(model: mujoco.MjModel, rgba: np.ndarray) -> dict[str, Any]:
         )
     bodies = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_BODY, b) or f"body{b}" for b in range(model.nbody)]
     return {"frame": "slave shoulder frame: x forward, y left, z up [m]", "bodies": bodies, "geoms": geoms}
+
+
+def head_frame(entry: ManagedSession) -> str | None:
+    """The stream's `head` message: the head state and the remote bodies' poses (world
+    frame; xpos [m] and xquat (w, x, y, z) per body index of GET .../scene), or None."""
+    snap = entry.snapshot()
+    h = head_dict(snap.head)
+    if h is None:
+        return None
+    xpos, xquat = snap.bodies[entry.session.rig.remote.scene]
+    return dumps(
+        {
+            "type": "head",
+            "t": snap.t,
+            "tick": snap.tick,
+            "status": snap.status,
+            "head": h,
+            "bodies": {"xpos": xpos.round(6).tolist(), "xquat": xquat.round(7).tolist()},
+        }
+    )

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from telesar.control.base import DT
-from telesar.experiments.registry import Result, experiment
+from telesar.experiments.result import ExperimentResult, Series
 from telesar.sim import eyes
 from telesar.sim.head import BASELINE_MAX, BASELINE_MIN
 from telesar.sim.session import Session, SessionConfig
@@ -114,9 +114,7 @@ def marker_disparity(
     assert snap is not None
     w, h = size
     mid = 0.5 * (snap.left.position + snap.right.position)
-    world = s.rig.remote
-    with s.lock:
-        state = eyes.EyeState.capture(world.model, world.data)
+    state = s.eye_state()
     # Facing the cameras: the square's normal (local z) along the head's forward x.
     state.markers = [
         eyes.Marker(
@@ -147,54 +145,69 @@ def _centroid_x(img: Array) -> float:
     return float(xs.mean()) + 0.5  # pixel centres
 
 
-@experiment("E6")
-def e6() -> Result:
+def e6() -> ExperimentResult:
     """The operator looks from the hand to the wall and back; the head follows (Fig. 24)."""
     s = Session(SessionConfig())
     s.step(200)  # the slave aligned, at rest
     t, cmd, q = head_motion(s)
     err = np.degrees(np.linalg.norm(cmd - q, axis=1))
-    out: dict[str, Any] = {
+    metrics: dict[str, Any] = {
         "head_tracking_rms_deg": round(float(np.sqrt(np.mean(err * err))), 3),
         "head_tracking_max_deg": round(float(err.max()), 3),
         "head_lag_ms": lag_ms(t, cmd, q),
     }
-    stereo: list[dict[str, float]] = []
-    note = None
+    units = {
+        "head_tracking_rms_deg": "deg",
+        "head_tracking_max_deg": "deg",
+        "head_lag_ms": "ms",
+        "stereo_max_error_px": "px",
+        "stereo_disparity_px": "px",
+        "stereo_expected_px": "px",
+    }
+    stereo_note = ""
     renderer = eyes.EyeRenderer()
     try:
-        for b in BASELINES:
-            for z in DEPTHS:
-                stereo.append(
-                    {k: round(v, 3) for k, v in marker_disparity(s, b, z, renderer=renderer).items()}
-                )
-        out["stereo_max_error_px"] = max(abs(r["error_px"]) for r in stereo)
-        out["stereo_within_1px"] = bool(out["stereo_max_error_px"] <= 1.0)
+        rows = [marker_disparity(s, b, z, renderer=renderer) for b in BASELINES for z in DEPTHS]
+        key = [f"b{r['baseline_m'] * 1000:.0f}mm_z{r['depth_m']:g}m" for r in rows]
+        metrics["stereo_disparity_px"] = {
+            k: round(r["measured_px"], 3) for k, r in zip(key, rows, strict=True)
+        }
+        metrics["stereo_expected_px"] = {
+            k: round(r["expected_px"], 3) for k, r in zip(key, rows, strict=True)
+        }
+        metrics["stereo_max_error_px"] = round(max(abs(r["error_px"]) for r in rows), 3)
     except eyes.RenderUnavailableError as exc:
-        note = str(exc)
-        out["stereo_max_error_px"] = None
+        stereo_note = f" Stereo check not run: {exc}."
     finally:
         renderer.close()
     step = round(0.02 / DT)
-    return {
-        "experiment": "E6",
-        "metrics": out,
-        "paper": {
-            "figure": "Fig. 24",
-            "head": "two CCD cameras on two DC motors; a screw sets the camera distance to the operator's eyes; "
-            "the HMD's orientation (ADL1) drives the head",
-        },
-        "stereo": stereo,
-        "stereo_note": note,
-        "protocol": f"operator head input at {INPUT_HZ:g} Hz, minimum-jerk turns of {TURN} s between the slave's "
-        f"wrist and the wall, {DWELL} s dwells; stereo: a {2 * MARKER_HALF * 1000:.0f} mm red square at Z = "
-        f"{', '.join(f'{z:g}' for z in DEPTHS)} m, baselines {', '.join(f'{b * 1000:g}' for b in BASELINES)} mm, "
-        f"{STEREO_SIZE[0]}x{STEREO_SIZE[1]} px, disparity = centroid x_left - x_right vs f b / Z",
-        "series": {
-            "t": t[::step].round(3).tolist(),
-            "yaw_input_deg": np.degrees(cmd[::step, 0]).round(3).tolist(),
-            "yaw_head_deg": np.degrees(q[::step, 0]).round(3).tolist(),
-            "pitch_input_deg": np.degrees(cmd[::step, 1]).round(3).tolist(),
-            "pitch_head_deg": np.degrees(q[::step, 1]).round(3).tolist(),
-        },
+    signals = {
+        "yaw_input": np.degrees(cmd[::step, 0]).round(3).tolist(),
+        "yaw_head": np.degrees(q[::step, 0]).round(3).tolist(),
+        "pitch_input": np.degrees(cmd[::step, 1]).round(3).tolist(),
+        "pitch_head": np.degrees(q[::step, 1]).round(3).tolist(),
     }
+    return ExperimentResult(
+        experiment="E6",
+        title="The stereo robot head follows the operator's look; stereo disparity of its eyes",
+        source="Fig. 24",
+        metrics=metrics,
+        units=units,
+        protocol=f"operator head input at {INPUT_HZ:g} Hz, minimum-jerk turns of {TURN} s between the slave's "
+        f"wrist and the wall, {DWELL} s dwells; tracking error = |input - head| (pan, tilt), lag = the shift "
+        f"that best aligns the head with the input; stereo: a {2 * MARKER_HALF * 1000:.0f} mm red square at "
+        f"Z = {', '.join(f'{z:g}' for z in DEPTHS)} m straight ahead, baselines "
+        f"{', '.join(f'{b * 1000:g}' for b in BASELINES)} mm, {STEREO_SIZE[0]}x{STEREO_SIZE[1]} px, disparity = "
+        "centroid x_left - x_right against f b / Z." + stereo_note,
+        paper_notes={
+            "head": "two CCD cameras on two DC motors; a screw sets the camera distance to the operator's "
+            "eyes; the HMD's orientation (ADL1) drives the head (no figures given)"
+        },
+        series={
+            "head": Series(
+                t=t[::step].round(3).tolist(),
+                signals=signals,
+                units=dict.fromkeys(signals, "deg"),
+            )
+        },
+    )

@@ -50,12 +50,10 @@ class EyeRecording:
         s = self.session
         renderer = eyes.shared_renderer()
         while not self._stop.wait(1.0 / self.hz):
-            with s.lock:
-                if s.recorder is not self.recorder:
-                    return  # that recording has ended
-                world = s.rig.remote
-                state = eyes.EyeState.capture(world.model, world.data)
-                tick = s.total_ticks
+            if s.recorder is not self.recorder:
+                return  # that recording has ended
+            tick = s.total_ticks
+            state = s.eye_state()
             try:
                 images = renderer.render(state, ("left", "right"), self.width, self.height)
             except Exception:  # logged, never raised into the session

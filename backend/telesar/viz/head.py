@@ -40,9 +40,15 @@ def opencv_wxyz(mujoco_wxyz: np.ndarray) -> np.ndarray:
 class HeadView:
     """Frusta, eye images and the eye-view mode of one session's head in `view`'s scene."""
 
-    def __init__(self, server: viser.ViserServer, session: Any, view: WorldView, session_id: str) -> None:
+    def __init__(self, server: viser.ViserServer, session: Any, view: WorldView) -> None:
         self.server, self.session, self.view = server, session, view
+        self._wake = threading.Event()
+        self._stop = False
+        self._last: HeadSnapshot | None = None
+        self._thread: threading.Thread | None = None
         head = session.head
+        if head is None:  # a scene without a head (dual master): nothing to show
+            return
         fov = float(np.radians(head.fovy))
         self.frusta = {
             eye: server.scene.add_camera_frustum(
@@ -56,23 +62,25 @@ class HeadView:
             for eye in ("left", "right")
         }
         gui = server.gui
-        with gui.add_folder("Robot head", order=5):
+        with gui.add_folder("Robot head", order=5) as self.folder:
             self.images = gui.add_checkbox("eye images on the frusta", False)
             self.through = gui.add_checkbox("look through the robot's eyes", False)
-            # The viewer page is /viewer/{id}/: the HMD page is two levels up.
-            gui.add_markdown(
-                f"HMD page (phone + cardboard): [/hmd/?session={session_id}](../../hmd/?session={session_id})"
-            )
-        self._wake = threading.Event()
         self.images.on_update(lambda _: self._wake.set())
-        self._stop = False
-        self._last: HeadSnapshot | None = None
         self._thread = threading.Thread(target=self._image_loop, name="telesar-viewer-eyes", daemon=True)
         self._thread.start()
 
+    def link(self, session_id: str) -> None:
+        """Add the link to the session's HMD page (the viewer page is /viewer/{id}/)."""
+        if self._thread is None:
+            return
+        with self.folder:
+            self.server.gui.add_markdown(
+                f"HMD page (phone + cardboard): [/hmd/?session={session_id}](../../hmd/?session={session_id})"
+            )
+
     def update(self, head: HeadSnapshot | None) -> None:
         """Move the frusta to the eyes (call inside the frame's `server.atomic()`)."""
-        if head is None:
+        if head is None or self._thread is None:
             return
         offset = self.view.offset
         last = self._last
@@ -112,9 +120,7 @@ class HeadView:
                 continue
             try:
                 renderer = renderer or eyes.shared_renderer()
-                world = self.session.rig.remote
-                with self.session.lock:
-                    state = eyes.EyeState.capture(world.model, world.data)
+                state = self.session.eye_state()
                 left, right = renderer.render(state, ("left", "right"), *IMAGE_SIZE)
             except Exception as exc:  # shown once, never raised into viser
                 log.warning("viewer eye images: %s", exc)
@@ -126,4 +132,5 @@ class HeadView:
     def stop(self) -> None:
         self._stop = True
         self._wake.set()
-        self._thread.join(timeout=5)
+        if self._thread is not None:
+            self._thread.join(timeout=5)

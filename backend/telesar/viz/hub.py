@@ -13,8 +13,9 @@ from dataclasses import dataclass
 
 import viser
 
+from telesar.sim.controls import Controls
 from telesar.sim.session import Session
-from telesar.viz.viewer import Controls, SessionViewer, ViewerOptions
+from telesar.viz.viewer import SessionViewer, ViewerOptions
 
 
 @dataclass
@@ -44,7 +45,8 @@ class ViewerHub:
                 return entry.server.get_port()
             server = viser.ViserServer(host=self.host, port=0, label=f"telesar {session_id}", verbose=False)
             try:
-                viewer = SessionViewer(server, session, controls, self.options, session_id=session_id).start()
+                viewer = SessionViewer(server, session, controls, self.options).start()
+                viewer.head_view.link(session_id)  # the HMD page of this session
             except BaseException:
                 server.stop()
                 raise

@@ -26,12 +26,15 @@ from collections import deque
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 import viser
 
-from telesar.sim.session import Environment, Session, Snapshot
+from telesar.sim.config import Environment
+from telesar.sim.controls import Controls
+from telesar.sim.session import Session
+from telesar.sim.snapshot import Snapshot
 from telesar.viz.gui import ControlPanel
 from telesar.viz.head import HeadView
 from telesar.viz.overlays import F_E_COLOR, F_O_COLOR, ForceArrow, Ghost
@@ -55,17 +58,6 @@ ALPHA_REFRESH = 1.0
 STATS_INTERVAL = 0.25
 #: How long [s] a rejected input stays in the status line.
 REJECTION_SHOWN = 10.0
-
-
-class Controls(Protocol):
-    """The runner-side controls of a session (provided by the server)."""
-
-    def pause(self) -> None: ...
-    def resume(self) -> None: ...
-    def reset(self) -> None: ...
-    @property
-    def paused(self) -> bool: ...
-    def stats(self) -> dict[str, Any]: ...
 
 
 @dataclass(frozen=True)
@@ -136,9 +128,7 @@ class SessionViewer:
         session: Session,
         controls: Controls,
         options: ViewerOptions | None = None,
-        session_id: str = "default",
     ) -> None:
-        self.session_id = session_id  # for the HMD page's link
         self.server = server
         self.session = session
         self.controls = controls
@@ -198,10 +188,7 @@ class SessionViewer:
             lambda: bool(self.controls.paused),
         )
         self.plots = Plots(server, session, self.options.plot_seconds)
-        # Issue 9: the robot head's frusta, eye images and eye-view mode.
-        self.head_view = (
-            HeadView(server, session, self.remote_view, self.session_id) if session.head else None
-        )
+        self.head_view = HeadView(server, session, self.remote_view)  # issue 9: frusta, eye images, eye view
         cam = server.initial_camera
         cam.up = (0.0, 0.0, 1.0)
         if telesar:
@@ -228,8 +215,7 @@ class SessionViewer:
         self._wake.set()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
-        if self.head_view is not None:
-            self.head_view.stop()
+        self.head_view.stop()
         with contextlib.suppress(ValueError):
             self.session.listeners.remove(self._on_session_event)
         self._executor.shutdown(wait=False, cancel_futures=True)
@@ -320,8 +306,7 @@ class SessionViewer:
             next_frame = max(start + period, last + MIN_FRAME_INTERVAL)
 
     def _read_alpha(self) -> list[np.ndarray]:
-        with self.session.lock:
-            return [v.model.geom_rgba[:, 3].copy() for v in self.views]
+        return self.session.geom_alphas()  # the views are in `Rig.worlds` order
 
     def frame(self) -> None:
         """Take a snapshot and send one frame (the frame thread calls this at `fps`)."""
@@ -401,8 +386,7 @@ class SessionViewer:
             self.op_view.poses.send(self.smoothed, p)
         if self.ghost is not None:
             self.ghost.update(snap.operator_q)
-        if self.head_view is not None:
-            self.head_view.update(snap.head)
+        self.head_view.update(snap.head)
 
 
 def sim_time_of_status(text: str) -> float | None:

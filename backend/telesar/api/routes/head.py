@@ -59,10 +59,8 @@ async def put_head(entry: Entry, body: HeadUpdate) -> dict[str, Any]:
 @router.get("/{session_id}/scene", responses=_ERR)
 async def get_scene(entry: Entry) -> Response:
     """The remote scene's geoms for a browser renderer (see `head_schemas.scene_dict`)."""
-    world = entry.session.rig.remote
-    with entry.session.lock:
-        rgba = world.model.geom_rgba.copy()
-    return Response(dumps(scene_dict(world.model, rgba)), media_type="application/json")
+    state = entry.session.eye_state()
+    return Response(dumps(scene_dict(state.model, state.geom_rgba)), media_type="application/json")
 
 
 @router.get(
@@ -87,10 +85,8 @@ async def get_eyes(
         raise StateError(f"scenario {entry.request.scenario!r} has no robot head")
     renderer = eyes.shared_renderer()
     await asyncio.to_thread(eyes.gl_backend)  # the first call probes in a child process
-    world = session.rig.remote
-    with session.lock:
-        state = eyes.EyeState.capture(world.model, world.data)
-        tick = session.total_ticks
+    tick = session.total_ticks
+    state = session.eye_state()
     which = ("left", "right") if eye == "both" else (eye,)
     try:
         future = renderer.submit(state, which, width, height)
@@ -104,24 +100,4 @@ async def get_eyes(
         body,
         media_type=f"image/{format}",
         headers={"X-Telesar-Tick": str(tick), "X-Telesar-GL": eyes.gl_backend(), "Cache-Control": "no-store"},
-    )
-
-
-def head_frame(entry: ManagedSession) -> str | None:
-    """The stream's `head` message: the head state and the remote bodies' poses (world
-    frame; xpos [m] and xquat (w, x, y, z) per body index of GET .../scene), or None."""
-    snap = entry.snapshot()
-    h = head_dict(snap.head)
-    if h is None:
-        return None
-    xpos, xquat = snap.bodies[entry.session.rig.remote.scene]
-    return dumps(
-        {
-            "type": "head",
-            "t": snap.t,
-            "tick": snap.tick,
-            "status": snap.status,
-            "head": h,
-            "bodies": {"xpos": xpos.round(6).tolist(), "xquat": xquat.round(7).tolist()},
-        }
     )

@@ -14,7 +14,7 @@ The client may send JSON text messages (at most `Settings.max_frame_bytes`, and 
 - `{"head": {"wxyz": [...]} | {"yaw": .., "pitch": ..}, "seq": n}` sets the operator's
   head orientation like PUT .../head (no control lock: the head is its own device).
 With `?head=1` the stream also sends `{"type": "head", ...}` messages (the head state and
-the remote bodies' poses, `telesar.api.head.head_frame`) after each state frame; with
+the remote bodies' poses, `telesar.api.head_schemas.head_frame`) after each state frame; with
 `?head=only` it sends only those (the HMD page), and for HEAD_BURST s after a head input
 at least every HEAD_BURST_PERIOD s, so a turn shows without waiting for the next frame.
 A bad message (binary, not JSON, too big, wrong fields or values, too many) gets an
@@ -38,14 +38,13 @@ from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from pydantic import ValidationError
 from websockets.exceptions import ConnectionClosed
 
+from telesar.api.deps import get_manager, get_settings
 from telesar.api.driving import CLIENT_PATTERN, Lease, LockHeldError
-from telesar.api.head import head_frame
-from telesar.api.head_schemas import HeadUpdate
+from telesar.api.head_schemas import HeadUpdate, head_frame
 from telesar.api.jsonutil import dumps, loads_strict
 from telesar.api.manager import ManagedSession, SessionManager
 from telesar.api.schemas import OperatorUpdate
 from telesar.api.security import TokenBucket
-from telesar.api.sessions import set_goal
 from telesar.api.state import state_dict
 from telesar.config import Settings
 from telesar.errors import StateError, TelesarError
@@ -234,7 +233,7 @@ class _Stream:
         token = self.lease.token if self.lease is not None else None
         lease = driving.acquire(self.client, "stream", takeover=takeover, token=token)
         try:
-            set_goal(self.entry, goal)
+            self.entry.set_goal(goal)
         except BaseException:
             if not held:  # a refused goal does not leave us holding a lock we just took
                 driving.release(lease)
@@ -250,8 +249,8 @@ class _Stream:
 @router.websocket("/api/sessions/{session_id}/stream")
 async def stream(ws: WebSocket, session_id: str) -> None:
     """State frames of one session at `hz` frames per second."""
-    manager: SessionManager = ws.app.state.manager
-    settings: Settings = ws.app.state.settings
+    manager = get_manager(ws)
+    settings = get_settings(ws)
     await ws.accept()
     entry = manager.get(session_id)
     if entry is None:
