@@ -110,6 +110,8 @@ class SessionConfig:
     telemetry_seconds: float = 10.0
     operator_timeout: float = 1.0  # [s] without operator input before the master holds
     record_every: int = 10  # ticks between recorded states (10 = 100 Hz)
+    # "compiled" (the C tick, default where it is built) or "python" (the reference tick).
+    engine: str = field(default_factory=lambda: _default_engine())
 
 
 @dataclass(frozen=True)
@@ -229,6 +231,8 @@ class Session:
         self._driver_seen = 0  # total_ticks of the driver's last input
         self.operator_state = "active"
         self._reset_state()
+        # -- engine (issue 7): the compiled tick's C state, built from the objects above.
+        self._engine: Any = _make_engine(self)
 
     def _safety_layer(self, side: Side, tip_speed: float) -> SafetyLayer:
         frame = (
@@ -598,6 +602,12 @@ class Session:
     def step(self, n: int = 1) -> None:
         """Advance n ticks of 1 ms."""
         with self.lock:
+            # -- engine dispatch (issue 7): the compiled engine runs the same tick in C.
+            if self._engine is not None:
+                from telesar.engine.compiled import step_many
+
+                step_many([self], n)
+                return
             for _ in range(n):
                 self._tick()
 
@@ -874,6 +884,35 @@ def _finite_vector(name: str, value: object, size: int) -> Array:
     if not np.all(np.isfinite(arr)):
         raise ParameterError(name, f"not finite: {arr.tolist()}", "finite numbers")
     return arr
+
+
+# -- engine selection (issue 7) ---------------------------------------------------------------
+ENGINES = ("compiled", "python")
+
+
+def _default_engine() -> str:
+    """The compiled engine where it is built and loads, else the Python one."""
+    from telesar.engine import available
+
+    return "compiled" if available() else "python"
+
+
+def _make_engine(session: Session) -> Any:
+    """The compiled engine of a session (None for engine="python"); a clear error if the
+    compiled engine was asked for and cannot load here."""
+    name = session.config.engine
+    if name not in ENGINES:
+        raise ParameterError("engine", f"{name!r} is not an engine", " or ".join(ENGINES))
+    if name == "python":
+        return None
+    from telesar.engine import EngineUnavailableError, unavailable_reason
+
+    reason = unavailable_reason()
+    if reason is not None:
+        raise ParameterError("engine", reason, "python") from EngineUnavailableError(reason)
+    from telesar.engine.compiled import CompiledEngine
+
+    return CompiledEngine(session)
 
 
 def config_to_dict(config: SessionConfig) -> dict[str, Any]:

@@ -1,0 +1,128 @@
+"""The compiled engine: the session's 1 kHz tick in C on MuJoCo's C API.
+
+Why C on MuJoCo's C API (not C++ on Pinocchio's headers): the `mujoco` wheel ships the
+headers and `libmujoco.so`, so the library compiles in a fraction of a second with any C
+compiler and depends on one ABI only, MuJoCo's, which is checked at import. A C++ build on
+Pinocchio's headers costs 23-66 s of CPU and 1.3-2.5 GB of memory per translation unit,
+needs Eigen headers the wheels do not ship, and ties the binary to one pin/Eigen/Boost
+build. MuJoCo's algebra (mj_jacSite, mj_jacDot, mj_rne, mj_crb) agrees with Pinocchio to
+~1e-14 on the same MJCF, which the cross-check tests hold to 1e-12.
+
+The library is plain C loaded with ctypes: a ctypes call of a CDLL releases the GIL for its
+whole duration, so one call steps many sessions for many ticks with the GIL released.
+
+`load()` returns the library or raises `EngineUnavailableError` saying why (not built, e.g. no
+C compiler at install; built against another MuJoCo than the one loaded).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import glob
+import os
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
+
+import mujoco
+
+from telesar.engine import layout
+
+if TYPE_CHECKING:
+    from telesar.sim.session import Session
+
+_LIB: ctypes.CDLL | None = None
+_ERROR: str | None = None
+
+
+class EngineUnavailableError(ImportError):
+    """The compiled engine cannot be used here (the message says why and what to do)."""
+
+
+def _find() -> str:
+    here = os.path.dirname(os.path.abspath(__file__))
+    found = sorted(glob.glob(os.path.join(here, "_tsengine*.so")))
+    if not found:
+        raise EngineUnavailableError(
+            "telesar's compiled engine is not built (no _tsengine*.so beside telesar/engine): "
+            "`pip install -e .` builds it and needs a C compiler (e.g. Debian's gcc); "
+            "without one use SessionConfig(engine='python')"
+        )
+    return found[-1]
+
+
+def _open() -> ctypes.CDLL:
+    path = _find()
+    lib = ctypes.CDLL(path)  # after `import mujoco`: libmujoco's SONAME is already loaded
+    lib.ts_header_version.restype = ctypes.c_int
+    lib.ts_library_version.restype = ctypes.c_int
+    lib.ts_abi.restype = ctypes.c_int
+    lib.ts_layout_check.restype = ctypes.c_int64
+    lib.ts_layout_check.argtypes = [ctypes.c_int64]
+    header, library = lib.ts_header_version(), lib.ts_library_version()
+    if header != library:
+        raise EngineUnavailableError(
+            f"telesar's compiled engine was built against MuJoCo headers {header} but MuJoCo "
+            f"library {library} is loaded (mujoco {mujoco.__version__}): rebuild it with `pip install -e .`"
+        )
+    layout.check(lib)
+    P, I64 = ctypes.c_void_p, ctypes.c_int64
+    lib.ts_arm_algebra.restype = None
+    lib.ts_arm_algebra.argtypes = [P, P, P, P, I64, P, P, P, P, P, P, P]
+    lib.ts_run.restype = None
+    lib.ts_run.argtypes = [P, I64]
+    lib.ts_has_swivel.restype = ctypes.c_int
+    lib.ts_log3.argtypes = [P, P]
+    lib.ts_exp3.argtypes = [P, P]
+    lib.ts_save_data.restype = I64
+    lib.ts_save_data.argtypes = [P, P, I64]
+    lib.ts_load_data.restype = I64
+    lib.ts_load_data.argtypes = [P, P, I64]
+    return lib
+
+
+def load() -> ctypes.CDLL:
+    """The compiled library (cached), or EngineUnavailableError with the reason."""
+    global _LIB, _ERROR
+    if _LIB is not None:
+        return _LIB
+    if _ERROR is not None:
+        raise EngineUnavailableError(_ERROR)
+    try:
+        _LIB = _open()
+    except EngineUnavailableError as e:
+        _ERROR = str(e)
+        raise
+    except OSError as e:
+        _ERROR = f"telesar's compiled engine could not be loaded: {e}; rebuild it with `pip install -e .`"
+        raise EngineUnavailableError(_ERROR) from e
+    return _LIB
+
+
+def available() -> bool:
+    """True if the compiled engine loads here."""
+    try:
+        load()
+    except EngineUnavailableError:
+        return False
+    return True
+
+
+def unavailable_reason() -> str | None:
+    """Why the compiled engine does not load (None if it does)."""
+    try:
+        load()
+    except EngineUnavailableError as e:
+        return str(e)
+    return None
+
+
+def step_compiled(sessions: Sequence[Session], n: int) -> None:
+    """Advance each session (all with engine="compiled") by n ticks, their C ticks in one
+    call with the GIL released. Inputs, faults and recordings are handled between the C
+    calls exactly as `Session.step` does."""
+    from telesar.engine.compiled import step_many
+
+    step_many(list(sessions), n)
+
+
+__all__ = ["EngineUnavailableError", "available", "load", "step_compiled", "unavailable_reason"]

@@ -1,0 +1,524 @@
+"""The compiled engine of one session: its C state, built from the Session's objects.
+
+The Python objects of a Session (operator, sensors, safety layers, channel, aligner,
+controllers, telemetry) stay the state that every reader and every input sees. Before each
+C batch `sync_in` copies them into the C struct; after it `sync_out` writes the C state
+back, so `snapshot()`, telemetry, recordings and inputs work unchanged, and a session can
+switch engines between two ticks. The plant worlds are the Session's own MjData objects
+(C gets their pointers); the controllers use their own nominal MjModel/MjData per arm,
+built from the arm's MJCF (the file Pinocchio reads), never the plant's.
+
+What stays in Python, at batch boundaries and exactly as `Session._tick` does it: inputs
+scheduled for a tick (playback), the operator watchdog (freeze / damp transitions), writing
+recorded states every `record_every` ticks, and formatting and reporting a fault. A batch
+ends where one of these is due; a tick that trips a fault ends it too.
+
+Noise: Python draws each batch's F/T and accelerometer noise from the session's rng, in the
+order the Python tick draws it (master F/T 6, slave F/T 6, accelerometer 1, per tick), into
+a buffer the C tick consumes; a batch that ends early rewinds the rng to what it used.
+
+Channel: a ring of frames with one send index per tick; by default each side receives the
+frame sent `delay_ticks` earlier (the first frame until the line has filled), as
+sim/channel.py does. The ring can instead take, per tick and direction, the send index to
+deliver from a buffer Python fills per batch (`SessionState.deliver`; e.g. a jitter/loss
+model), as long as the index lies within the last `ring_cap` frames sent.
+"""
+
+from __future__ import annotations
+
+import ctypes
+from collections import deque
+from typing import TYPE_CHECKING, Any
+
+import mujoco
+import numpy as np
+
+from telesar.control.base import DT, ChannelFrame
+from telesar.control.force_feedback import ForceFeedbackMaster
+from telesar.control.impedance import ImpedanceSide
+from telesar.control.position import PositionServoSlave
+from telesar.control.symmetric import SymmetricMaster
+from telesar.control.task import ArcTask, TaskPose, WristTask
+from telesar.engine import layout, load
+from telesar.kinematics import swivel as swivel_ik
+from telesar.sim import operator as operator_mod
+from telesar.sim import safety as safety_mod
+
+if TYPE_CHECKING:
+    from telesar.arms.model import ArmModel
+    from telesar.sim.rig import Side
+    from telesar.sim.session import Session
+
+Array = np.ndarray
+#: Radius and height [m] of the 0.5 kg forearm weight (ArmModel.set_payload, the scenes).
+PAYLOAD_R, PAYLOAD_H = 0.055, 0.04
+
+
+def _np(field: Any) -> Array:
+    """A numpy view of a ctypes array field (shares its memory)."""
+    return np.ctypeslib.as_array(field)
+
+
+class NominalArm:
+    """The controllers' own MuJoCo model of one arm: the arm's MJCF, locked joints held at
+    their lock angles (a reduced model), the forearm payload body's mass set on demand."""
+
+    def __init__(self, arm: ArmModel) -> None:
+        self.arm = arm
+        self.model = mujoco.MjModel.from_xml_path(arm.spec.path)
+        self.data = mujoco.MjData(self.model)
+        m = self.model
+        for name, value in arm.locked.items():
+            self.data.qpos[m.jnt_qposadr[m.joint(name).id]] = value
+        self.dof = [int(m.jnt_dofadr[m.joint(n).id]) for n in arm.joint_names]
+        site = m.site(arm.spec.wrist_site)
+        self.site, self.site_body = int(site.id), int(site.bodyid[0])
+        self.payload_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "forearm_weight")
+
+    def fill(self, a: layout.Arm, payload_mass: float = 0.0) -> None:
+        arm = self.arm
+        a.m, a.d = self.model._address, self.data._address
+        a.nv, a.nvm = arm.nv, self.model.nv
+        _np(a.dof)[: arm.nv] = self.dof
+        a.site, a.site_body, a.payload_body = self.site, self.site_body, self.payload_body
+        set_payload(a, payload_mass)
+        _np(a.damping)[: arm.nv] = arm._damping
+        _np(a.frictionloss)[: arm.nv] = arm._friction
+        _np(a.tau_max)[: arm.nv] = arm.tau_max
+
+
+def set_payload(a: layout.Arm, mass: float) -> None:
+    """The payload of the dynamic model [kg] (a 0.055 m x 0.04 m cylinder, 0: none)."""
+    r, h = PAYLOAD_R, PAYLOAD_H
+    a.payload_mass = mass
+    side = mass * (3 * r * r + h * h) / 12.0
+    _np(a.payload_inertia)[:] = (side, side, 0.5 * mass * r * r)
+
+
+class CompiledEngine:
+    """The C state of one Session and its synchronisation with the Session's objects."""
+
+    def __init__(self, session: Session) -> None:
+        self.lib = load()
+        self.session = session
+        rig = session.rig
+        self.state = st = layout.SessionState()
+        self.ptr = ctypes.cast(ctypes.pointer(st), ctypes.c_void_p)
+        self.nominal = [NominalArm(rig.master.model), NominalArm(rig.slave.model)]
+        for i, (side, layer) in enumerate(zip((rig.master, rig.slave), session.safety, strict=True)):
+            self._fill_arm(st.arm[i], side, layer, self.nominal[i])
+        st.nworlds = len(rig.worlds)
+        if st.nworlds > 2:
+            raise ValueError("the compiled engine steps at most two worlds")
+        for w, world in enumerate(rig.worlds):
+            if world.model.nq > layout.NQ or world.model.nv > layout.NQ:
+                raise ValueError(f"{world.scene}: nq/nv above the engine's {layout.NQ}")
+            st.wm[w], st.wd[w] = world.model._address, world.data._address
+        op = session.operator
+        st.op_omega, st.op_dt = op.omega, op.dt
+        st.op_K, st.op_B, st.op_Kr, st.op_Br = op.hand.K, op.hand.B, op.hand.K_rot, op.hand.B_rot
+        st.op_max_speed, st.op_max_rate = operator_mod.MAX_TARGET_SPEED, operator_mod.MAX_TARGET_RATE
+        st.telesar = int(rig.scenario == "telesar")
+        if st.telesar:
+            g = swivel_ik.ArmGeometry.from_mjcf()
+            sg = st.swivel
+            sg.L1, sg.L2 = g.L1, g.L2
+            _np(sg.Q0)[:] = g.Q0.ravel()
+            _np(sg.q_min)[:], _np(sg.q_max)[:], _np(sg.q_home)[:] = g.q_min, g.q_max, g.q_home
+        from telesar.sim import session as session_mod
+
+        st.dt = DT
+        st.hold_damping = session_mod.HOLD_DAMPING
+        st.safe_damping = session_mod.SAFE_DAMPING
+        st.unstable_speed = session_mod.UNSTABLE_SPEED
+        st.saturation_time = safety_mod.SATURATION_TIME
+        st.energy_limit = safety_mod.ENERGY_LIMIT
+        st.blend_ticks = round(session_mod.BLEND_TIME / DT)
+        # channel ring: the delay line plus the frame of this tick
+        st.delay = session.channel.delay_ticks
+        st.ring_cap = st.delay + 2
+        self.ring = np.zeros((2, st.ring_cap, layout.FRAME))
+        st.ring = self.ring.ctypes.data
+        self._deque_tail: tuple[Any, Any] | None = None  # the last frames sync_out appended
+        # telemetry: C writes rows straight into the ring buffer's array
+        tel = session.telemetry
+        buf = tel._buf
+        if not (buf.flags.c_contiguous and buf.dtype == np.float64):
+            raise ValueError("telemetry buffer must be a C-contiguous float64 array")
+        st.tel_buf, st.tel_capacity, st.tel_width = buf.ctypes.data, buf.shape[0], buf.shape[1]
+        if self._row_width() != buf.shape[1]:
+            raise ValueError(f"telemetry width {buf.shape[1]} != the engine's row {self._row_width()}")
+        self.noise = np.zeros(0)
+        self.per_tick_noise = 0
+        self.supported_reason: str | None = None
+        if st.telesar and not self.lib.ts_has_swivel():
+            self.supported_reason = "this build of the engine has no swivel IK kernel"
+
+    # -- construction ----------------------------------------------------------------------
+    def _fill_arm(self, a: layout.Arm, side: Side, layer: safety_mod.SafetyLayer, nom: NominalArm) -> None:
+        nom.fill(a)
+        task, n = side.task, side.model.nv
+        if isinstance(task, WristTask):
+            a.task_kind, a.dim = 0, 6
+            a.nact = len(task.active)
+            _np(a.active)[: a.nact] = task.active
+            a.all_active = int(task._all_active)
+            a.has_offset = int(task._offset)
+            _np(a.offset)[:] = task.offset
+        elif isinstance(task, ArcTask):
+            a.task_kind, a.dim, a.nact, a.all_active = 1, 1, 1, 1
+            a.active[0] = task.joint
+            a.arc_joint, a.arc_gain = task.joint, task.gain
+        else:
+            raise ValueError(f"the compiled engine has no task {type(task).__name__}")
+        ctx = side.ctx
+        a.has_wire = int(ctx.wire_force is not None)
+        if ctx.wire_force is not None:
+            _np(a.wire_force)[:] = ctx.wire_force
+        a.pd_joint = -1 if ctx.pd_joint is None else ctx.pd_joint
+        b = side.binding
+        a.pm, a.pd = b.world.model._address, b.world.data._address
+        _np(a.qpos_adr)[:n] = b.qpos_adr
+        _np(a.dof_adr)[:n] = b.dof_adr
+        _np(a.act_id)[:n] = b.act_ids
+        a.ft_force_adr, a.ft_torque_adr = int(b.ft_force_adr), int(b.ft_torque_adr)
+        a.ft_site, a.wrist_site, a.ft_body = int(b.ft_site), int(b.wrist_site), int(b.ft_body)
+        a.wire_body = int(np.asarray(b.wire_body).reshape(-1)[0])
+        a.calib_mass = b.calibration.mass
+        _np(a.calib_com)[:] = b.calibration.com_local
+        _np(a.gravity)[:] = b.gravity
+        if side.wire is not None:
+            _np(a.wire_wrench)[:] = side.wire
+        _np(a.enc_res)[:n] = side.encoders.resolution
+        a.ft_alpha = side.ft.filter.alpha
+        lim = layer.limits
+        _np(a.s_lo)[:n] = lim.q_min + safety_mod.WALL_MARGIN
+        _np(a.s_hi)[:n] = lim.q_max - safety_mod.WALL_MARGIN
+        _np(a.s_vmax)[:n] = lim.speed
+        _np(a.s_k)[:n] = layer.k_wall
+        _np(a.s_d)[:n] = layer.d_wall
+        _np(a.s_dv)[:n] = layer.d_speed
+        _np(a.tau_max)[:n] = lim.tau
+
+    def _row_width(self) -> int:
+        a, b = self.state.arm[0], self.state.arm[1]
+        x_task = (1 if a.dim == 1 else 3) + (1 if b.dim == 1 else 3)
+        return 1 + 3 * a.nv + 3 * b.nv + 12 + 24 + a.dim + b.dim + x_task + a.dim + 6 + 3
+
+    # -- Python objects -> C -----------------------------------------------------------------
+    def supported(self) -> str | None:
+        """Why the next batch cannot run compiled (then Python ticks it), or None."""
+        if self.supported_reason:
+            return self.supported_reason
+        for c in self.session.controllers + (self.session._blend_from or ()):
+            if type(c) not in _CONTROLLERS:
+                return f"the compiled engine has no controller {type(c).__name__}"
+        return None
+
+    def sync_in(self) -> None:
+        s, st = self.session, self.state
+        rig = s.rig
+        st.tick, st.total_ticks = s.tick, s.total_ticks
+        st.estopped, st.faulted = int(s.estopped), int(s.fault is not None)
+        st.damped = int(s.operator_state == "damped")
+        for i, side in enumerate((rig.master, rig.slave)):
+            a, ft, layer = st.arm[i], side.ft, s.safety[i]
+            _np(a.ft_y)[:] = ft.filter.y
+            a.ft_primed = int(ft.filter.primed)
+            _np(a.ft_last_true)[:] = ft.last_true
+            _np(a.ft_noise)[:] = ft.noise
+            a.ft_noisy = int(ft._noisy)
+            _np(a.pinned)[: a.nv] = layer.pinned
+            a.saturated, a.s_tick = int(layer.saturated), layer._tick
+        mass = rig.weight_mass if (s.env.forearm_weight and rig.weight_body >= 0) else 0.0
+        set_payload(st.arm[1], mass)
+        self._ctrl(st.ctrl, s.controllers)
+        st.blending = int(s._blend_from is not None)
+        if s._blend_from is not None:
+            self._ctrl(st.blend_from, s._blend_from)
+        st.blend_left = s._blend_left
+        for w, (gq, gv) in enumerate(s._good):
+            _np(st.good_q)[w * layout.NQ : w * layout.NQ + len(gq)] = gq
+            _np(st.good_v)[w * layout.NQ : w * layout.NQ + len(gv)] = gv
+        op = s.operator
+        _np(st.op_goal_p)[:] = op.goal_p
+        _np(st.op_goal_R)[:] = op.goal_R.ravel()
+        st.op_goal_swivel = op.goal_swivel
+        _np(st.op_p)[:], _np(st.op_R)[:] = op.p, op.R.ravel()
+        _np(st.op_v)[:], _np(st.op_w)[:] = op.v, op.w
+        st.op_swivel, st.op_swivel_rate = op.swivel, op.swivel_rate
+        _np(st.op_wrench)[:] = op.wrench
+        st.op_scripted, st.op_engaged = int(op.scripted), int(op.engaged)
+        acc = s.accelerometer
+        st.acc_g, st.acc_bias, st.acc_noise = acc.g, acc.bias, acc.noise_std
+        st.has_theta3 = int(s.theta3 is not None)
+        st.theta3 = s.theta3 if s.theta3 is not None else 0.0
+        st.has_theta3_prev = int(s._theta3_prev is not None)
+        st.theta3_prev = s._theta3_prev if s._theta3_prev is not None else 0.0
+        st.theta3d, st.phi_measured = s.theta3d, s.phi_measured
+        st.has_operator_q = int(s._operator_q is not None)
+        if s._operator_q is not None:
+            _np(st.operator_q)[:] = s._operator_q
+        al = s.aligner
+        st.align_active, st.align_duration, st.align_elapsed = int(al.active), al.duration, al.elapsed
+        if al._x0 is not None:
+            _np(st.align_x0)[: len(al._x0)] = al._x0
+        st.align_has_R0 = int(al._R0 is not None)
+        if al._R0 is not None:
+            _np(st.align_R0)[:] = al._R0.ravel()
+        st.tel_count = s.telemetry.count
+        self._channel_in()
+        st.saturated = int(s.saturated)
+
+    def _ctrl(self, out: Any, controllers: tuple[Any, Any]) -> None:
+        for i, c in enumerate(controllers):
+            o = out[i]
+            o.law = _CONTROLLERS[type(c)]
+            for name in ("M", "B", "K", "Kp", "Kv"):
+                if name in c.params:
+                    v = c.selected(name)
+                    _np(getattr(o, name))[: len(v)] = v
+            o.Kf = float(c.params["Kf"][0]) if "Kf" in c.params else 0.0
+            kp3, kd3 = c._roll_gains if c._roll_gains is not None else (0.0, 0.0)
+            o.Kp3, o.Kd3 = kp3, kd3
+
+    def _channel_in(self) -> None:
+        """Take the Python channel's frames unless they are the ones sync_out left there."""
+        st, ch = self.state, self.session.channel
+        dq_s, dq_m = ch._to_slave, ch._to_master
+        tail = (dq_s[-1], dq_m[-1]) if dq_s and dq_m else None
+        if self._deque_tail is not None and tail is not None and tail[0] is self._deque_tail[0]:
+            return
+        if self._deque_tail is None and tail is None and st.sent == 0:
+            return
+        # Foreign frames (a reset, another engine): the line as Python holds it.
+        st.sent = len(dq_s)
+        for i, (fs, fm) in enumerate(zip(dq_s, dq_m, strict=True)):
+            self._frame_in(self.ring[0, i % st.ring_cap], fs, self.state.arm[0])
+            self._frame_in(self.ring[1, i % st.ring_cap], fm, self.state.arm[1])
+        self._deque_tail = tail
+
+    @staticmethod
+    def _frame_in(f: Array, frame: ChannelFrame, a: layout.Arm) -> None:
+        f[:] = 0.0
+        x = np.asarray(frame.pose.x)
+        f[: len(x)] = x
+        if frame.pose.R is not None:
+            f[3:12] = np.asarray(frame.pose.R).ravel()
+            f[27] = 1.0
+        f[12 : 12 + len(frame.xd)] = frame.xd
+        f[18 : 18 + len(frame.force)] = frame.force
+        if frame.theta3 is not None:
+            f[24], f[26] = frame.theta3, 1.0
+        f[25] = frame.theta3d or 0.0
+
+    # -- C -> Python objects -----------------------------------------------------------------
+    def sync_out(self) -> None:
+        s, st = self.session, self.state
+        rig = s.rig
+        s.tick, s.total_ticks = st.tick, st.total_ticks
+        for i, side in enumerate((rig.master, rig.slave)):
+            a, ft, layer = st.arm[i], side.ft, s.safety[i]
+            n = a.nv
+            ft.filter.y[:] = _np(a.ft_y)
+            ft.filter.primed = bool(a.ft_primed)
+            ft.last_true = _np(a.ft_last_true).copy()
+            layer.pinned[:] = _np(a.pinned)[:n]
+            layer.saturated, layer._tick = bool(a.saturated), a.s_tick
+        s.tau_m = _np(st.arm[0].tau)[: st.arm[0].nv].copy()
+        s.tau_s = _np(st.arm[1].tau)[: st.arm[1].nv].copy()
+        s.saturated = bool(st.saturated)
+        s._blend_left = st.blend_left
+        if not st.blending:
+            s._blend_from = None
+        for w, (gq, gv) in enumerate(s._good):
+            gq[:] = _np(st.good_q)[w * layout.NQ : w * layout.NQ + len(gq)]
+            gv[:] = _np(st.good_v)[w * layout.NQ : w * layout.NQ + len(gv)]
+        op = s.operator
+        op.p, op.R = _np(st.op_p).copy(), _np(st.op_R).reshape(3, 3).copy()
+        op.v, op.w = _np(st.op_v).copy(), _np(st.op_w).copy()
+        op.swivel, op.swivel_rate = st.op_swivel, st.op_swivel_rate
+        op.wrench = _np(st.op_wrench).copy()
+        s.theta3 = st.theta3 if st.has_theta3 else None
+        s._theta3_prev = st.theta3_prev if st.has_theta3_prev else None
+        s.theta3d, s.phi_measured = st.theta3d, st.phi_measured
+        if st.has_operator_q:
+            q = _np(st.operator_q).copy()
+            s._operator_q = tuple(q.tolist())
+            s.operator_q = q
+        al = s.aligner
+        al.active, al.elapsed = bool(st.align_active), st.align_elapsed
+        tel = s.telemetry
+        tel.count = st.tel_count
+        if tel.count:
+            tel._row[:] = tel._buf[(tel.count - 1) % tel.capacity]
+        self._channel_out()
+
+    def _channel_out(self) -> None:
+        """Mirror the C line into the Python channel (what Channel would hold now)."""
+        st, ch = self.state, self.session.channel
+        if st.delay == 0:  # Channel holds nothing between two ticks
+            ch._to_slave.clear()
+            ch._to_master.clear()
+            self._deque_tail = None
+            return
+        keep = min(st.sent, st.delay)
+        first = st.sent - keep
+        rs: deque[ChannelFrame] = deque()
+        rm: deque[ChannelFrame] = deque()
+        for k in range(first, st.sent):
+            rs.append(self._frame_out(self.ring[0, k % st.ring_cap], st.arm[0]))
+            rm.append(self._frame_out(self.ring[1, k % st.ring_cap], st.arm[1]))
+        ch._to_slave, ch._to_master = rs, rm
+        self._deque_tail = (rs[-1], rm[-1]) if rs else None
+
+    @staticmethod
+    def _frame_out(f: Array, a: layout.Arm) -> ChannelFrame:
+        nx = 1 if a.task_kind == 1 else 3
+        R = f[3:12].reshape(3, 3).copy() if f[27] else None
+        th3 = float(f[24]) if f[26] else None
+        return ChannelFrame(
+            TaskPose(f[:nx].copy(), R),
+            f[12 : 12 + a.dim].copy(),
+            f[18 : 18 + a.dim].copy(),
+            th3,
+            float(f[25]),
+        )
+
+    # -- noise ----------------------------------------------------------------------------
+    def draw_noise(self, n: int) -> None:
+        st = self.state
+        per = 6 * st.arm[0].ft_noisy + 6 * st.arm[1].ft_noisy + int(bool(st.telesar) and st.acc_noise > 0.0)
+        self.per_tick_noise = per
+        self._rng_before = None
+        st.noise_pos, st.noise_len = 0, per * n
+        if per == 0:
+            return
+        rng = self.session.rng
+        self._rng_before = rng.bit_generator.state
+        self.noise = rng.standard_normal(per * n)
+        st.noise = self.noise.ctypes.data
+
+    def rewind_noise(self, done: int) -> None:
+        """The batch ran `done` ticks of those drawn for: leave the rng where they left it."""
+        if self._rng_before is None or done * self.per_tick_noise == self.state.noise_len:
+            return
+        rng = self.session.rng
+        rng.bit_generator.state = self._rng_before
+        if done:
+            rng.standard_normal(done * self.per_tick_noise)
+
+    # -- faults -----------------------------------------------------------------------------
+    def trip_reason(self) -> str | None:
+        st, s = self.state, self.session
+        code = st.trip
+        if code == layout.TRIP_NONE:
+            return None
+        sides = (s.rig.master, s.rig.slave)
+        if code == layout.TRIP_TORQUE:
+            return "non-finite torque command"
+        if code == layout.TRIP_NONFINITE:
+            return f"{s.rig.worlds[st.trip_arm].scene}: simulation became non-finite; restored the last finite state"
+        if code == layout.TRIP_SPEED:
+            side = sides[st.trip_arm]
+            j = side.model.joint_names[st.trip_joint]
+            return (
+                f"{side.spec.name} {j}: joint speed {st.trip_value:.1f} rad/s > {st.unstable_speed:g} rad/s"
+            )
+        layer = s.safety[st.trip_arm]
+        if code == layout.TRIP_PINNED:
+            name = layer.arm.joint_names[st.trip_joint]
+            return (
+                f"{layer.arm.spec.name} {name}: torque pinned at its {layer.limits.tau[st.trip_joint]:g} "
+                f"N m limit for > {safety_mod.SATURATION_TIME:g} s"
+            )
+        return f"{layer.arm.spec.name}: kinetic energy {st.trip_value:.1f} J > {safety_mod.ENERGY_LIMIT:g} J"
+
+
+_CONTROLLERS: dict[type, int] = {
+    ImpedanceSide: layout.LAW_IDS["impedance"],
+    SymmetricMaster: layout.LAW_IDS["symmetric"],
+    PositionServoSlave: layout.LAW_IDS["symmetric"],  # the servo slave of both classical laws
+    ForceFeedbackMaster: layout.LAW_IDS["force_feedback"],
+}
+
+
+# -- batches ------------------------------------------------------------------------------------
+def _ticks_to_event(s: Session, n: int) -> int:
+    """Ticks (<= n, >= 1) until the next Python-side event: a scheduled input, an operator
+    watchdog transition, a recorded state."""
+    k = n
+    t0 = s.total_ticks
+    if s._scheduled:
+        k = min(k, max(1, int(s._scheduled[-1]["tick"]) - t0))
+    if s.driver is not None or s.operator_state != "active":
+        limit = {"active": 1.0, "frozen": 2.0}.get(s.operator_state)
+        if limit is not None:
+            timeout = limit * s.config.operator_timeout
+            # First tick t > t0 at which (t - seen) * DT > timeout, as _watch_operator computes it.
+            t = max(t0 + 1, s._driver_seen + int(timeout / DT) - 1)
+            while (t - s._driver_seen) * DT <= timeout:
+                t += 1
+            k = min(k, max(1, t - t0))
+    if s.recorder is not None:
+        every = s.config.record_every
+        k = min(k, every - t0 % every)
+    return k
+
+
+def _pre_tick(s: Session) -> None:
+    """The part of `Session._tick` before the measurements: due inputs, operator watchdog."""
+    while s._scheduled and int(s._scheduled[-1]["tick"]) <= s.total_ticks:
+        msg = s._scheduled.pop()
+        s.apply_input(msg["kind"], msg["data"])
+    s._watch_operator()
+
+
+def _post_batch(s: Session, e: CompiledEngine) -> None:
+    e.sync_out()
+    e.rewind_noise(e.state.ticks_done)
+    reason = e.trip_reason()
+    if reason is not None:
+        # The fault happened inside the last tick, before its tick count: report it there.
+        s.total_ticks -= 1
+        try:
+            s._trip(reason)
+        finally:
+            s.total_ticks += 1
+    rec = s.recorder
+    if rec is not None and s.total_ticks % s.config.record_every == 0:
+        rec.write("/telesar/state", s.total_ticks, s.record_state())
+
+
+def step_many(sessions: list[Session], n: int) -> None:
+    """Advance each session n ticks; the C part of every round in one GIL-free call."""
+    left = {id(s): n for s in sessions}
+    lib = load()
+    while True:
+        batch: list[tuple[Session, CompiledEngine]] = []
+        for s in sessions:
+            if left[id(s)] <= 0:
+                continue
+            e = s._engine
+            if e is None:
+                raise ValueError("step_compiled: a session without the compiled engine")
+            _pre_tick(s)
+            k = _ticks_to_event(s, left[id(s)])
+            if e.supported() is not None:
+                for _ in range(k):  # a law or kernel the engine lacks: the Python tick
+                    s._tick()
+                left[id(s)] -= k
+                continue
+            e.sync_in()
+            e.draw_noise(k)
+            e.state.ticks_todo = k
+            batch.append((s, e))
+        if not batch:
+            if all(v <= 0 for v in left.values()):
+                return
+            continue
+        ptrs = (ctypes.c_void_p * len(batch))(*[e.ptr.value for _, e in batch])
+        lib.ts_run(ptrs, len(batch))  # ctypes releases the GIL for the call
+        for s, e in batch:
+            _post_batch(s, e)
+            left[id(s)] -= e.state.ticks_done

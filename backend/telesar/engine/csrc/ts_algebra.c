@@ -1,0 +1,239 @@
+/* Arm algebra on the controllers' nominal MuJoCo model, and rotation helpers.
+ *
+ * The quantities match telesar/arms/model.py (Pinocchio): the task site's pose, its
+ * LOCAL_WORLD_ALIGNED Jacobian (linear part at the site point, world = shoulder axes),
+ * Jdot*qdot (classical acceleration at qdd = 0), Newton-Euler with armature, gravity and
+ * the joint-space inertia. Locked joints of a reduced model stay at the angles Python wrote
+ * into the nominal MjData; only the controller's joints are written here.
+ */
+#include <float.h>
+#include <math.h>
+#include <stddef.h>
+#include <string.h>
+
+#include "ts_engine.h"
+
+/* Pinocchio's TaylorSeriesExpansion<double>::precision<3>(): eps^(1/4). */
+static double taylor3(void) { return pow(DBL_EPSILON, 0.25); }
+
+void ts_log3(const double *Rin, double *w) {
+  /* renormalize_rotation_matrix: columns c0, c1 normalised, c2 = c0 x c1, c0 = c1 x c2 */
+  double c0[3], c1[3], c2[3];
+  double n0 = sqrt(Rin[0] * Rin[0] + Rin[3] * Rin[3] + Rin[6] * Rin[6]);
+  double n1 = sqrt(Rin[1] * Rin[1] + Rin[4] * Rin[4] + Rin[7] * Rin[7]);
+  for (int i = 0; i < 3; i++) {
+    c0[i] = Rin[3 * i] / n0;
+    c1[i] = Rin[3 * i + 1] / n1;
+  }
+  c2[0] = c0[1] * c1[2] - c0[2] * c1[1];
+  c2[1] = c0[2] * c1[0] - c0[0] * c1[2];
+  c2[2] = c0[0] * c1[1] - c0[1] * c1[0];
+  c0[0] = c1[1] * c2[2] - c1[2] * c2[1];
+  c0[1] = c1[2] * c2[0] - c1[0] * c2[2];
+  c0[2] = c1[0] * c2[1] - c1[1] * c2[0];
+  double R[9];
+  for (int i = 0; i < 3; i++) {
+    R[3 * i] = c0[i];
+    R[3 * i + 1] = c1[i];
+    R[3 * i + 2] = c2[i];
+  }
+  const double prec = taylor3(), eps = DBL_EPSILON;
+  double tr = R[0] + R[4] + R[8];
+  double cosv = (tr - 1.0) / 2.0;
+  double acos_exp = sqrt(2.0 * (1.0 - cosv) + eps * eps);
+  double theta;
+  if (tr <= 3.0 - prec)
+    theta = tr >= -1.0 + prec ? acos(cosv) : M_PI - acos_exp;
+  else
+    theta = acos_exp;
+  double a[3] = {0.5 * (R[7] - R[5]), 0.5 * (R[2] - R[6]), 0.5 * (R[3] - R[1])};
+  if (cosv >= -1.0 + prec) {
+    double n2 = a[0] * a[0] + a[1] * a[1] + a[2] * a[2];
+    double t = theta >= prec ? theta / sin(theta) : 1.0 + n2 / 6.0 + n2 * n2 * 3.0 / 40.0;
+    for (int k = 0; k < 3; k++) w[k] = t * a[k];
+    return;
+  }
+  /* near pi: the axis from the largest diagonal entry (a quaternion's vector part) */
+  double val[3] = {1.0 + R[0] - R[4] - R[8], 1.0 + R[4] - R[0] - R[8], 1.0 + R[8] - R[0] - R[4]};
+  int i0 = val[0] >= val[1] ? (val[0] >= val[2] ? 0 : 2) : (val[1] >= val[2] ? 1 : 2);
+  int i1 = (i0 + 1) % 3, i2 = (i0 + 2) % 3;
+#define RR(i, j) R[3 * (i) + (j)]
+  double s = sqrt(val[i0]) * (RR(i2, i1) >= RR(i1, i2) ? 1.0 : -1.0);
+  double ax[3];
+  ax[i0] = s / 2.0;
+  ax[i1] = 1.0 / (2.0 * s) * (RR(i1, i0) + RR(i0, i1));
+  ax[i2] = 1.0 / (2.0 * s) * (RR(i2, i0) + RR(i0, i2));
+  double qw = 1.0 / (2.0 * s) * (RR(i2, i1) - RR(i1, i2));
+#undef RR
+  double an = sqrt(ax[0] * ax[0] + ax[1] * ax[1] + ax[2] * ax[2]);
+  double ang = 2.0 * atan2(an, qw);
+  for (int k = 0; k < 3; k++) w[k] = ang * (ax[k] / an);
+}
+
+void ts_exp3(const double *v, double *R) {
+  const double eps = DBL_EPSILON, prec = taylor3();
+  double t2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
+  double t = sqrt(t2 + eps * eps);
+  double ct = cos(t), st = sin(t);
+  double avv = t < prec ? 0.5 - t2 / 24.0 : (1.0 - ct) / t2;
+  double av = t < prec ? 1.0 - t2 / 6.0 : st / t;
+  for (int i = 0; i < 3; i++)
+    for (int j = 0; j < 3; j++) R[3 * i + j] = avv * v[i] * v[j];
+  R[1] -= av * v[2];
+  R[3] += av * v[2];
+  R[2] += av * v[1];
+  R[6] -= av * v[1];
+  R[5] -= av * v[0];
+  R[7] += av * v[0];
+  R[0] += ct;
+  R[4] += ct;
+  R[8] += ct;
+}
+
+/* Payload on (the dynamic model) or off (the nominal CAD model). */
+static void set_payload(ts_arm *a, int on) {
+  int64_t b = a->payload_body;
+  if (b < 0) return;
+  a->m->body_mass[b] = on ? a->payload_mass : 0.0;
+  for (int k = 0; k < 3; k++) a->m->body_inertia[3 * b + k] = on ? a->payload_inertia[k] : 0.0;
+}
+
+/* Write (q, qd) into the nominal data and run the position (and velocity) stages. */
+static void prepare(ts_arm *a, const double *q, const double *qd, int payload) {
+  set_payload(a, payload);
+  mjData *d = a->d;
+  for (int64_t i = 0; i < a->nv; i++) {
+    d->qpos[a->dof[i]] = q[i];
+    d->qvel[a->dof[i]] = qd ? qd[i] : 0.0;
+  }
+  mj_kinematics(a->m, d);
+  mj_comPos(a->m, d);
+  mj_comVel(a->m, d);
+}
+
+/* Newton-Euler torques with armature at the prepared state; qdd may be NULL (zero). */
+static void rne(ts_arm *a, const double *qdd, double *tau) {
+  mjData *d = a->d;
+  double full[TS_NV];
+  for (int64_t i = 0; i < a->nv; i++) d->qacc[a->dof[i]] = qdd ? qdd[i] : 0.0;
+  mj_rne(a->m, d, 1, full);
+  for (int64_t i = 0; i < a->nv; i++) {
+    int64_t k = a->dof[i];
+    tau[i] = full[k] + (qdd ? a->m->dof_armature[k] * qdd[i] : 0.0);
+  }
+}
+
+void ts_arm_jacobian_full(ts_arm *a, double *Jfull) {
+  double jacp[3 * TS_NV], jacr[3 * TS_NV];
+  int64_t nvm = a->nvm, nv = a->nv;
+  mj_jacSite(a->m, a->d, jacp, jacr, (int)a->site);
+  for (int r = 0; r < 3; r++)
+    for (int64_t i = 0; i < nv; i++) {
+      Jfull[r * nv + i] = jacp[r * nvm + a->dof[i]];
+      Jfull[(3 + r) * nv + i] = jacr[r * nvm + a->dof[i]];
+    }
+}
+
+void ts_arm_jdot_qdot(ts_arm *a, const double *qd, double *jdq) {
+  double jacp[3 * TS_NV], jacr[3 * TS_NV];
+  int64_t nvm = a->nvm;
+  mj_jacDot(a->m, a->d, jacp, jacr, a->d->site_xpos + 3 * a->site, (int)a->site_body);
+  for (int r = 0; r < 3; r++) {
+    double sp = 0.0, sr = 0.0;
+    for (int64_t i = 0; i < a->nv; i++) {
+      sp += jacp[r * nvm + a->dof[i]] * qd[i];
+      sr += jacr[r * nvm + a->dof[i]] * qd[i];
+    }
+    jdq[r] = sp;
+    jdq[3 + r] = sr;
+  }
+}
+
+/* Gravity torques g(q) [N m] of the dynamic (payload) or nominal model. */
+void ts_arm_gravity(ts_arm *a, const double *q, int payload, double *g) {
+  prepare(a, q, NULL, payload);
+  rne(a, NULL, g);
+}
+
+/* Joint-space inertia [kg m^2] (armature included), nv x nv row-major, payload model. */
+void ts_arm_mass(ts_arm *a, const double *q, double *M) {
+  double full[TS_NV * TS_NV];
+  set_payload(a, 1);
+  for (int64_t i = 0; i < a->nv; i++) a->d->qpos[a->dof[i]] = q[i];
+  mj_kinematics(a->m, a->d);
+  mj_comPos(a->m, a->d);
+  mj_crb(a->m, a->d);
+  mj_fullM(a->m, a->d, full);
+  for (int64_t i = 0; i < a->nv; i++)
+    for (int64_t j = 0; j < a->nv; j++) M[i * a->nv + j] = full[a->dof[i] * a->nvm + a->dof[j]];
+}
+
+/* The task state of the arm's measurement (a->q, a->qd): x, R, xd, J, jdq, Jfull. Leaves
+ * the nominal data prepared at (q, qd) with the payload, ready for ts_arm_rnea. */
+void ts_arm_task_state(ts_arm *a) {
+  int64_t nv = a->nv;
+  prepare(a, a->q, a->qd, 1);
+  ts_arm_jacobian_full(a, a->Jfull);
+  if (a->task_kind == TS_TASK_ARC) {
+    int64_t j = a->arc_joint;
+    a->x[0] = a->arc_gain * a->q[j];
+    a->xd[0] = a->arc_gain * a->qd[j];
+    a->J[0] = a->arc_gain;
+    a->jdq[0] = 0.0;
+    return;
+  }
+  const double *sp = a->d->site_xpos + 3 * a->site, *sR = a->d->site_xmat + 9 * a->site;
+  for (int k = 0; k < 3; k++) a->x[k] = a->has_offset ? sp[k] + a->offset[k] : sp[k];
+  memcpy(a->R, sR, 9 * sizeof(double));
+  for (int r = 0; r < 6; r++) {
+    double s = 0.0;
+    for (int64_t i = 0; i < nv; i++) s += a->Jfull[r * nv + i] * a->qd[i];
+    a->xd[r] = s;
+  }
+  ts_arm_jdot_qdot(a, a->qd, a->jdq);
+  for (int r = 0; r < 6; r++)
+    for (int64_t c = 0; c < a->nact; c++) a->J[r * a->nact + c] = a->Jfull[r * nv + a->active[c]];
+}
+
+/* RNEA(q, qd, qdd) [N m] at the state ts_arm_task_state prepared. */
+void ts_arm_rnea(ts_arm *a, const double *qdd, double *tau) { rne(a, qdd, tau); }
+
+void ts_arm_algebra(ts_arm *a, const double *q, const double *qd, const double *qdd, int64_t payload,
+                    double *p, double *R, double *J, double *jdq, double *tau, double *g, double *M) {
+  prepare(a, q, qd, (int)payload);
+  if (p) memcpy(p, a->d->site_xpos + 3 * a->site, 3 * sizeof(double));
+  if (R) memcpy(R, a->d->site_xmat + 9 * a->site, 9 * sizeof(double));
+  if (J) ts_arm_jacobian_full(a, J);
+  if (jdq) ts_arm_jdot_qdot(a, qd, jdq);
+  if (tau) rne(a, qdd, tau);
+  if (g) ts_arm_gravity(a, q, (int)payload, g);
+  if (M) {
+    double Mm[TS_NV * TS_NV];
+    int64_t saved = a->payload_body;
+    if (!payload) a->payload_body = -1; /* M of the model without payload: mass stays 0 */
+    if (!payload) set_payload(a, 0);
+    ts_arm_mass(a, q, Mm);
+    a->payload_body = saved;
+    memcpy(M, Mm, (size_t)(a->nv * a->nv) * sizeof(double));
+  }
+}
+
+int ts_abi(void) { return TS_ABI; }
+int ts_header_version(void) { return mjVERSION_HEADER; }
+int ts_library_version(void) { return mj_version(); }
+
+int64_t ts_layout_check(int64_t which) {
+  switch (which) {
+    case 0: return (int64_t)sizeof(ts_arm);
+    case 1: return (int64_t)sizeof(ts_ctrl);
+    case 2: return (int64_t)sizeof(ts_session);
+    case 3: return (int64_t)offsetof(ts_arm, tau);
+    case 4: return (int64_t)offsetof(ts_session, ticks_done);
+    case 5: return (int64_t)offsetof(ts_session, ring);
+    case 6: return (int64_t)offsetof(ts_session, theta3);
+    case 7: return (int64_t)sizeof(ts_swivel_geom);
+    case 8: return (int64_t)offsetof(ts_arm, s_lo);
+    case 9: return (int64_t)offsetof(ts_session, op_omega);
+    default: return -1;
+  }
+}

@@ -1,0 +1,158 @@
+/* The compiled control tick of a telesar session (see telesar/engine/__init__.py).
+ *
+ * Every struct here is mirrored field by field by a ctypes Structure in
+ * telesar/engine/layout.py; only double, int64_t and pointers are used, so that both sides
+ * agree on the layout without padding rules. ts_layout_check() lets Python verify it.
+ * Units: SI (m, rad, N, N m, s); 6-vectors are (linear, angular) in the arm's shoulder frame
+ * unless a comment says otherwise.
+ */
+#ifndef TS_ENGINE_H
+#define TS_ENGINE_H
+
+#include <stdint.h>
+
+#include <mujoco/mujoco.h>
+
+#ifndef M_PI
+#define M_PI 3.14159265358979323846 /* -std=c11 does not define it */
+#endif
+
+#define TS_ABI 1
+#define TS_NV 8     /* largest number of controller joints of one arm */
+#define TS_NQ 48    /* largest qpos / qvel size of one plant world */
+#define TS_FRAME 32 /* doubles per channel frame (see ts_frame_* offsets in ts_engine.c) */
+
+enum { TS_LAW_IMPEDANCE = 0, TS_LAW_SYMMETRIC = 1, TS_LAW_FORCE_FEEDBACK = 2 };
+enum { TS_TASK_WRIST = 0, TS_TASK_ARC = 1 };
+
+/* Why a tick tripped the session's fault (Python formats the message). */
+enum {
+  TS_TRIP_NONE = 0,
+  TS_TRIP_TORQUE = 1,    /* non-finite torque command */
+  TS_TRIP_NONFINITE = 2, /* world `trip_arm` became non-finite (restored) */
+  TS_TRIP_SPEED = 3,     /* arm `trip_arm` joint `trip_joint` faster than UNSTABLE_SPEED */
+  TS_TRIP_PINNED = 4,    /* arm `trip_arm` joint `trip_joint` pinned at its torque limit */
+  TS_TRIP_ENERGY = 5     /* arm `trip_arm` kinetic energy `trip_value` too large */
+};
+
+/* One arm: its controller's nominal model, task, plant binding, sensors, safety layer. */
+typedef struct {
+  /* nominal model of the controllers (own MjModel/MjData, never the plant's) */
+  mjModel *m;
+  mjData *d;
+  int64_t nv;          /* controller joints (reduced model) */
+  int64_t nvm;         /* dofs of the nominal MjModel */
+  int64_t dof[TS_NV];  /* controller joint -> nominal dof (= qpos address: hinges) */
+  int64_t site;        /* task site in the nominal model */
+  int64_t site_body;
+  int64_t payload_body; /* -1: none */
+  double payload_mass;  /* [kg] the dynamic model's payload (0: none) */
+  double payload_inertia[3];
+  double damping[TS_NV], frictionloss[TS_NV], tau_max[TS_NV];
+  /* task */
+  int64_t task_kind, dim, nact, all_active, has_offset;
+  int64_t active[TS_NV];
+  double offset[3];
+  int64_t arc_joint;
+  double arc_gain;
+  int64_t has_wire, pd_joint; /* pd_joint -1: none */
+  double wire_force[3];       /* known wire pull at the wrist [N], shoulder frame */
+  /* plant binding */
+  mjModel *pm;
+  mjData *pd;
+  int64_t qpos_adr[TS_NV], dof_adr[TS_NV], act_id[TS_NV];
+  int64_t ft_force_adr, ft_torque_adr, ft_site, wrist_site, ft_body, wire_body;
+  double calib_mass, calib_com[3], gravity[3];
+  double wire_wrench[6]; /* applied to wire_body every tick (world axes), if has_wire */
+  double enc_res[TS_NV]; /* encoder resolution [rad] */
+  /* wrist F/T sensor (1st-order low-pass) */
+  double ft_alpha, ft_y[6], ft_last_true[6], ft_noise[6];
+  int64_t ft_primed, ft_noisy;
+  /* safety layer */
+  double s_lo[TS_NV], s_hi[TS_NV], s_vmax[TS_NV], s_k[TS_NV], s_d[TS_NV], s_dv[TS_NV];
+  int64_t pinned[TS_NV];
+  int64_t saturated, s_tick;
+  /* this tick's measurement and command */
+  double q[TS_NV], qd[TS_NV];
+  double x[3], R[9], xd[6], jdq[6], fext[6];
+  double J[6 * TS_NV];     /* dim x nact, row-major */
+  double Jfull[6 * TS_NV]; /* 6 x nv, row-major */
+  double tau[TS_NV];       /* shaped command [N m] */
+} ts_arm;
+
+/* One side controller's law and parameters (the selected entries of the 6-vectors). */
+typedef struct {
+  int64_t law;
+  double M[6], B[6], K[6], Kp[6], Kv[6];
+  double Kf, Kp3, Kd3;
+} ts_ctrl;
+
+/* The swivel IK geometry (kinematics/swivel.py ArmGeometry), row-major Q0. */
+typedef struct {
+  double L1, L2, Q0[9], q_min[7], q_max[7], q_home[7];
+} ts_swivel_geom;
+
+typedef struct {
+  ts_arm arm[2]; /* master, slave */
+  ts_ctrl ctrl[2];       /* the law in force: master, slave */
+  ts_ctrl blend_from[2]; /* the law being blended out */
+  int64_t blending, blend_left, blend_ticks;
+  /* plant worlds (the MjModel/MjData objects the Session holds) */
+  int64_t nworlds;
+  mjModel *wm[2];
+  mjData *wd[2];
+  double good_q[2 * TS_NQ];
+  double good_v[2 * TS_NQ];
+  /* operator: smoothed target and the hand impedance on the master grip */
+  double op_goal_p[3], op_goal_R[9], op_goal_swivel;
+  double op_p[3], op_R[9], op_v[3], op_w[3], op_swivel, op_swivel_rate;
+  double op_wrench[6], op_vel[6];
+  double op_omega, op_dt, op_K, op_B, op_Kr, op_Br, op_max_speed, op_max_rate;
+  int64_t op_scripted, op_engaged;
+  /* elbow accelerometer and swivel IK (telesar scenario) */
+  int64_t telesar;
+  double acc_g, acc_bias, acc_noise;
+  ts_swivel_geom swivel;
+  double theta3, theta3_prev, theta3d, phi_measured, operator_q[7];
+  int64_t has_theta3, has_theta3_prev, has_operator_q;
+  /* channel: ring of frames, both directions; send index of each frame = count - 1 */
+  double *ring;      /* 2 x ring_cap x TS_FRAME: [0] to the slave, [1] to the master */
+  int64_t ring_cap, sent, delay;
+  int64_t *deliver;  /* optional: per tick of the batch, 2 send indices (to slave, to master) */
+  /* aligner */
+  int64_t align_active, align_has_R0;
+  double align_duration, align_elapsed, align_x0[3], align_R0[9];
+  /* status */
+  int64_t estopped, faulted, damped, tick, total_ticks, saturated;
+  int64_t trip, trip_arm, trip_joint;
+  double trip_value;
+  /* constants */
+  double dt, hold_damping, safe_damping, unstable_speed, saturation_time, energy_limit;
+  /* telemetry ring buffer (numpy array, capacity x width) and the noise buffer */
+  double *tel_buf;
+  int64_t tel_capacity, tel_width, tel_count;
+  double *noise;
+  int64_t noise_len, noise_pos;
+  int64_t ticks_todo, ticks_done;
+} ts_session;
+
+int ts_abi(void);
+int ts_header_version(void);
+int ts_library_version(void);
+int64_t ts_layout_check(int64_t which);
+
+/* Arm algebra on the nominal model, for tests and the tick. q, qd, qdd: nv each.
+ * Outputs (nullable): p[3], R[9], J[6 nv], jdq[6] (task site, shoulder frame, linear part
+ * at the site), tau[nv] = RNEA(q, qd, qdd) with armature, g[nv], M[nv nv]. */
+void ts_arm_algebra(ts_arm *a, const double *q, const double *qd, const double *qdd, int64_t payload,
+                    double *p, double *R, double *J, double *jdq, double *tau, double *g, double *M);
+
+/* Run ticks_todo ticks of each session, in order; a session stops early after a tick that
+ * tripped a fault. The ticks run are in ticks_done. */
+void ts_run(ts_session **sessions, int64_t count);
+
+/* The rotation vector of R (row-major 3x3) and its inverse, as Pinocchio computes them. */
+void ts_log3(const double *R, double *w);
+void ts_exp3(const double *w, double *R);
+
+#endif

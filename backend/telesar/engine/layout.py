@@ -1,0 +1,215 @@
+"""ctypes mirrors of the C structs of csrc/ts_engine.h (same fields, same order).
+
+Only double, int64 and pointer fields are used, so the two layouts agree without padding
+rules; `check()` compares the sizes and a few offsets with the compiled library's.
+"""
+
+from __future__ import annotations
+
+import ctypes
+
+D, I, P = ctypes.c_double, ctypes.c_int64, ctypes.c_void_p  # noqa: E741
+NV = 8  # TS_NV
+NQ = 48  # TS_NQ
+FRAME = 32  # TS_FRAME
+
+LAW_IDS = {"impedance": 0, "symmetric": 1, "force_feedback": 2}
+TRIP_NONE, TRIP_TORQUE, TRIP_NONFINITE, TRIP_SPEED, TRIP_PINNED, TRIP_ENERGY = range(6)
+
+
+class Arm(ctypes.Structure):
+    _fields_ = [
+        ("m", P),
+        ("d", P),
+        ("nv", I),
+        ("nvm", I),
+        ("dof", I * NV),
+        ("site", I),
+        ("site_body", I),
+        ("payload_body", I),
+        ("payload_mass", D),
+        ("payload_inertia", D * 3),
+        ("damping", D * NV),
+        ("frictionloss", D * NV),
+        ("tau_max", D * NV),
+        ("task_kind", I),
+        ("dim", I),
+        ("nact", I),
+        ("all_active", I),
+        ("has_offset", I),
+        ("active", I * NV),
+        ("offset", D * 3),
+        ("arc_joint", I),
+        ("arc_gain", D),
+        ("has_wire", I),
+        ("pd_joint", I),
+        ("wire_force", D * 3),
+        ("pm", P),
+        ("pd", P),
+        ("qpos_adr", I * NV),
+        ("dof_adr", I * NV),
+        ("act_id", I * NV),
+        ("ft_force_adr", I),
+        ("ft_torque_adr", I),
+        ("ft_site", I),
+        ("wrist_site", I),
+        ("ft_body", I),
+        ("wire_body", I),
+        ("calib_mass", D),
+        ("calib_com", D * 3),
+        ("gravity", D * 3),
+        ("wire_wrench", D * 6),
+        ("enc_res", D * NV),
+        ("ft_alpha", D),
+        ("ft_y", D * 6),
+        ("ft_last_true", D * 6),
+        ("ft_noise", D * 6),
+        ("ft_primed", I),
+        ("ft_noisy", I),
+        ("s_lo", D * NV),
+        ("s_hi", D * NV),
+        ("s_vmax", D * NV),
+        ("s_k", D * NV),
+        ("s_d", D * NV),
+        ("s_dv", D * NV),
+        ("pinned", I * NV),
+        ("saturated", I),
+        ("s_tick", I),
+        ("q", D * NV),
+        ("qd", D * NV),
+        ("x", D * 3),
+        ("R", D * 9),
+        ("xd", D * 6),
+        ("jdq", D * 6),
+        ("fext", D * 6),
+        ("J", D * (6 * NV)),
+        ("Jfull", D * (6 * NV)),
+        ("tau", D * NV),
+    ]
+
+
+class Ctrl(ctypes.Structure):
+    _fields_ = [
+        ("law", I),
+        ("M", D * 6),
+        ("B", D * 6),
+        ("K", D * 6),
+        ("Kp", D * 6),
+        ("Kv", D * 6),
+        ("Kf", D),
+        ("Kp3", D),
+        ("Kd3", D),
+    ]
+
+
+class SwivelGeom(ctypes.Structure):
+    _fields_ = [("L1", D), ("L2", D), ("Q0", D * 9), ("q_min", D * 7), ("q_max", D * 7), ("q_home", D * 7)]
+
+
+class SessionState(ctypes.Structure):
+    _fields_ = [
+        ("arm", Arm * 2),
+        ("ctrl", Ctrl * 2),
+        ("blend_from", Ctrl * 2),
+        ("blending", I),
+        ("blend_left", I),
+        ("blend_ticks", I),
+        ("nworlds", I),
+        ("wm", P * 2),
+        ("wd", P * 2),
+        ("good_q", D * (2 * NQ)),
+        ("good_v", D * (2 * NQ)),
+        ("op_goal_p", D * 3),
+        ("op_goal_R", D * 9),
+        ("op_goal_swivel", D),
+        ("op_p", D * 3),
+        ("op_R", D * 9),
+        ("op_v", D * 3),
+        ("op_w", D * 3),
+        ("op_swivel", D),
+        ("op_swivel_rate", D),
+        ("op_wrench", D * 6),
+        ("op_vel", D * 6),
+        ("op_omega", D),
+        ("op_dt", D),
+        ("op_K", D),
+        ("op_B", D),
+        ("op_Kr", D),
+        ("op_Br", D),
+        ("op_max_speed", D),
+        ("op_max_rate", D),
+        ("op_scripted", I),
+        ("op_engaged", I),
+        ("telesar", I),
+        ("acc_g", D),
+        ("acc_bias", D),
+        ("acc_noise", D),
+        ("swivel", SwivelGeom),
+        ("theta3", D),
+        ("theta3_prev", D),
+        ("theta3d", D),
+        ("phi_measured", D),
+        ("operator_q", D * 7),
+        ("has_theta3", I),
+        ("has_theta3_prev", I),
+        ("has_operator_q", I),
+        ("ring", P),
+        ("ring_cap", I),
+        ("sent", I),
+        ("delay", I),
+        ("deliver", P),
+        ("align_active", I),
+        ("align_has_R0", I),
+        ("align_duration", D),
+        ("align_elapsed", D),
+        ("align_x0", D * 3),
+        ("align_R0", D * 9),
+        ("estopped", I),
+        ("faulted", I),
+        ("damped", I),
+        ("tick", I),
+        ("total_ticks", I),
+        ("saturated", I),
+        ("trip", I),
+        ("trip_arm", I),
+        ("trip_joint", I),
+        ("trip_value", D),
+        ("dt", D),
+        ("hold_damping", D),
+        ("safe_damping", D),
+        ("unstable_speed", D),
+        ("saturation_time", D),
+        ("energy_limit", D),
+        ("tel_buf", P),
+        ("tel_capacity", I),
+        ("tel_width", I),
+        ("tel_count", I),
+        ("noise", P),
+        ("noise_len", I),
+        ("noise_pos", I),
+        ("ticks_todo", I),
+        ("ticks_done", I),
+    ]
+
+
+def check(lib: ctypes.CDLL) -> None:
+    """Raise ImportError if the compiled library's struct layout differs from these."""
+    expected = {
+        0: ctypes.sizeof(Arm),
+        1: ctypes.sizeof(Ctrl),
+        2: ctypes.sizeof(SessionState),
+        3: Arm.tau.offset,
+        4: SessionState.ticks_done.offset,
+        5: SessionState.ring.offset,
+        6: SessionState.theta3.offset,
+        7: ctypes.sizeof(SwivelGeom),
+        8: Arm.s_lo.offset,
+        9: SessionState.op_omega.offset,
+    }
+    for which, value in expected.items():
+        got = lib.ts_layout_check(which)
+        if got != value:
+            raise ImportError(
+                f"telesar engine: the compiled library's struct layout differs ({which}: {got} != {value}); "
+                "rebuild it with `pip install -e .`"
+            )
