@@ -522,3 +522,39 @@ def step_many(sessions: list[Session], n: int) -> None:
         for s, e in batch:
             _post_batch(s, e)
             left[id(s)] -= e.state.ticks_done
+
+
+class ArmAlgebra:
+    """The compiled arm algebra of one ArmModel, callable from Python (tests, checks)."""
+
+    def __init__(self, arm: ArmModel, payload_mass: float = 0.0) -> None:
+        self.lib = load()
+        self.nominal = NominalArm(arm)
+        self.arm = layout.Arm()
+        self.nominal.fill(self.arm, payload_mass)
+        self.nv = arm.nv
+
+    def evaluate(self, q: Array, qd: Array, qdd: Array, payload: bool = True) -> dict[str, Array]:
+        """Wrist p [m], R, J (6 x nv, LOCAL_WORLD_ALIGNED), jdot_qdot (6), rnea tau [N m],
+        gravity g [N m] and mass matrix M [kg m^2] at (q, qd, qdd)."""
+        n = self.nv
+        q, qd, qdd = (np.ascontiguousarray(x, dtype=float) for x in (q, qd, qdd))
+        out = {
+            "p": np.zeros(3),
+            "R": np.zeros(9),
+            "J": np.zeros((6, n)),
+            "jdot_qdot": np.zeros(6),
+            "tau": np.zeros(n),
+            "g": np.zeros(n),
+            "M": np.zeros((n, n)),
+        }
+        self.lib.ts_arm_algebra(
+            ctypes.byref(self.arm),
+            q.ctypes.data,
+            qd.ctypes.data,
+            qdd.ctypes.data,
+            int(payload),
+            *(out[k].ctypes.data for k in ("p", "R", "J", "jdot_qdot", "tau", "g", "M")),
+        )
+        out["R"] = out["R"].reshape(3, 3)
+        return out
