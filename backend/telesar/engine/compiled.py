@@ -27,6 +27,7 @@ model), as long as the index lies within the last `ring_cap` frames sent.
 from __future__ import annotations
 
 import ctypes
+import json
 from collections import deque
 from typing import TYPE_CHECKING, Any
 
@@ -57,6 +58,16 @@ PAYLOAD_R, PAYLOAD_H = 0.055, 0.04
 def _np(field: Any) -> Array:
     """A numpy view of a ctypes array field (shares its memory)."""
     return np.ctypeslib.as_array(field)
+
+
+def _views(struct: ctypes.Structure) -> dict[str, Array]:
+    """numpy views of every numeric array field of a ctypes struct (made once: making a
+    view costs microseconds, using one nanoseconds)."""
+    out = {}
+    for name, typ in struct._fields_:  # type: ignore[misc]
+        if issubclass(typ, ctypes.Array) and typ._type_ in (ctypes.c_double, ctypes.c_int64):
+            out[name] = _np(getattr(struct, name))
+    return out
 
 
 class NominalArm:
@@ -105,6 +116,10 @@ class CompiledEngine:
         self.state = st = layout.SessionState()
         self.ptr = ctypes.cast(ctypes.pointer(st), ctypes.c_void_p)
         self.nominal = [NominalArm(rig.master.model), NominalArm(rig.slave.model)]
+        self.sv = _views(st)
+        self.av = [_views(st.arm[0]), _views(st.arm[1])]
+        self._ctrl_src: tuple[Any, ...] | None = None
+        self._blend_src: tuple[Any, ...] | None = None
         for i, (side, layer) in enumerate(zip((rig.master, rig.slave), session.safety, strict=True)):
             self._fill_arm(st.arm[i], side, layer, self.nominal[i])
         st.nworlds = len(rig.worlds)
@@ -222,32 +237,36 @@ class CompiledEngine:
         st.estopped, st.faulted = int(s.estopped), int(s.fault is not None)
         st.damped = int(s.operator_state == "damped")
         for i, side in enumerate((rig.master, rig.slave)):
-            a, ft, layer = st.arm[i], side.ft, s.safety[i]
-            _np(a.ft_y)[:] = ft.filter.y
+            a, av, ft, layer = st.arm[i], self.av[i], side.ft, s.safety[i]
+            av["ft_y"][:] = ft.filter.y
             a.ft_primed = int(ft.filter.primed)
-            _np(a.ft_last_true)[:] = ft.last_true
-            _np(a.ft_noise)[:] = ft.noise
+            av["ft_last_true"][:] = ft.last_true
+            av["ft_noise"][:] = ft.noise
             a.ft_noisy = int(ft._noisy)
-            _np(a.pinned)[: a.nv] = layer.pinned
+            av["pinned"][: a.nv] = layer.pinned
             a.saturated, a.s_tick = int(layer.saturated), layer._tick
         mass = rig.weight_mass if (s.env.forearm_weight and rig.weight_body >= 0) else 0.0
-        set_payload(st.arm[1], mass)
-        self._ctrl(st.ctrl, s.controllers)
+        if st.arm[1].payload_mass != mass:
+            set_payload(st.arm[1], mass)
+        if s.controllers is not self._ctrl_src:
+            self._ctrl(st.ctrl, s.controllers)
+            self._ctrl_src = s.controllers
         st.blending = int(s._blend_from is not None)
-        if s._blend_from is not None:
+        if s._blend_from is not None and s._blend_from is not self._blend_src:
             self._ctrl(st.blend_from, s._blend_from)
+            self._blend_src = s._blend_from
         st.blend_left = s._blend_left
         for w, (gq, gv) in enumerate(s._good):
-            _np(st.good_q)[w * layout.NQ : w * layout.NQ + len(gq)] = gq
-            _np(st.good_v)[w * layout.NQ : w * layout.NQ + len(gv)] = gv
+            self.sv["good_q"][w * layout.NQ : w * layout.NQ + len(gq)] = gq
+            self.sv["good_v"][w * layout.NQ : w * layout.NQ + len(gv)] = gv
         op = s.operator
-        _np(st.op_goal_p)[:] = op.goal_p
-        _np(st.op_goal_R)[:] = op.goal_R.ravel()
+        self.sv["op_goal_p"][:] = op.goal_p
+        self.sv["op_goal_R"][:] = op.goal_R.ravel()
         st.op_goal_swivel = op.goal_swivel
-        _np(st.op_p)[:], _np(st.op_R)[:] = op.p, op.R.ravel()
-        _np(st.op_v)[:], _np(st.op_w)[:] = op.v, op.w
+        self.sv["op_p"][:], self.sv["op_R"][:] = op.p, op.R.ravel()
+        self.sv["op_v"][:], self.sv["op_w"][:] = op.v, op.w
         st.op_swivel, st.op_swivel_rate = op.swivel, op.swivel_rate
-        _np(st.op_wrench)[:] = op.wrench
+        self.sv["op_wrench"][:] = op.wrench
         st.op_scripted, st.op_engaged = int(op.scripted), int(op.engaged)
         acc = s.accelerometer
         st.acc_g, st.acc_bias, st.acc_noise = acc.g, acc.bias, acc.noise_std
@@ -258,14 +277,14 @@ class CompiledEngine:
         st.theta3d, st.phi_measured = s.theta3d, s.phi_measured
         st.has_operator_q = int(s._operator_q is not None)
         if s._operator_q is not None:
-            _np(st.operator_q)[:] = s._operator_q
+            self.sv["operator_q"][:] = s._operator_q
         al = s.aligner
         st.align_active, st.align_duration, st.align_elapsed = int(al.active), al.duration, al.elapsed
         if al._x0 is not None:
-            _np(st.align_x0)[: len(al._x0)] = al._x0
+            self.sv["align_x0"][: len(al._x0)] = al._x0
         st.align_has_R0 = int(al._R0 is not None)
         if al._R0 is not None:
-            _np(st.align_R0)[:] = al._R0.ravel()
+            self.sv["align_R0"][:] = al._R0.ravel()
         st.tel_count = s.telemetry.count
         self._channel_in()
         st.saturated = int(s.saturated)
@@ -318,32 +337,32 @@ class CompiledEngine:
         rig = s.rig
         s.tick, s.total_ticks = st.tick, st.total_ticks
         for i, side in enumerate((rig.master, rig.slave)):
-            a, ft, layer = st.arm[i], side.ft, s.safety[i]
+            a, av, ft, layer = st.arm[i], self.av[i], side.ft, s.safety[i]
             n = a.nv
-            ft.filter.y[:] = _np(a.ft_y)
+            ft.filter.y[:] = av["ft_y"]
             ft.filter.primed = bool(a.ft_primed)
-            ft.last_true = _np(a.ft_last_true).copy()
-            layer.pinned[:] = _np(a.pinned)[:n]
+            ft.last_true = av["ft_last_true"].copy()
+            layer.pinned[:] = av["pinned"][:n]
             layer.saturated, layer._tick = bool(a.saturated), a.s_tick
-        s.tau_m = _np(st.arm[0].tau)[: st.arm[0].nv].copy()
-        s.tau_s = _np(st.arm[1].tau)[: st.arm[1].nv].copy()
+        s.tau_m = self.av[0]["tau"][: st.arm[0].nv].copy()
+        s.tau_s = self.av[1]["tau"][: st.arm[1].nv].copy()
         s.saturated = bool(st.saturated)
         s._blend_left = st.blend_left
         if not st.blending:
             s._blend_from = None
         for w, (gq, gv) in enumerate(s._good):
-            gq[:] = _np(st.good_q)[w * layout.NQ : w * layout.NQ + len(gq)]
-            gv[:] = _np(st.good_v)[w * layout.NQ : w * layout.NQ + len(gv)]
+            gq[:] = self.sv["good_q"][w * layout.NQ : w * layout.NQ + len(gq)]
+            gv[:] = self.sv["good_v"][w * layout.NQ : w * layout.NQ + len(gv)]
         op = s.operator
-        op.p, op.R = _np(st.op_p).copy(), _np(st.op_R).reshape(3, 3).copy()
-        op.v, op.w = _np(st.op_v).copy(), _np(st.op_w).copy()
+        op.p, op.R = self.sv["op_p"].copy(), self.sv["op_R"].reshape(3, 3).copy()
+        op.v, op.w = self.sv["op_v"].copy(), self.sv["op_w"].copy()
         op.swivel, op.swivel_rate = st.op_swivel, st.op_swivel_rate
-        op.wrench = _np(st.op_wrench).copy()
+        op.wrench = self.sv["op_wrench"].copy()
         s.theta3 = st.theta3 if st.has_theta3 else None
         s._theta3_prev = st.theta3_prev if st.has_theta3_prev else None
         s.theta3d, s.phi_measured = st.theta3d, st.phi_measured
         if st.has_operator_q:
-            q = _np(st.operator_q).copy()
+            q = self.sv["operator_q"].copy()
             s._operator_q = tuple(q.tolist())
             s.operator_q = q
         al = s.aligner
@@ -558,3 +577,122 @@ class ArmAlgebra:
         )
         out["R"] = out["R"].reshape(3, 3)
         return out
+
+
+# -- state in and out --------------------------------------------------------------------------
+_ARM_POINTERS = ("m", "d", "pm", "pd")
+_POINTERS = ("wm", "wd", "ring", "deliver", "tel_buf", "noise")
+_BLOB_MAGIC = b"TSENGINE1\n"
+
+
+def _law_of(controller: Any) -> str:
+    for law, classes in (
+        ("impedance", (ImpedanceSide,)),
+        ("symmetric", (SymmetricMaster,)),
+        ("force_feedback", (ForceFeedbackMaster,)),
+    ):
+        if isinstance(controller, classes):
+            return law
+    raise ValueError(f"no law of controller {type(controller).__name__}")
+
+
+def save_state(engine: CompiledEngine) -> bytes:
+    """The engine's whole state as bytes: the C struct (both arms' filters, safety layers,
+    operator, swivel, channel, aligner, blend, counters), the channel ring, both worlds'
+    MjData (exact: header, buffer, used arena), the rng and the Python-side inputs in force
+    (law and parameters, environment, e-stop, fault, operator watchdog). Telemetry history
+    is not part of it (its count is)."""
+    s = engine.session
+    engine.sync_in()
+    lib, st = engine.lib, engine.state
+    raw = ctypes.string_at(ctypes.addressof(st), ctypes.sizeof(st))
+    worlds = []
+    for w in s.rig.worlds:
+        need = lib.ts_save_data(w.data._address, None, 0)
+        buf = ctypes.create_string_buffer(need)
+        lib.ts_save_data(w.data._address, buf, need)
+        worlds.append(buf.raw)
+    blend = s._blend_from
+    head = {
+        "struct": len(raw),
+        "ring": engine.ring.nbytes,
+        "worlds": [len(b) for b in worlds],
+        "rng": s.rng.bit_generator.state,
+        "law": s.law.name,
+        "params": {k: v.tolist() for k, v in s.params.items()},
+        "blend": None if blend is None else [_law_of(blend[0]), {k: v.tolist() for k, v in blend[0].params.items()}],
+        "environment": dict(s.env.__dict__),
+        "fault": s.fault,
+        "operator_state": s.operator_state,
+        "driver_seen": s._driver_seen - s.total_ticks,
+    }
+    text = json.dumps(head).encode()
+    return b"".join([_BLOB_MAGIC, len(text).to_bytes(8, "little"), text, raw, engine.ring.tobytes(), *worlds])
+
+
+def load_state(engine: CompiledEngine, blob: bytes) -> None:
+    """Restore a `save_state` blob into this engine's session (same scenario and axes):
+    the next ticks are bit for bit those that followed the save."""
+    from telesar.control import registry
+    from telesar.sim.session import Environment
+
+    if not blob.startswith(_BLOB_MAGIC):
+        raise ValueError("not a telesar engine state")
+    pos = len(_BLOB_MAGIC)
+    size = int.from_bytes(blob[pos : pos + 8], "little")
+    pos += 8
+    head = json.loads(blob[pos : pos + size])
+    pos += size
+    s, st, lib = engine.session, engine.state, engine.lib
+    if head["struct"] != ctypes.sizeof(st) or head["ring"] != engine.ring.nbytes:
+        raise ValueError("engine state of another layout or channel delay")
+    if len(head["worlds"]) != len(s.rig.worlds):
+        raise ValueError("engine state of another scenario")
+    raw = blob[pos : pos + head["struct"]]
+    pos += head["struct"]
+    ring = blob[pos : pos + head["ring"]]
+    pos += head["ring"]
+    # Python-side inputs first (the environment writes the plant model and mocap data).
+    s.env = Environment(**head["environment"])
+    s._apply_environment()
+    law = registry.load(head["law"])
+    s.law, s.params = law, law.validate(head["params"])
+    s.controllers = s._make_controllers(law, s.params)
+    if head["blend"] is None:
+        s._blend_from = None
+    else:
+        old = registry.load(head["blend"][0])
+        s._blend_from = s._make_controllers(old, old.validate(head["blend"][1]))
+    # The struct, keeping this engine's own pointers.
+    keep_arm = [{k: getattr(st.arm[i], k) for k in _ARM_POINTERS} for i in range(2)]
+    keep = {k: getattr(st, k) for k in _POINTERS if not k.startswith("w")}
+    keep_w = (list(st.wm), list(st.wd))
+    ctypes.memmove(ctypes.addressof(st), raw, len(raw))
+    for i in range(2):
+        for k, v in keep_arm[i].items():
+            setattr(st.arm[i], k, v)
+    for k, v in keep.items():
+        setattr(st, k, v)
+    for w in range(2):
+        st.wm[w], st.wd[w] = keep_w[0][w], keep_w[1][w]
+    engine.ring[...] = np.frombuffer(ring, dtype=np.float64).reshape(engine.ring.shape)
+    for w, n in zip(s.rig.worlds, head["worlds"], strict=True):
+        chunk = blob[pos : pos + n]
+        pos += n
+        if lib.ts_load_data(w.data._address, chunk, n) != 0:
+            raise ValueError(f"{w.scene}: engine state of another model")
+    s.rng.bit_generator.state = head["rng"]
+    s.fault, s.estopped = head["fault"], bool(st.estopped)
+    s.operator_state = head["operator_state"]
+    s._driver_seen = st.total_ticks + int(head["driver_seen"])
+    op, sv = s.operator, engine.sv
+    op.goal_p, op.goal_R = sv["op_goal_p"].copy(), sv["op_goal_R"].reshape(3, 3).copy()
+    op.goal_swivel, op.scripted, op.engaged = st.op_goal_swivel, bool(st.op_scripted), bool(st.op_engaged)
+    al = s.aligner
+    al.duration = st.align_duration
+    nx = 1 if st.arm[1].task_kind == 1 else 3
+    al._x0 = sv["align_x0"][:nx].copy()
+    al._R0 = sv["align_R0"].reshape(3, 3).copy() if st.align_has_R0 else None
+    engine._ctrl_src = engine._blend_src = None
+    engine._deque_tail = None
+    engine.sync_out()  # the Python objects (and channel) now mirror the restored state

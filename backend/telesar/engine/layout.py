@@ -85,6 +85,7 @@ class Arm(ctypes.Structure):
         ("J", D * (6 * NV)),
         ("Jfull", D * (6 * NV)),
         ("tau", D * NV),
+        ("prepared", I),
     ]
 
 

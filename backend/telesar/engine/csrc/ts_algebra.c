@@ -109,6 +109,7 @@ static void prepare(ts_arm *a, const double *q, const double *qd, int payload) {
   mj_kinematics(a->m, d);
   mj_comPos(a->m, d);
   mj_comVel(a->m, d);
+  a->prepared = q == a->q && qd == a->qd && payload;
 }
 
 /* Newton-Euler torques with armature at the prepared state; qdd may be NULL (zero). */
@@ -159,6 +160,7 @@ void ts_arm_gravity(ts_arm *a, const double *q, int payload, double *g) {
 void ts_arm_mass(ts_arm *a, const double *q, double *M) {
   double full[TS_NV * TS_NV];
   set_payload(a, 1);
+  a->prepared = 0;
   for (int64_t i = 0; i < a->nv; i++) a->d->qpos[a->dof[i]] = q[i];
   mj_kinematics(a->m, a->d);
   mj_comPos(a->m, a->d);
@@ -196,11 +198,15 @@ void ts_arm_task_state(ts_arm *a) {
 }
 
 /* RNEA(q, qd, qdd) [N m] at the state ts_arm_task_state prepared. */
-void ts_arm_rnea(ts_arm *a, const double *qdd, double *tau) { rne(a, qdd, tau); }
+void ts_arm_rnea(ts_arm *a, const double *qdd, double *tau) {
+  if (!a->prepared) prepare(a, a->q, a->qd, 1); /* a gravity or mass call came in between */
+  rne(a, qdd, tau);
+}
 
 void ts_arm_algebra(ts_arm *a, const double *q, const double *qd, const double *qdd, int64_t payload,
                     double *p, double *R, double *J, double *jdq, double *tau, double *g, double *M) {
   prepare(a, q, qd, (int)payload);
+  a->prepared = 0;
   if (p) memcpy(p, a->d->site_xpos + 3 * a->site, 3 * sizeof(double));
   if (R) memcpy(R, a->d->site_xmat + 9 * a->site, 9 * sizeof(double));
   if (J) ts_arm_jacobian_full(a, J);

@@ -78,6 +78,7 @@ typedef struct {
   double J[6 * TS_NV];     /* dim x nact, row-major */
   double Jfull[6 * TS_NV]; /* 6 x nv, row-major */
   double tau[TS_NV];       /* shaped command [N m] */
+  int64_t prepared;        /* the nominal data is at (q, qd) with the payload */
 } ts_arm;
 
 /* One side controller's law and parameters (the selected entries of the 6-vectors). */

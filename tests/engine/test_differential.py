@@ -1,0 +1,205 @@
+"""The compiled engine against the Python reference tick.
+
+Lockstep: each tick the Python session's whole state (worlds, filters, operator, channel,
+safety layers, aligner, rng) is copied into the compiled session, both run that tick, and
+their torques and telemetry rows must agree to 1e-9 relative. Free running: the two engines
+from the same start agree to 1e-6 over 3 s. Within the compiled engine: bit-for-bit
+determinism, exact state save/restore, and `replay` of a compiled recording.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from telesar.sim.session import Environment, Session, SessionConfig
+
+engine = pytest.importorskip("telesar.engine")
+if not engine.available():  # pragma: no cover - only without a C compiler at install
+    pytest.skip(engine.unavailable_reason() or "", allow_module_level=True)
+
+from telesar.engine.compiled import CompiledEngine, load_state, save_state  # noqa: E402
+
+RTOL = 1e-9
+Script = Callable[[int, Session], None]
+
+
+def _goal(offset: list[float], wxyz: tuple[float, ...] = (1.0, 0.0, 0.0, 0.0)) -> Script:
+    """At tick 0, an operator goal `offset` [m] from the home target."""
+
+    def drive(k: int, s: Session) -> None:
+        if k == 0:
+            s.set_operator_goal(s.operator.p + np.array(offset), list(wxyz), s.operator.swivel)
+
+    return drive
+
+
+def _both(*scripts: Script) -> Script:
+    def drive(k: int, s: Session) -> None:
+        for f in scripts:
+            f(k, s)
+
+    return drive
+
+
+def _at(tick: int, action: Callable[[Session], None]) -> Script:
+    def drive(k: int, s: Session) -> None:
+        if k == tick:
+            action(s)
+
+    return drive
+
+
+def _close(a: np.ndarray, b: np.ndarray, what: str) -> None:
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    nan = np.isnan(b)
+    assert np.array_equal(np.isnan(a), nan), f"{what}: NaN pattern differs"
+    scale = max(1.0, float(np.max(np.abs(b[~nan]), initial=0.0)))
+    err = float(np.max(np.abs(a[~nan] - b[~nan]), initial=0.0))
+    assert err <= RTOL * scale, f"{what}: {err:.3g} > {RTOL:g} x {scale:.3g}"
+
+
+def lockstep(config: SessionConfig, script: Script, ticks: int) -> tuple[Session, Session]:
+    ref = Session(replace(config, engine="python"))
+    com = Session(replace(config, engine="compiled"))
+    mirror = CompiledEngine(ref)  # reads the reference session's objects into a C state
+    fields = list(ref.telemetry.fields)
+    for k in range(ticks):
+        script(k, ref)
+        script(k, com)
+        load_state(com._engine, save_state(mirror))
+        ref.step(1)
+        com.step(1)
+        where = f"tick {k} ({ref.status}, {ref.fault})"
+        assert com.status == ref.status and com.fault == ref.fault, where
+        _close(com.tau_m, ref.tau_m, f"{where} tau_m")
+        _close(com.tau_s, ref.tau_s, f"{where} tau_s")
+        rc, rr = com.telemetry.window(1), ref.telemetry.window(1)
+        for f in fields:
+            _close(rc[f], rr[f], f"{where} telemetry {f}")
+    return ref, com
+
+
+DUAL = SessionConfig(scenario="dual_master")
+YAW = SessionConfig(scenario="dual_master", axes="yaw")
+
+
+@pytest.mark.parametrize("law", ["impedance", "symmetric", "force_feedback"])
+def test_lockstep_dual_master_laws(law: str) -> None:
+    lockstep(replace(DUAL, law=law), _goal([0.03, -0.04, 0.02]), 400)
+
+
+@pytest.mark.parametrize("law", ["impedance", "symmetric", "force_feedback"])
+def test_lockstep_one_axis(law: str) -> None:
+    """Experiment 1's configuration: all but the shoulder yaw locked, the arc task."""
+    lockstep(replace(YAW, law=law), _goal([0.0, 0.05, 0.0]), 300)
+
+
+def test_lockstep_noise_delay_payload() -> None:
+    cfg = replace(
+        DUAL,
+        ft_noise=(0.2, 0.01),
+        channel_delay_ticks=7,
+        environment=Environment(forearm_weight=True),
+        seed=5,
+    )
+    lockstep(cfg, _goal([0.02, 0.03, -0.02]), 300)
+
+
+def test_lockstep_law_switch_blend_and_alignment() -> None:
+    """A law switch blends the torques over 100 ms and re-aligns the slave."""
+    switch = _at(120, lambda s: s.set_control("symmetric", {"Kp": [60.0] * 3 + [0.5] * 3}))
+    params = _at(320, lambda s: s.set_control(params={"Kv": [30.0] * 3 + [0.3] * 3}))
+    ref, com = lockstep(replace(DUAL, law="impedance"), _both(_goal([0.04, 0.0, 0.03]), switch, params), 480)
+    assert com.law.name == "symmetric"
+
+
+def test_lockstep_estop_and_fault() -> None:
+    def blow_up(s: Session) -> None:
+        s.rig.worlds[0].data.qvel[0] = 40.0  # faster than UNSTABLE_SPEED: a fault
+
+    lockstep(DUAL, _both(_goal([0.02, 0.0, 0.0]), _at(60, blow_up)), 140)
+    lockstep(DUAL, _both(_goal([0.02, 0.0, 0.0]), _at(50, lambda s: s.estop("test"))), 120)
+
+
+def test_lockstep_non_finite_state_is_restored() -> None:
+    def poison(s: Session) -> None:
+        s.rig.worlds[0].data.qpos[1] = np.nan
+
+    ref, com = lockstep(DUAL, _at(30, poison), 60)
+    assert com.status == "faulted" and "non-finite" in (com.fault or "")
+
+
+def s_script_batches(s: Session, script: Script, ticks: int, batch: int = 50) -> None:
+    """Run `ticks` ticks in batches, the script called at each batch start."""
+    for k in range(0, ticks, batch):
+        script(k, s)
+        s.step(min(batch, ticks - k))
+
+
+def _run(config: SessionConfig, script: Script, ticks: int) -> dict[str, np.ndarray]:
+    s = Session(replace(config, telemetry_seconds=ticks / 1000))
+    s_script_batches(s, script, ticks)
+    return s.telemetry.window()
+
+
+@pytest.mark.parametrize("config", [DUAL, YAW, replace(DUAL, law="force_feedback", ft_noise=(0.1, 0.005))])
+def test_free_running_agreement_3s(config: SessionConfig) -> None:
+    script = _both(_goal([0.04, -0.03, 0.02]), _at(1500, lambda s: s.set_control("symmetric")))
+    a = _run(replace(config, engine="python"), script, 3000)
+    b = _run(replace(config, engine="compiled"), script, 3000)
+    for f in a:
+        nan = np.isnan(a[f])
+        assert np.array_equal(nan, np.isnan(b[f])), f
+        scale = max(1.0, float(np.max(np.abs(a[f][~nan]), initial=0.0)))
+        err = float(np.max(np.abs(a[f][~nan] - b[f][~nan]), initial=0.0))
+        assert err <= 1e-6 * scale, f"{f}: {err:.3g}"
+
+
+def test_compiled_is_deterministic() -> None:
+    cfg = replace(DUAL, engine="compiled", ft_noise=(0.2, 0.01), seed=9, channel_delay_ticks=3)
+    script = _goal([0.03, 0.02, -0.01])
+    a, b = _run(cfg, script, 1500), _run(cfg, script, 1500)
+    for f in a:
+        assert a[f].tobytes() == b[f].tobytes(), f
+
+
+def test_state_save_and_restore_is_exact() -> None:
+    """Save at tick k, run m ticks, restore, run again: the same m ticks bit for bit."""
+    cfg = replace(DUAL, engine="compiled", ft_noise=(0.2, 0.01), seed=2, channel_delay_ticks=4)
+    s = Session(cfg)
+    s.set_operator_goal(s.operator.p + [0.03, 0.0, 0.02], [1, 0, 0, 0], 0.0)
+    s.step(250)
+    blob = save_state(s._engine)
+    s.step(300)
+    first = s.telemetry.window(300)
+    q_first = s.rig.worlds[0].data.qpos.copy()
+    load_state(s._engine, blob)
+    assert s.total_ticks == 250
+    s.step(300)
+    second = s.telemetry.window(300)
+    for f in first:
+        assert first[f].tobytes() == second[f].tobytes(), f
+    assert q_first.tobytes() == s.rig.worlds[0].data.qpos.tobytes()
+
+
+def test_replay_of_a_compiled_recording_is_exact(tmp_path: Path) -> None:
+    from telesar.recording.replay import replay
+
+    s = Session(replace(DUAL, engine="compiled", seed=3, ft_noise=(0.1, 0.005)))
+    s.step(100)
+    rec = s.start_recording(str(tmp_path / "run.mcap"))
+    s.set_operator_goal(s.operator.p + [0.03, 0.0, 0.0], [1, 0, 0, 0], 0.0)
+    s.step(300)
+    s.set_control("symmetric")
+    s.step(300)
+    s.estop("test")
+    s.step(50)
+    s.stop_recording()
+    report = replay(rec.path)
+    assert report.states >= 60
+    assert report.max_deviation == 0.0, report.deviation
