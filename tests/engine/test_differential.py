@@ -114,7 +114,7 @@ def test_lockstep_law_switch_blend_and_alignment() -> None:
     """A law switch blends the torques over 100 ms and re-aligns the slave."""
     switch = _at(120, lambda s: s.set_control("symmetric", {"Kp": [60.0] * 3 + [0.5] * 3}))
     params = _at(320, lambda s: s.set_control(params={"Kv": [30.0] * 3 + [0.3] * 3}))
-    ref, com = lockstep(replace(DUAL, law="impedance"), _both(_goal([0.04, 0.0, 0.03]), switch, params), 480)
+    _ref, com = lockstep(replace(DUAL, law="impedance"), _both(_goal([0.04, 0.0, 0.03]), switch, params), 480)
     assert com.law.name == "symmetric"
 
 
@@ -130,7 +130,7 @@ def test_lockstep_non_finite_state_is_restored() -> None:
     def poison(s: Session) -> None:
         s.rig.worlds[0].data.qpos[1] = np.nan
 
-    ref, com = lockstep(DUAL, _at(30, poison), 60)
+    _ref, com = lockstep(DUAL, _at(30, poison), 60)
     assert com.status == "faulted" and "non-finite" in (com.fault or "")
 
 
