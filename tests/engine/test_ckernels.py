@@ -1,0 +1,271 @@
+"""The C kernels against their Python reference, on random in-range inputs and edge cases.
+
+Each kernel of backend/telesar/engine/csrc is compiled with the engine's flags into a
+temporary library and called through ctypes. The Python code is the reference; the ports
+follow its operation order (and numpy's rounding where it uses numpy), so most comparisons
+are exact, and none is looser than 1e-12 relative.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+from _cbuild import CSRC, build_library, compiler
+from _ckernels import Kernels, f64, load, ptr
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from telesar.errors import UnreachableError
+from telesar.kinematics import swivel as sw
+from telesar.kinematics.accelerometer import ElbowAccelerometer
+
+pytestmark = pytest.mark.skipif(compiler() is None, reason="no C compiler (cc) on this machine")
+
+_FINITE = st.floats(-1e3, 1e3, allow_nan=False, allow_infinity=False)
+
+
+@pytest.fixture(scope="module")
+def k(tmp_path_factory: pytest.TempPathFactory) -> Kernels:
+    return load(tmp_path_factory.mktemp("ckernels"))
+
+
+@pytest.fixture(scope="module")
+def numeric(tmp_path_factory: pytest.TempPathFactory) -> ctypes.CDLL:
+    """ts_numeric.h's inline helpers, exported by a small shim."""
+    d = tmp_path_factory.mktemp("numeric")
+    shim = Path(d) / "shim.c"
+    shim.write_text(
+        '#include "ts_numeric.h"\n'
+        "double shim_hypot(double x, double y) { return ts_py_hypot(x, y); }\n"
+        "double shim_mod(double x, double y) { return ts_py_mod(x, y); }\n"
+        "double shim_wrap(double a) { return ts_wrap(a); }\n"
+    )
+    lib = build_library([shim], d, name="numeric")
+    for name in ("shim_hypot", "shim_mod", "shim_wrap"):
+        fn = getattr(lib, name)
+        fn.restype = ctypes.c_double
+        fn.argtypes = [ctypes.c_double] * (1 if name == "shim_wrap" else 2)
+    return lib
+
+
+def test_sources_are_found() -> None:
+    assert (CSRC / "ts_swivel.c").is_file()
+
+
+# -- Python float arithmetic ---------------------------------------------------------------
+
+
+def test_hypot_is_cpythons(numeric: ctypes.CDLL) -> None:
+    rng = np.random.default_rng(1)
+    scale = 10.0 ** rng.integers(-300, 300, (20000, 1))
+    xy = rng.standard_normal((20000, 2)) * scale
+    xy[::7, 1] = xy[::7, 0] * (1 + 1e-15)  # near-equal legs
+    xy[::11, 1] = 0.0
+    specials = [(0.0, 0.0), (-0.0, 3.0), (3.0, 4.0), (5e-324, 5e-324), (1e308, 1e308), (2.0**-1070, 1e-310)]
+    for x, y in [*map(tuple, xy.tolist()), *specials]:
+        assert numeric.shim_hypot(x, y) == math.hypot(x, y), (x, y)
+
+
+@given(x=_FINITE, y=st.sampled_from([2.0 * math.pi, -2.0 * math.pi, 0.3, 7.0]))
+def test_float_modulo_and_wrap(numeric: ctypes.CDLL, x: float, y: float) -> None:
+    mod = numeric.shim_mod(x, y)
+    assert mod == x % y and math.copysign(1, mod) == math.copysign(1, x % y)
+    assert numeric.shim_wrap(x) == sw.wrap(x)
+
+
+def test_wrap_edges(numeric: ctypes.CDLL) -> None:
+    for a in (0.0, -0.0, math.pi, -math.pi, 3 * math.pi, -3 * math.pi, 2 * math.pi, 1e-300, 1e6):
+        assert numeric.shim_wrap(a) == sw.wrap(a)
+        assert math.copysign(1, numeric.shim_wrap(a)) == math.copysign(1, sw.wrap(a))
+
+
+# -- swivel IK -------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def geom() -> sw.ArmGeometry:
+    return sw.ArmGeometry.from_mjcf()
+
+
+def _solve_py(
+    g: sw.ArmGeometry, P: np.ndarray, R: np.ndarray, phi: float, ref: np.ndarray | None, check: bool
+) -> tuple[tuple[float, ...], tuple[float, float, float]] | None:
+    try:
+        return sw.solve_unchecked(P, R, phi, None if ref is None else ref.tolist(), check, g)
+    except UnreachableError:
+        return None
+
+
+def _compare_solve(
+    k: Kernels,
+    g: sw.ArmGeometry,
+    P: np.ndarray,
+    R: np.ndarray,
+    phi: float,
+    ref: np.ndarray | None,
+    check: bool,
+) -> int:
+    """Assert C == Python for one solve; returns the C code."""
+    want = _solve_py(g, P, R, phi, ref, check)
+    code, q, E, _ = k.swivel_solve(k.swivel_geometry(g), P, R, phi, ref, check)
+    if want is None:
+        assert code != 0
+    else:
+        assert code == 0
+        np.testing.assert_array_equal(q, want[0])
+        np.testing.assert_array_equal(E, want[1])
+    return code
+
+
+def test_geometry_reach(k: Kernels, geom: sw.ArmGeometry) -> None:
+    c = k.swivel_geometry(geom)
+    assert (c.reach_min, c.reach_max) == geom.reach
+    for q4 in np.linspace(-3, 3, 61):
+        assert k.lib.ts_swivel_distance(ctypes.byref(c), q4) == geom.distance(float(q4))
+
+
+def test_forward_matches(k: Kernels, geom: sw.ArmGeometry) -> None:
+    c = k.swivel_geometry(geom)
+    rng = np.random.default_rng(2)
+    for q in rng.uniform(geom.q_min, geom.q_max, (2000, 7)):
+        for want, got in zip(sw.forward(q, geom), k.swivel_forward(c, q), strict=True):
+            np.testing.assert_array_equal(got, want)
+
+
+def test_swivel_angle_matches(k: Kernels, geom: sw.ArmGeometry) -> None:
+    rng = np.random.default_rng(3)
+    for q in rng.uniform(geom.q_min, geom.q_max, (2000, 7)):
+        P, _, E = sw.forward(q, geom)
+        code, phi = k.swivel_angle(P, E)
+        assert code == 0 and phi == sw.swivel_angle(P, E)
+    assert k.swivel_angle(np.zeros(3), np.ones(3))[0] == 5  # TS_SWIVEL_AT_ORIGIN
+    assert k.swivel_angle(np.array([0.0, -0.4, 0.0]), np.ones(3))[0] == 3  # TS_SWIVEL_LATERAL
+    # Elbow on the shoulder-wrist line: undefined swivel is 0.
+    assert k.swivel_angle(np.array([0.3, 0.0, -0.3]), np.array([0.1, 0.0, -0.1])) == (0, 0.0)
+
+
+def test_solve_round_trips_match(k: Kernels, geom: sw.ArmGeometry) -> None:
+    """Poses of random in-range arms, perturbed half the time (some become unreachable), random
+    swivels and references, with and without the limit check: same code, same bits."""
+    rng = np.random.default_rng(4)
+    codes = []
+    for i in range(6000):
+        q = rng.uniform(geom.q_min, geom.q_max)
+        P, R, E = sw.forward(q, geom)
+        if i % 2:
+            P = P + rng.normal(0.0, 0.03, 3)
+        phi = sw.swivel_angle(P, E) if i % 5 == 0 else rng.uniform(-math.pi, math.pi)
+        ref = None if i % 3 == 0 else rng.uniform(geom.q_min, geom.q_max)
+        codes.append(_compare_solve(k, geom, P, R, phi, ref, check=bool(i % 4)))
+    assert {0, 1, 4} <= set(codes)  # solved, too far, outside the ranges all covered
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    q01=st.lists(st.floats(-1.0, 1.0), min_size=7, max_size=7),
+    phi=st.floats(-math.pi, math.pi),
+    check=st.booleans(),
+    use_ref=st.booleans(),
+)
+def test_solve_matches_hypothesis(
+    k: Kernels, geom: sw.ArmGeometry, q01: list[float], phi: float, check: bool, use_ref: bool
+) -> None:
+    g = geom
+    q = g.q_min + (np.asarray(q01) + 1.0) / 2.0 * (g.q_max - g.q_min)
+    P, R, _ = sw.forward(q, g)
+    _compare_solve(k, g, P, R, phi, np.roll(q, 1) if use_ref else None, check)
+
+
+def test_solve_edge_cases(k: Kernels, geom: sw.ArmGeometry) -> None:
+    g = geom
+    home_P, home_R, _ = sw.forward(g.q_home, g)
+    reach_min, reach_max = g.reach
+    n = home_P / np.linalg.norm(home_P)
+    rng = np.random.default_rng(5)
+    cases = [
+        (n * (reach_max + 1e-3), "far"),
+        (n * (reach_min - 1e-3), "close"),
+        (n * reach_max, "boundary (straight arm)"),
+        (n * (reach_max + 0.5e-12), "within the reach tolerance"),
+        (n * reach_min, "boundary (folded)"),
+        (np.array([0.0, -0.4, 0.0]), "lateral"),
+        (np.array([1e-10, -0.4, 0.0]), "nearly lateral"),
+        (np.array([0.0, 0.0, -0.4]), "straight down (shoulder singular)"),
+    ]
+    for P, _why in cases:
+        for check in (True, False):
+            for phi in (0.0, 0.5, -2.0, math.pi):
+                _compare_solve(k, g, P, home_R, phi, None, check)
+    # Straight arm and wrist at |q6| = 90 deg: the ill-conditioned branches (matrix code).
+    for q6 in (math.pi / 2, -math.pi / 2, math.pi / 2 - 1e-4):
+        for _ in range(50):
+            q = rng.uniform(g.q_min, g.q_max)
+            q[3] = 0.0 if rng.random() < 0.5 else q[3]
+            q[5] = q6
+            P, R, E = sw.forward(q, g)
+            _compare_solve(k, g, P, R, sw.swivel_angle(P, E), q, check=False)
+    # The reference exactly half-way between the branches: a tie.
+    q = g.q_home.copy()
+    P, R, E = sw.forward(q, g)
+    _compare_solve(k, g, P, R, sw.swivel_angle(P, E), q + 0.0, check=False)
+
+
+def test_solve_limit_failure_reports_both_branches(k: Kernels, geom: sw.ArmGeometry) -> None:
+    g = geom
+    # phi > 0 swings the elbow to +y, beyond J2's 0 deg stop: no branch inside the ranges.
+    P, R, _ = sw.forward(g.q_home, g)
+    with pytest.raises(UnreachableError, match="no joint solution"):
+        sw.solve_unchecked(P, R, 1.0, None, True, g)
+    code, q, _, cand = k.swivel_solve(k.swivel_geometry(g), P, R, 1.0, None, True)
+    assert code == 4 and np.isnan(q).all()  # TS_SWIVEL_LIMITS; q left unchanged
+    want, _ = sw.solve_unchecked(P, R, 1.0, None, False, g)
+    assert any(np.array_equal(c, want) for c in cand)
+
+
+# -- accelerometer -------------------------------------------------------------------------
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    phi=st.floats(-10.0, 10.0),
+    noise=st.floats(0.0, 5.0),
+    bias=st.floats(-3.0, 3.0),
+    gravity=st.floats(5.0, 15.0),
+    z=st.floats(-4.0, 4.0),
+)
+def test_accelerometer_matches(
+    k: Kernels, phi: float, noise: float, bias: float, gravity: float, z: float
+) -> None:
+    rng = _FixedNormal(z)
+    py = ElbowAccelerometer(noise_std=noise, bias=bias, g=gravity, rng=rng)  # type: ignore[arg-type]
+    c = k.accelerometer(noise, bias, gravity)
+    a = py.read(phi)
+    assert k.lib.ts_accel_read(ctypes.byref(c), phi, z) == a
+    assert k.lib.ts_accel_swivel(ctypes.byref(c), a) == py.swivel(a)
+    assert k.lib.ts_accel_swivel(ctypes.byref(c), 3 * gravity) == py.swivel(3 * gravity) == math.pi / 2
+
+
+class _FixedNormal:
+    """A stand-in generator whose standard normal draw is a given number."""
+
+    def __init__(self, z: float) -> None:
+        self.z = z
+
+    def standard_normal(self) -> float:
+        return self.z
+
+
+def test_accelerometer_clips_at_full_scale(k: Kernels) -> None:
+    c = k.accelerometer(0.0, 30.0, 9.81)
+    assert k.lib.ts_accel_read(ctypes.byref(c), 1.0, 0.0) == 2.0 * 9.81
+    c = k.accelerometer(0.0, -30.0, 9.81)
+    assert k.lib.ts_accel_read(ctypes.byref(c), 1.0, 0.0) == -2.0 * 9.81
+
+
+def test_f64_helper() -> None:
+    a = f64([[1, 2], [3, 4]], 4)
+    assert ptr(a) is not None and a.flags.c_contiguous
