@@ -18,7 +18,8 @@ Array = np.ndarray
 DP = POINTER(c_double)
 IP = POINTER(c_int)
 
-SOURCES = ("ts_swivel.c",)
+SOURCES = ("ts_swivel.c", "ts_safety.c")
+MAX_JOINTS = 8
 
 
 class SwivelGeometry(ctypes.Structure):
@@ -36,6 +37,21 @@ class SwivelGeometry(ctypes.Structure):
 
 class Accelerometer(ctypes.Structure):
     _fields_ = [("noise_std", c_double), ("bias", c_double), ("g", c_double)]
+
+
+class SafetyParams(ctypes.Structure):
+    _fields_ = [
+        ("n", c_int),
+        ("dt", c_double),
+        *(
+            (name, c_double * MAX_JOINTS)
+            for name in ("lo", "hi", "speed", "tau", "k_wall", "d_wall", "d_speed")
+        ),
+    ]
+
+
+class SafetyState(ctypes.Structure):
+    _fields_ = [("pinned", ctypes.c_int64 * MAX_JOINTS), ("tick", ctypes.c_int64), ("saturated", c_int)]
 
 
 def ptr(a: Array) -> ctypes._Pointer[c_double]:
@@ -58,6 +74,15 @@ _SIGNATURES: dict[str, tuple[object, list[object]]] = {
     "ts_swivel_solve": (c_int, [POINTER(SwivelGeometry), DP, DP, c_double, DP, c_int, DP, DP, DP]),
     "ts_accel_read": (c_double, [POINTER(Accelerometer), c_double, c_double]),
     "ts_accel_swivel": (c_double, [POINTER(Accelerometer), c_double]),
+    "ts_safety_params_init": (c_int, [POINTER(SafetyParams), c_int, c_double, DP, DP, DP, DP, DP]),
+    "ts_safety_reset": (None, [POINTER(SafetyState)]),
+    "ts_safety_shape": (None, [POINTER(SafetyState), POINTER(SafetyParams), DP, DP, DP, DP]),
+    "ts_safety_energy_due": (c_int, [POINTER(SafetyState)]),
+    "ts_safety_check": (c_int, [POINTER(SafetyState), POINTER(SafetyParams), DP, DP, IP, DP]),
+    "ts_kinetic_energy": (c_double, [c_int, DP, DP]),
+    "ts_py_sum": (c_double, [c_int, DP]),
+    "ts_state_ok": (c_int, [c_int, DP, c_int, DP, c_int]),
+    "ts_runaway": (c_int, [c_int, DP, c_double, IP, DP]),
 }
 
 
@@ -113,6 +138,40 @@ class Kernels:
             ptr(cand),
         )
         return code, q, E, cand.reshape(2, 7)
+
+    # -- safety ------------------------------------------------------------------------------
+    def safety_params(self, layer: object, mass_diag: Array) -> SafetyParams:
+        """The C parameters of a `telesar.sim.safety.SafetyLayer` (mass_diag: diag M(q_home))."""
+        lim = layer.limits  # type: ignore[attr-defined]
+        p = SafetyParams()
+        n = lim.tau.size
+        arrays = [f64(a, n) for a in (lim.q_min, lim.q_max, lim.speed, lim.tau, mass_diag)]
+        assert self.lib.ts_safety_params_init(ctypes.byref(p), n, layer.dt, *map(ptr, arrays)) == 0  # type: ignore[attr-defined]
+        return p
+
+    def safety_shape(
+        self, state: SafetyState, params: SafetyParams, q: Array, qd: Array, tau: Array
+    ) -> Array:
+        out = np.empty(params.n)
+        self.lib.ts_safety_shape(
+            ctypes.byref(state), ctypes.byref(params), ptr(f64(q)), ptr(f64(qd)), ptr(f64(tau)), ptr(out)
+        )
+        return out
+
+    def safety_check(
+        self, state: SafetyState, params: SafetyParams, qd: Array, M: Array | None
+    ) -> tuple[int, int, float]:
+        joint, value = c_int(-1), c_double(np.nan)
+        Mp = None if M is None else ptr(f64(M))
+        code = self.lib.ts_safety_check(
+            ctypes.byref(state),
+            ctypes.byref(params),
+            ptr(f64(qd)),
+            Mp,
+            ctypes.byref(joint),
+            ctypes.byref(value),
+        )
+        return code, joint.value, value.value
 
     def accelerometer(self, noise_std: float, bias: float, g: float) -> Accelerometer:
         return Accelerometer(noise_std, bias, g)

@@ -15,13 +15,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 from _cbuild import CSRC, build_library, compiler
-from _ckernels import Kernels, f64, load, ptr
+from _ckernels import Kernels, SafetyState, f64, load, ptr
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from telesar.errors import UnreachableError
 from telesar.kinematics import swivel as sw
 from telesar.kinematics.accelerometer import ElbowAccelerometer
+from telesar.sim import safety
+from telesar.sim.safety import SafetyLayer
+from telesar.sim.session import Session, SessionConfig
 
 pytestmark = pytest.mark.skipif(compiler() is None, reason="no C compiler (cc) on this machine")
 
@@ -269,3 +272,137 @@ def test_accelerometer_clips_at_full_scale(k: Kernels) -> None:
 def test_f64_helper() -> None:
     a = f64([[1, 2], [3, 4]], 4)
     assert ptr(a) is not None and a.flags.c_contiguous
+
+
+# -- safety layer ----------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def session() -> Session:
+    return Session(SessionConfig(scenario="telesar"))
+
+
+def _fresh(layer: SafetyLayer, q_home: np.ndarray) -> SafetyLayer:
+    return SafetyLayer(layer.arm, layer.limits, q_home, layer.dt)
+
+
+def _sides(session: Session) -> list[tuple[SafetyLayer, np.ndarray]]:
+    return [
+        (layer, side.home_q)
+        for layer, side in zip(session.safety, (session.rig.master, session.rig.slave), strict=True)
+    ]
+
+
+def _reason(layer: SafetyLayer, code: int, joint: int, value: float) -> str | None:
+    """The Python message rebuilt from the C result (what the engine's caller will do)."""
+    name = layer.arm.spec.name
+    if code == 1:
+        return f"{name} {layer.arm.joint_names[joint]}: torque pinned at its {value:g} N m limit for > {safety.SATURATION_TIME:g} s"
+    if code == 2:
+        return f"{name}: kinetic energy {value:.1f} J > {safety.ENERGY_LIMIT:g} J"
+    assert code == 0
+    return None
+
+
+def test_safety_constants_and_params(k: Kernels, session: Session) -> None:
+    assert k.lib.ts_kinetic_energy is not None
+    for layer, home in _sides(session):
+        p = k.safety_params(layer, np.diag(layer.arm.mass_matrix(home)))
+        layer._prepare()
+        n = p.n
+        lo, hi, speed, tau, kw, dw, dv = (np.array(c) for c in zip(*layer._joints, strict=True))
+        for name, want in (
+            ("lo", lo),
+            ("hi", hi),
+            ("speed", speed),
+            ("tau", tau),
+            ("k_wall", kw),
+            ("d_wall", dw),
+            ("d_speed", dv),
+        ):
+            np.testing.assert_array_equal(np.array(getattr(p, name)[:n]), want, err_msg=name)
+        np.testing.assert_array_equal(np.array(p.k_wall[:n]), layer.k_wall)
+        np.testing.assert_array_equal(np.array(p.d_wall[:n]), layer.d_wall)
+    assert np.isinf(session.safety[1].limits.q_min).any()  # full-turn joints: no wall
+
+
+def _run_safety(
+    k: Kernels, layer: SafetyLayer, home: np.ndarray, q: np.ndarray, qd: np.ndarray, tau: np.ndarray
+) -> int:
+    """Shape and check a sequence of ticks in both; assert equal; return the C trip tick or -1."""
+    py = _fresh(layer, home)
+    p = k.safety_params(layer, np.diag(layer.arm.mass_matrix(home)))
+    s = SafetyState()
+    k.lib.ts_safety_reset(ctypes.byref(s))
+    for t in range(len(q)):
+        want = py.shape(q[t], qd[t], tau[t])
+        got = k.safety_shape(s, p, q[t], qd[t], tau[t])
+        np.testing.assert_array_equal(got, want)
+        assert bool(s.saturated) == py.saturated
+        np.testing.assert_array_equal(np.array(s.pinned[: p.n]), py.pinned)
+        due = bool(k.lib.ts_safety_energy_due(ctypes.byref(s)))
+        M = layer.arm.mass_matrix(q[t]) if due else None
+        reason = py.check(q[t], qd[t])
+        code, joint, value = k.safety_check(s, p, qd[t], M)
+        assert _reason(layer, code, joint, value) == reason
+        if code == 2:
+            energy = 0.5 * float(qd[t] @ layer.arm.mass_matrix(q[t]) @ qd[t])
+            assert value == pytest.approx(energy, rel=1e-14, abs=0)
+        if code:
+            return t
+    return -1
+
+
+def test_safety_shape_and_check_match_on_random_ticks(k: Kernels, session: Session) -> None:
+    rng = np.random.default_rng(7)
+    for layer, home in _sides(session):
+        lim, n = layer.limits, layer.limits.tau.size
+        lo = np.where(np.isfinite(lim.q_min), lim.q_min, -math.pi) - 0.2
+        hi = np.where(np.isfinite(lim.q_max), lim.q_max, math.pi) + 0.2
+        T = 600
+        q = rng.uniform(lo, hi, (T, n))
+        q[::3] = np.clip(q[::3], lim.q_min - 0.01, lim.q_min + 0.1)  # often inside the lower walls
+        q[1::5] = np.clip(q[1::5], lim.q_max - 0.1, lim.q_max + 0.01)
+        qd = rng.uniform(-2.0, 2.0, (T, n)) * lim.speed
+        qd[::4] *= 0.1
+        tau = rng.uniform(-1.5, 1.5, (T, n)) * lim.tau
+        tau[::7] = np.sign(tau[::7]) * lim.tau  # exactly at the limit: pinned, saturated
+        tau[::11] = 0.0
+        _run_safety(k, layer, home, q, qd, tau)
+
+
+def test_safety_watchdogs_trip_alike(k: Kernels, session: Session) -> None:
+    for layer, home in _sides(session):
+        n, T = layer.limits.tau.size, 1100
+        q = np.tile(home, (T, 1))
+        # A law pinned at +limit on one joint: trips after SATURATION_TIME.
+        tau = np.zeros((T, n))
+        tau[:, 1] = 2 * layer.limits.tau[1]
+        assert _run_safety(k, layer, home, q, np.zeros((T, n)), tau) == 1000  # 1001 ticks x 1 ms > 1 s
+        # Runaway: a high speed on the first joint trips the energy check at the 10th tick.
+        qd = np.zeros((T, n))
+        qd[:, 0] = 30.0
+        assert _run_safety(k, layer, home, q, qd, np.zeros((T, n))) == 9
+
+
+def test_state_guards_match(k: Kernels) -> None:
+    rng = np.random.default_rng(8)
+    for _ in range(500):
+        qpos, qvel = rng.normal(0, 5, 14), rng.normal(0, 30, 13)
+        if rng.random() < 0.3:
+            (qpos if rng.random() < 0.5 else qvel)[rng.integers(13)] = rng.choice([np.nan, np.inf, -np.inf])
+        warn = int(rng.random() < 0.1)
+        want = warn == 0 and math.isfinite(sum(qpos.tolist()) + sum(qvel.tolist()))
+        got = k.lib.ts_state_ok(14, ptr(qpos), 13, ptr(qvel), warn)
+        assert bool(got) == want
+        assert k.lib.ts_py_sum(14, ptr(qpos)) == sum(qpos.tolist()) or not np.isfinite(qpos).all()
+        speed = qvel[:7]
+        joint, top = ctypes.c_int(-1), ctypes.c_double(0.0)
+        if np.isfinite(speed).all():
+            tripped = k.lib.ts_runaway(7, ptr(speed), 20.0, ctypes.byref(joint), ctypes.byref(top))
+            want_top = max(map(abs, speed.tolist()))
+            assert bool(tripped) == (want_top > 20.0)
+            if tripped:
+                assert (joint.value, top.value) == (int(np.argmax(np.abs(speed))), want_top)
+    huge = np.full(3, 1e308)
+    assert not k.lib.ts_state_ok(3, ptr(huge), 0, ptr(huge), 0)  # the sum overflows, as in Python
