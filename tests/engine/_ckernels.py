@@ -18,7 +18,7 @@ Array = np.ndarray
 DP = POINTER(c_double)
 IP = POINTER(c_int)
 
-SOURCES = ("ts_swivel.c", "ts_safety.c")
+SOURCES = ("ts_swivel.c", "ts_safety.c", "ts_sensors.c")
 MAX_JOINTS = 8
 
 
@@ -54,6 +54,30 @@ class SafetyState(ctypes.Structure):
     _fields_ = [("pinned", ctypes.c_int64 * MAX_JOINTS), ("tick", ctypes.c_int64), ("saturated", c_int)]
 
 
+class EncoderParams(ctypes.Structure):
+    _fields_ = [("n", c_int), ("resolution", c_double * MAX_JOINTS)]
+
+
+class LowPassParams(ctypes.Structure):
+    _fields_ = [("n", c_int), ("alpha", c_double)]
+
+
+class LowPassState(ctypes.Structure):
+    _fields_ = [("y", c_double * 8), ("primed", c_int)]
+
+
+class FTCalibration(ctypes.Structure):
+    _fields_ = [("mass", c_double), ("com_local", c_double * 3), ("gravity", c_double * 3)]
+
+
+class WristFTParams(ctypes.Structure):
+    _fields_ = [("calibration", FTCalibration), ("noise", c_double * 6), ("filter", LowPassParams)]
+
+
+class WristFTState(ctypes.Structure):
+    _fields_ = [("filter", LowPassState), ("last_true", c_double * 6)]
+
+
 def ptr(a: Array) -> ctypes._Pointer[c_double]:
     """Pointer to a float64 C-contiguous array's data (the caller keeps `a` alive)."""
     assert a.dtype == np.float64 and a.flags.c_contiguous
@@ -83,6 +107,17 @@ _SIGNATURES: dict[str, tuple[object, list[object]]] = {
     "ts_py_sum": (c_double, [c_int, DP]),
     "ts_state_ok": (c_int, [c_int, DP, c_int, DP, c_int]),
     "ts_runaway": (c_int, [c_int, DP, c_double, IP, DP]),
+    "ts_encoders_init": (c_int, [POINTER(EncoderParams), c_int, c_double, DP]),
+    "ts_encoders_read": (None, [POINTER(EncoderParams), DP, DP]),
+    "ts_lowpass_alpha": (c_double, [c_double, c_double]),
+    "ts_lowpass_reset": (None, [POINTER(LowPassState)]),
+    "ts_lowpass_step": (None, [POINTER(LowPassState), POINTER(LowPassParams), DP, DP]),
+    "ts_ft_external_wrench": (None, [POINTER(FTCalibration), DP, DP, DP, DP, DP, DP, DP]),
+    "ts_wrist_ft_init": (None, [POINTER(WristFTParams), POINTER(FTCalibration), DP, c_double]),
+    "ts_wrist_ft_read": (
+        None,
+        [POINTER(WristFTState), POINTER(WristFTParams), DP, DP, DP, DP, DP, DP, DP, DP],
+    ),
 }
 
 
@@ -172,6 +207,33 @@ class Kernels:
             ctypes.byref(value),
         )
         return code, joint.value, value.value
+
+    # -- sensors -----------------------------------------------------------------------------
+    def ft_calibration(self, binding: object) -> FTCalibration:
+        """The tool compensation of a `telesar.sim.world.ArmBinding`."""
+        c = binding.calibration  # type: ignore[attr-defined]
+        return FTCalibration(c.mass, (c_double * 3)(*c.com_local), (c_double * 3)(*binding.gravity))  # type: ignore[attr-defined]
+
+    @staticmethod
+    def ft_inputs(binding: object) -> list[Array]:
+        """The MuJoCo arrays `ts_ft_external_wrench` reads, copied from a binding's world."""
+        b: object = binding
+        d = b.world.data  # type: ignore[attr-defined]
+        fa, ta = b.ft_force_adr, b.ft_torque_adr  # type: ignore[attr-defined]
+        site, body = b.ft_site, b.ft_body  # type: ignore[attr-defined]
+        return [
+            f64(d.site_xmat[site]),
+            f64(d.sensordata[fa : fa + 3]),
+            f64(d.sensordata[ta : ta + 3]),
+            f64(d.xmat[body]),
+            f64(d.xpos[body]),
+            f64(d.site_xpos[site]),
+        ]
+
+    def ft_external_wrench(self, cal: FTCalibration, inputs: list[Array]) -> Array:
+        out = np.empty(6)
+        self.lib.ts_ft_external_wrench(ctypes.byref(cal), *map(ptr, inputs), ptr(out))
+        return out
 
     def accelerometer(self, noise_std: float, bias: float, g: float) -> Accelerometer:
         return Accelerometer(noise_std, bias, g)

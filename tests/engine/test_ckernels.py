@@ -8,6 +8,7 @@ are exact, and none is looser than 1e-12 relative.
 
 from __future__ import annotations
 
+import copy
 import ctypes
 import math
 from pathlib import Path
@@ -15,15 +16,30 @@ from pathlib import Path
 import numpy as np
 import pytest
 from _cbuild import CSRC, build_library, compiler
-from _ckernels import Kernels, SafetyState, f64, load, ptr
+from _ckernels import (
+    EncoderParams,
+    Kernels,
+    LowPassParams,
+    LowPassState,
+    SafetyState,
+    WristFTParams,
+    WristFTState,
+    f64,
+    load,
+    ptr,
+)
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from telesar.arms.model import ArmModel
+from telesar.arms.rotation import exp3
 from telesar.errors import UnreachableError
 from telesar.kinematics import swivel as sw
 from telesar.kinematics.accelerometer import ElbowAccelerometer
 from telesar.sim import safety
+from telesar.sim.rig import ENCODER_COUNTS, MASTER_RATIOS, SLAVE_RATIOS
 from telesar.sim.safety import SafetyLayer
+from telesar.sim.sensors import LowPass, WristFT
 from telesar.sim.session import Session, SessionConfig
 
 pytestmark = pytest.mark.skipif(compiler() is None, reason="no C compiler (cc) on this machine")
@@ -406,3 +422,132 @@ def test_state_guards_match(k: Kernels) -> None:
                 assert (joint.value, top.value) == (int(np.argmax(np.abs(speed))), want_top)
     huge = np.full(3, 1e308)
     assert not k.lib.ts_state_ok(3, ptr(huge), 0, ptr(huge), 0)  # the sum overflows, as in Python
+
+
+# -- sensors -------------------------------------------------------------------------------
+
+
+def test_encoders_match(k: Kernels, session: Session) -> None:
+    rng = np.random.default_rng(9)
+    for side, all_ratios in ((session.rig.master, MASTER_RATIOS), (session.rig.slave, SLAVE_RATIOS)):
+        enc = side.encoders
+        n = enc.resolution.size
+        names = ArmModel.all_joint_names(side.spec)
+        ratios = np.array([all_ratios[names.index(j)] for j in side.model.joint_names])
+        p = EncoderParams()
+        assert k.lib.ts_encoders_init(ctypes.byref(p), n, ENCODER_COUNTS, ptr(f64(ratios))) == 0
+        np.testing.assert_array_equal(np.array(p.resolution[:n]), enc.resolution)
+        q = rng.uniform(-math.pi, math.pi, (2000, n))
+        q[::5] = np.round(q[::5] / enc.resolution) * enc.resolution  # on a count
+        q[1::5] = (np.floor(q[1::5] / enc.resolution) + 0.5) * enc.resolution  # half a count
+        out = np.empty(n)
+        for qi in q:
+            k.lib.ts_encoders_read(ctypes.byref(p), ptr(f64(qi)), ptr(out))
+            np.testing.assert_array_equal(out, np.rint(qi / enc.resolution) * enc.resolution)
+
+
+def test_lowpass_alpha_and_steps(k: Kernels) -> None:
+    for fc in (0.0, -1.0, 1.0, 10.0, 30.0, 100.0, 250.0, 499.0):
+        for dt in (0.001, 0.0005, 0.002):
+            # numpy's exp is not the C library's: alpha agrees to an ulp or two of exp (the engine
+            # takes LowPass.alpha from Python where bits matter).
+            assert k.lib.ts_lowpass_alpha(fc, dt) == pytest.approx(LowPass(fc, dt, 1).alpha, rel=1e-15, abs=0)
+    rng = np.random.default_rng(10)
+    for fc in (0.0, 100.0, 5.0):
+        py = LowPass(fc, 0.001, 6)
+        p, s = LowPassParams(6, float(py.alpha)), LowPassState()
+        k.lib.ts_lowpass_reset(ctypes.byref(s))
+        out = np.empty(6)
+        for t in range(300):
+            if t == 150:  # a reset re-primes on the next sample
+                py.reset()
+                k.lib.ts_lowpass_reset(ctypes.byref(s))
+            x = rng.normal(0, 10, 6)
+            k.lib.ts_lowpass_step(ctypes.byref(s), ctypes.byref(p), ptr(x), ptr(out))
+            np.testing.assert_array_equal(out, py(x))
+
+
+def test_external_wrench_matches_on_random_poses(k: Kernels, session: Session) -> None:
+    """Random rotations and readings: the tool compensation and numpy's product rounding."""
+    rng = np.random.default_rng(11)
+    b = session.rig.slave.binding
+    cal = k.ft_calibration(b)
+    for _ in range(2000):
+        R1, R2 = (exp3(rng.normal(0, 2, 3)) for _ in range(2))
+        f, t, xb, xs = (rng.normal(0, 20, 3) for _ in range(4))
+        inputs = [f64(R1), f, t, f64(R2), xb, xs]
+        # The reference on these inputs: external_wrench with the same arrays in place.
+        want = _external_wrench_py(b, R1, f, t, R2, xb, xs)
+        np.testing.assert_array_equal(k.ft_external_wrench(cal, inputs), want)
+
+
+def _external_wrench_py(b: object, R1, f, t, R2, xb, xs) -> np.ndarray:  # type: ignore[no-untyped-def]
+    """ArmBinding.external_wrench on given sensor/body poses (writes them into a copy's arrays)."""
+    fake = copy.copy(b)
+    fa, ta = b.ft_force_adr, b.ft_torque_adr  # type: ignore[attr-defined]
+    sd = np.zeros(max(fa, ta) + 3)
+    sd[fa : fa + 3], sd[ta : ta + 3] = f, t
+    n_sites = b.ft_site + 1  # type: ignore[attr-defined]
+    n_bodies = b.ft_body + 1  # type: ignore[attr-defined]
+    site_xmat, site_xpos = np.zeros((n_sites, 9)), np.zeros((n_sites, 3))
+    xmat, xpos = np.zeros((n_bodies, 9)), np.zeros((n_bodies, 3))
+    site_xmat[-1], site_xpos[-1], xmat[-1], xpos[-1] = R1.ravel(), xs, R2.ravel(), xb
+    fake._sensordata, fake._site_xmat, fake._site_xpos, fake._xmat, fake._xpos = (
+        sd,
+        site_xmat,
+        site_xpos,
+        xmat,
+        xpos,
+    )
+    return fake.external_wrench()
+
+
+def test_wrist_ft_matches_along_a_session(k: Kernels) -> None:
+    """WristFT.read (noise, filter) against the C sensor on the live MuJoCo data of a running
+    session, both arms, with noise drawn once and given to both."""
+    s = Session(SessionConfig(scenario="telesar", ft_noise=(0.5, 0.02), seed=3))
+    p0, R0 = s.operator.p.copy(), s.operator.R.copy()
+    rng = np.random.default_rng(12)
+    sensors = []
+    for side in (s.rig.master, s.rig.slave):
+        ft = side.ft
+        p = WristFTParams()
+        k.lib.ts_wrist_ft_init(
+            ctypes.byref(p),
+            ctypes.byref(k.ft_calibration(side.binding)),
+            ptr(f64(ft.noise)),
+            float(ft.filter.alpha),
+        )
+        st_ = WristFTState()
+        py = WristFT(side.binding, _FixedNormals(), cutoff_hz=100.0, noise_force=0.5, noise_torque=0.02)  # type: ignore[arg-type]
+        sensors.append((side, p, st_, py))
+    out = np.empty(6)
+    for t in range(400):
+        s.operator.set_target(
+            p0 + 0.05 * np.array([math.sin(t / 50), 0.0, math.cos(t / 70) - 1]),
+            R0,
+            np.zeros(3),
+            np.zeros(3),
+            s.operator.swivel,
+        )
+        s.step(1)
+        for side, p, st_, py in sensors:
+            z = rng.standard_normal(6)
+            py.rng.z = z
+            want = py.read()
+            k.lib.ts_wrist_ft_read(
+                ctypes.byref(st_), ctypes.byref(p), *map(ptr, k.ft_inputs(side.binding)), ptr(z), ptr(out)
+            )
+            np.testing.assert_array_equal(out, want)
+            np.testing.assert_array_equal(np.array(st_.last_true), py.last_true)
+    assert np.abs(sensors[1][3].last_true).max() > 0.1  # a real load was measured
+
+
+class _FixedNormals:
+    """A stand-in generator whose normal(0, 1, 6) draw is `z`."""
+
+    z = np.zeros(6)
+
+    def normal(self, loc: float, scale: float, size: int) -> np.ndarray:
+        assert (loc, scale, size) == (0.0, 1.0, 6)
+        return self.z
