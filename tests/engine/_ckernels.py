@@ -18,7 +18,7 @@ Array = np.ndarray
 DP = POINTER(c_double)
 IP = POINTER(c_int)
 
-SOURCES = ("ts_swivel.c", "ts_safety.c", "ts_sensors.c")
+SOURCES = ("ts_swivel.c", "ts_safety.c", "ts_sensors.c", "ts_rotation.c", "ts_operator.c")
 MAX_JOINTS = 8
 
 
@@ -78,6 +78,26 @@ class WristFTState(ctypes.Structure):
     _fields_ = [("filter", LowPassState), ("last_true", c_double * 6)]
 
 
+class OperatorParams(ctypes.Structure):
+    _fields_ = [(name, c_double) for name in ("K", "B", "K_rot", "B_rot", "omega", "dt")]
+
+
+class OperatorState(ctypes.Structure):
+    _fields_ = [
+        ("goal_p", c_double * 3),
+        ("goal_R", c_double * 9),
+        ("goal_swivel", c_double),
+        ("p", c_double * 3),
+        ("R", c_double * 9),
+        ("v", c_double * 3),
+        ("w", c_double * 3),
+        ("swivel", c_double),
+        ("swivel_rate", c_double),
+        ("scripted", c_int),
+        ("engaged", c_int),
+    ]
+
+
 def ptr(a: Array) -> ctypes._Pointer[c_double]:
     """Pointer to a float64 C-contiguous array's data (the caller keeps `a` alive)."""
     assert a.dtype == np.float64 and a.flags.c_contiguous
@@ -118,6 +138,11 @@ _SIGNATURES: dict[str, tuple[object, list[object]]] = {
         None,
         [POINTER(WristFTState), POINTER(WristFTParams), DP, DP, DP, DP, DP, DP, DP, DP],
     ),
+    "ts_log3": (None, [DP, DP]),
+    "ts_exp3": (None, [DP, DP]),
+    "ts_operator_params_init": (None, [POINTER(OperatorParams), *[c_double] * 6]),
+    "ts_operator_advance": (None, [POINTER(OperatorState), POINTER(OperatorParams)]),
+    "ts_operator_wrench": (None, [POINTER(OperatorState), POINTER(OperatorParams), DP, DP, DP, DP]),
 }
 
 
@@ -234,6 +259,35 @@ class Kernels:
         out = np.empty(6)
         self.lib.ts_ft_external_wrench(ctypes.byref(cal), *map(ptr, inputs), ptr(out))
         return out
+
+    # -- rotations and operator ---------------------------------------------------------------
+    def log3(self, R: Array) -> Array:
+        out = np.empty(3)
+        self.lib.ts_log3(ptr(f64(R, 9)), ptr(out))
+        return out
+
+    def exp3(self, w: Array) -> Array:
+        out = np.empty(9)
+        self.lib.ts_exp3(ptr(f64(w, 3)), ptr(out))
+        return out.reshape(3, 3)
+
+    @staticmethod
+    def operator_state(op: object) -> OperatorState:
+        """The C state of a `telesar.sim.operator.Operator`."""
+        s = OperatorState()
+        for name in ("goal_p", "goal_R", "p", "R", "v", "w"):
+            a = f64(getattr(op, name))
+            getattr(s, name)[:] = a.tolist()
+        s.goal_swivel, s.swivel, s.swivel_rate = op.goal_swivel, op.swivel, op.swivel_rate  # type: ignore[attr-defined]
+        s.scripted, s.engaged = int(op.scripted), int(op.engaged)  # type: ignore[attr-defined]
+        return s
+
+    def operator_params(self, op: object) -> OperatorParams:
+        p = OperatorParams()
+        h = op.hand  # type: ignore[attr-defined]
+        self.lib.ts_operator_params_init(ctypes.byref(p), h.K, h.B, h.K_rot, h.B_rot, 1.0, op.dt)  # type: ignore[attr-defined]
+        p.omega = float(op.omega)  # type: ignore[attr-defined]
+        return p
 
     def accelerometer(self, noise_std: float, bias: float, g: float) -> Accelerometer:
         return Accelerometer(noise_std, bias, g)

@@ -13,7 +13,9 @@ import ctypes
 import math
 from pathlib import Path
 
+import mujoco
 import numpy as np
+import pinocchio as pin
 import pytest
 from _cbuild import CSRC, build_library, compiler
 from _ckernels import (
@@ -21,6 +23,7 @@ from _ckernels import (
     Kernels,
     LowPassParams,
     LowPassState,
+    OperatorState,
     SafetyState,
     WristFTParams,
     WristFTState,
@@ -37,6 +40,7 @@ from telesar.errors import UnreachableError
 from telesar.kinematics import swivel as sw
 from telesar.kinematics.accelerometer import ElbowAccelerometer
 from telesar.sim import safety
+from telesar.sim.operator import Operator
 from telesar.sim.rig import ENCODER_COUNTS, MASTER_RATIOS, SLAVE_RATIOS
 from telesar.sim.safety import SafetyLayer
 from telesar.sim.sensors import LowPass, WristFT
@@ -551,3 +555,122 @@ class _FixedNormals:
     def normal(self, loc: float, scale: float, size: int) -> np.ndarray:
         assert (loc, scale, size) == (0.0, 1.0, 6)
         return self.z
+
+
+# -- rotations (pin.log3 / pin.exp3) ---------------------------------------------------------
+
+
+def _rotations(rng: np.random.Generator, n: int) -> list[np.ndarray]:
+    """Random rotations plus the hard ones: identity, tiny, near pi and at pi, about random
+    and coordinate axes, and slightly non-orthonormal matrices (log3 re-orthonormalises)."""
+    out = [np.eye(3)]
+    for _ in range(n):
+        axis = rng.normal(size=3)
+        axis /= np.linalg.norm(axis)
+        for angle in (
+            rng.uniform(0, math.pi),
+            10.0 ** rng.uniform(-9, -2),
+            math.pi - 10.0 ** rng.uniform(-9, -2),
+        ):
+            out.append(pin.exp3(axis * angle))
+        out.append(pin.exp3(axis * rng.uniform(0, math.pi)) + rng.normal(0, 1e-9, (3, 3)))
+    for i in range(3):
+        e = np.zeros(3)
+        e[i] = math.pi
+        out.append(pin.exp3(e))
+        out.append(pin.exp3(-e))
+    return out
+
+
+def test_log3_matches_pinocchio(k: Kernels) -> None:
+    rng = np.random.default_rng(13)
+    worst = 0.0
+    for R in _rotations(rng, 2000):
+        want, got = pin.log3(R), k.log3(R)
+        worst = max(worst, float(np.max(np.abs(got - want))))
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-12 * max(1.0, float(np.linalg.norm(want))))
+    assert worst == 0.0
+
+
+def test_exp3_matches_pinocchio(k: Kernels) -> None:
+    rng = np.random.default_rng(14)
+    vs = [rng.normal(0, s, 3) for s in (1e-12, 1e-6, 1e-4, 1e-3, 0.1, 1.0, 3.0) for _ in range(400)]
+    for v in [np.zeros(3), *vs]:
+        np.testing.assert_array_equal(k.exp3(v), pin.exp3(v))
+
+
+# -- operator --------------------------------------------------------------------------------
+
+
+def _assert_operator_equal(s: OperatorState, op: Operator) -> None:
+    for name in ("goal_p", "goal_R", "p", "R", "v", "w"):
+        np.testing.assert_array_equal(
+            np.array(getattr(s, name)), np.asarray(getattr(op, name)).ravel(), err_msg=name
+        )
+    assert (s.goal_swivel, s.swivel, s.swivel_rate) == (op.goal_swivel, op.swivel, op.swivel_rate)
+
+
+def test_operator_filter_matches(k: Kernels) -> None:
+    """Goals that jump (capped steps), turn by up to ~170 deg, and settle; both filters step
+    side by side from the same state."""
+    s = Session(SessionConfig(scenario="telesar"))
+    op = Operator(s.rig.master.binding)
+    p = k.operator_params(op)
+    st_ = k.operator_state(op)
+    rng = np.random.default_rng(15)
+    for t in range(3000):
+        if t % 250 == 0:
+            goal_R = pin.exp3(rng.normal(0, 1.5, 3)) @ op.R if t % 500 else op.R
+            goal_p = op.p + rng.normal(0, 0.1 if t % 750 else 0.002, 3)
+            op.set_goal(goal_p, goal_R, float(rng.uniform(-2, 2)))
+            st_.goal_p[:], st_.goal_R[:], st_.goal_swivel = (
+                op.goal_p.tolist(),
+                op.goal_R.ravel().tolist(),
+                op.goal_swivel,
+            )
+            st_.scripted = 0
+        op.advance()
+        k.lib.ts_operator_advance(ctypes.byref(st_), ctypes.byref(p))
+        _assert_operator_equal(st_, op)
+    # Scripted: advance leaves the target alone.
+    op.set_target(op.p + 0.01, op.R, np.ones(3), np.zeros(3), 0.3)
+    st_ = k.operator_state(op)
+    op.advance()
+    k.lib.ts_operator_advance(ctypes.byref(st_), ctypes.byref(p))
+    _assert_operator_equal(st_, op)
+
+
+def test_operator_wrench_matches_on_the_live_grip(k: Kernels) -> None:
+    s = Session(SessionConfig(scenario="telesar"))
+    op = s.operator
+    p = k.operator_params(op)
+    b = s.rig.master.binding
+    d, m, i = b.world.data, b.world.model, b.wrist_site
+    R0, p0 = op.R.copy(), op.p.copy()
+    vel = np.zeros(6)
+    for t in range(600):
+        if t == 300:
+            op.engaged = False
+        if t == 400:
+            op.engaged = True
+        op.set_target(
+            p0 + 0.04 * math.sin(t / 40) * np.ones(3),
+            pin.exp3(np.array([0.0, 0.3 * math.sin(t / 60), 0.0])) @ R0,
+            np.full(3, 0.1),
+            np.array([0.0, 0.2, 0.0]),
+            0.0,
+        )
+        s.step(1)
+        st_ = k.operator_state(op)
+        mujoco.mj_objectVelocity(m, d, mujoco.mjtObj.mjOBJ_SITE, i, vel, 0)
+        got = np.empty(6)
+        k.lib.ts_operator_wrench(
+            ctypes.byref(st_),
+            ctypes.byref(p),
+            ptr(f64(d.site_xpos[i])),
+            ptr(f64(d.site_xmat[i])),
+            ptr(vel),
+            ptr(got),
+        )
+        np.testing.assert_array_equal(got, op.apply())
+    assert np.abs(op.wrench).max() > 0.1
