@@ -70,7 +70,6 @@ def _open() -> ctypes.CDLL:
     lib.ts_arm_algebra.argtypes = [P, P, P, P, I64, P, P, P, P, P, P, P]
     lib.ts_run.restype = None
     lib.ts_run.argtypes = [P, I64]
-    lib.ts_has_swivel.restype = ctypes.c_int
     lib.ts_log3.argtypes = [P, P]
     lib.ts_exp3.argtypes = [P, P]
     lib.ts_save_data.restype = I64

@@ -42,7 +42,6 @@ from telesar.control.symmetric import SymmetricMaster
 from telesar.control.task import ArcTask, TaskPose, WristTask
 from telesar.engine import layout, load
 from telesar.kinematics import swivel as swivel_ik
-from telesar.sim import operator as operator_mod
 from telesar.sim import safety as safety_mod
 
 if TYPE_CHECKING:
@@ -132,7 +131,6 @@ class CompiledEngine:
         op = session.operator
         st.op_omega, st.op_dt = op.omega, op.dt
         st.op_K, st.op_B, st.op_Kr, st.op_Br = op.hand.K, op.hand.B, op.hand.K_rot, op.hand.B_rot
-        st.op_max_speed, st.op_max_rate = operator_mod.MAX_TARGET_SPEED, operator_mod.MAX_TARGET_RATE
         st.telesar = int(rig.scenario == "telesar")
         if st.telesar:
             g = swivel_ik.ArmGeometry.from_mjcf()
@@ -146,8 +144,9 @@ class CompiledEngine:
         st.hold_damping = session_mod.HOLD_DAMPING
         st.safe_damping = session_mod.SAFE_DAMPING
         st.unstable_speed = session_mod.UNSTABLE_SPEED
-        st.saturation_time = safety_mod.SATURATION_TIME
-        st.energy_limit = safety_mod.ENERGY_LIMIT
+        # ts_safety.h holds SafetyLayer's constants: they must not have drifted apart.
+        if (safety_mod.SATURATION_TIME, safety_mod.ENERGY_LIMIT) != (1.0, 30.0):
+            raise ValueError("sim/safety.py's constants differ from the C kernel's (ts_safety.h)")
         st.blend_ticks = round(session_mod.BLEND_TIME / DT)
         # channel ring: the delay line plus the frame of this tick
         st.delay = session.channel.delay_ticks
@@ -166,8 +165,6 @@ class CompiledEngine:
         self.noise = np.zeros(0)
         self.per_tick_noise = 0
         self.supported_reason: str | None = None
-        if st.telesar and not self.lib.ts_has_swivel():
-            self.supported_reason = "this build of the engine has no swivel IK kernel"
 
     # -- construction ----------------------------------------------------------------------
     def _fill_arm(self, a: layout.Arm, side: Side, layer: safety_mod.SafetyLayer, nom: NominalArm) -> None:

@@ -6,89 +6,11 @@
  * the joint-space inertia. Locked joints of a reduced model stay at the angles Python wrote
  * into the nominal MjData; only the controller's joints are written here.
  */
-#include <float.h>
 #include <math.h>
 #include <stddef.h>
 #include <string.h>
 
 #include "ts_engine.h"
-
-/* Pinocchio's TaylorSeriesExpansion<double>::precision<3>(): eps^(1/4). */
-static double taylor3(void) { return pow(DBL_EPSILON, 0.25); }
-
-void ts_log3(const double *Rin, double *w) {
-  /* renormalize_rotation_matrix: columns c0, c1 normalised, c2 = c0 x c1, c0 = c1 x c2 */
-  double c0[3], c1[3], c2[3];
-  double n0 = sqrt(Rin[0] * Rin[0] + Rin[3] * Rin[3] + Rin[6] * Rin[6]);
-  double n1 = sqrt(Rin[1] * Rin[1] + Rin[4] * Rin[4] + Rin[7] * Rin[7]);
-  for (int i = 0; i < 3; i++) {
-    c0[i] = Rin[3 * i] / n0;
-    c1[i] = Rin[3 * i + 1] / n1;
-  }
-  c2[0] = c0[1] * c1[2] - c0[2] * c1[1];
-  c2[1] = c0[2] * c1[0] - c0[0] * c1[2];
-  c2[2] = c0[0] * c1[1] - c0[1] * c1[0];
-  c0[0] = c1[1] * c2[2] - c1[2] * c2[1];
-  c0[1] = c1[2] * c2[0] - c1[0] * c2[2];
-  c0[2] = c1[0] * c2[1] - c1[1] * c2[0];
-  double R[9];
-  for (int i = 0; i < 3; i++) {
-    R[3 * i] = c0[i];
-    R[3 * i + 1] = c1[i];
-    R[3 * i + 2] = c2[i];
-  }
-  const double prec = taylor3(), eps = DBL_EPSILON;
-  double tr = R[0] + R[4] + R[8];
-  double cosv = (tr - 1.0) / 2.0;
-  double acos_exp = sqrt(2.0 * (1.0 - cosv) + eps * eps);
-  double theta;
-  if (tr <= 3.0 - prec)
-    theta = tr >= -1.0 + prec ? acos(cosv) : M_PI - acos_exp;
-  else
-    theta = acos_exp;
-  double a[3] = {0.5 * (R[7] - R[5]), 0.5 * (R[2] - R[6]), 0.5 * (R[3] - R[1])};
-  if (cosv >= -1.0 + prec) {
-    double n2 = a[0] * a[0] + a[1] * a[1] + a[2] * a[2];
-    double t = theta >= prec ? theta / sin(theta) : 1.0 + n2 / 6.0 + n2 * n2 * 3.0 / 40.0;
-    for (int k = 0; k < 3; k++) w[k] = t * a[k];
-    return;
-  }
-  /* near pi: the axis from the largest diagonal entry (a quaternion's vector part) */
-  double val[3] = {1.0 + R[0] - R[4] - R[8], 1.0 + R[4] - R[0] - R[8], 1.0 + R[8] - R[0] - R[4]};
-  int i0 = val[0] >= val[1] ? (val[0] >= val[2] ? 0 : 2) : (val[1] >= val[2] ? 1 : 2);
-  int i1 = (i0 + 1) % 3, i2 = (i0 + 2) % 3;
-#define RR(i, j) R[3 * (i) + (j)]
-  double s = sqrt(val[i0]) * (RR(i2, i1) >= RR(i1, i2) ? 1.0 : -1.0);
-  double ax[3];
-  ax[i0] = s / 2.0;
-  ax[i1] = 1.0 / (2.0 * s) * (RR(i1, i0) + RR(i0, i1));
-  ax[i2] = 1.0 / (2.0 * s) * (RR(i2, i0) + RR(i0, i2));
-  double qw = 1.0 / (2.0 * s) * (RR(i2, i1) - RR(i1, i2));
-#undef RR
-  double an = sqrt(ax[0] * ax[0] + ax[1] * ax[1] + ax[2] * ax[2]);
-  double ang = 2.0 * atan2(an, qw);
-  for (int k = 0; k < 3; k++) w[k] = ang * (ax[k] / an);
-}
-
-void ts_exp3(const double *v, double *R) {
-  const double eps = DBL_EPSILON, prec = taylor3();
-  double t2 = v[0] * v[0] + v[1] * v[1] + v[2] * v[2];
-  double t = sqrt(t2 + eps * eps);
-  double ct = cos(t), st = sin(t);
-  double avv = t < prec ? 0.5 - t2 / 24.0 : (1.0 - ct) / t2;
-  double av = t < prec ? 1.0 - t2 / 6.0 : st / t;
-  for (int i = 0; i < 3; i++)
-    for (int j = 0; j < 3; j++) R[3 * i + j] = avv * v[i] * v[j];
-  R[1] -= av * v[2];
-  R[3] += av * v[2];
-  R[2] += av * v[1];
-  R[6] -= av * v[1];
-  R[5] -= av * v[0];
-  R[7] += av * v[0];
-  R[0] += ct;
-  R[4] += ct;
-  R[8] += ct;
-}
 
 /* Payload on (the dynamic model) or off (the nominal CAD model). */
 static void set_payload(ts_arm *a, int on) {

@@ -13,6 +13,8 @@
 
 #include <mujoco/mujoco.h>
 
+#include "ts_rotation.h" /* ts_log3, ts_exp3: Pinocchio's rotation vector */
+
 #ifndef M_PI
 #define M_PI 3.14159265358979323846 /* -std=c11 does not define it */
 #endif
@@ -108,7 +110,7 @@ typedef struct {
   double op_goal_p[3], op_goal_R[9], op_goal_swivel;
   double op_p[3], op_R[9], op_v[3], op_w[3], op_swivel, op_swivel_rate;
   double op_wrench[6], op_vel[6];
-  double op_omega, op_dt, op_K, op_B, op_Kr, op_Br, op_max_speed, op_max_rate;
+  double op_omega, op_dt, op_K, op_B, op_Kr, op_Br;
   int64_t op_scripted, op_engaged;
   /* elbow accelerometer and swivel IK (telesar scenario) */
   int64_t telesar;
@@ -128,7 +130,7 @@ typedef struct {
   int64_t trip, trip_arm, trip_joint;
   double trip_value;
   /* constants */
-  double dt, hold_damping, safe_damping, unstable_speed, saturation_time, energy_limit;
+  double dt, hold_damping, safe_damping, unstable_speed;
   /* telemetry ring buffer (numpy array, capacity x width) and the noise buffer */
   double *tel_buf;
   int64_t tel_capacity, tel_width, tel_count;
@@ -151,9 +153,5 @@ void ts_arm_algebra(ts_arm *a, const double *q, const double *qd, const double *
 /* Run ticks_todo ticks of each session, in order; a session stops early after a tick that
  * tripped a fault. The ticks run are in ticks_done. */
 void ts_run(ts_session **sessions, int64_t count);
-
-/* The rotation vector of R (row-major 3x3) and its inverse, as Pinocchio computes them. */
-void ts_log3(const double *R, double *w);
-void ts_exp3(const double *w, double *R);
 
 #endif

@@ -1,191 +1,145 @@
-/* Kernels of the tick that mirror sim/sensors.py, kinematics/accelerometer.py,
- * sim/operator.py and sim/safety.py on the engine's structs. */
-#include <math.h>
+/* Adapters from the engine's structs to the C kernels; see ts_kernels.h. */
 #include <string.h>
 
 #include "ts_kernels.h"
+#include "ts_operator.h"
+#include "ts_safety.h"
+#include "ts_sensors.h"
+#include "ts_swivel.h"
 
 void ts_arm_mass(ts_arm *a, const double *q, double *M);
 
-void ts_external_wrench(const ts_arm *a, double w[6]) {
+void tk_encoders(ts_arm *a) {
+  ts_encoder_params p = {.n = (int)a->nv};
+  double raw[TS_NV];
   const mjData *d = a->pd;
-  const double *R = d->site_xmat + 9 * a->ft_site;
-  const double *sf = d->sensordata + a->ft_force_adr, *st = d->sensordata + a->ft_torque_adr;
-  double rf[3], rt[3];
-  for (int i = 0; i < 3; i++) {
-    rf[i] = R[3 * i] * sf[0] + R[3 * i + 1] * sf[1] + R[3 * i + 2] * sf[2];
-    rt[i] = R[3 * i] * st[0] + R[3 * i + 1] * st[1] + R[3 * i + 2] * st[2];
+  for (int64_t i = 0; i < a->nv; i++) {
+    p.resolution[i] = a->enc_res[i];
+    raw[i] = d->qpos[a->qpos_adr[i]];
+    a->qd[i] = d->qvel[a->dof_adr[i]];
   }
-  double mass = a->calib_mass, wt[3], c[3], lever[3];
-  for (int i = 0; i < 3; i++) wt[i] = mass * a->gravity[i]; /* weight [N] */
-  const double *X = d->xmat + 9 * a->ft_body, *cl = a->calib_com;
-  for (int i = 0; i < 3; i++) c[i] = X[3 * i] * cl[0] + X[3 * i + 1] * cl[1] + X[3 * i + 2] * cl[2];
-  for (int i = 0; i < 3; i++) lever[i] = c[i] + d->xpos[3 * a->ft_body + i] - d->site_xpos[3 * a->ft_site + i];
-  w[0] = -rf[0] - wt[0];
-  w[1] = -rf[1] - wt[1];
-  w[2] = -rf[2] - wt[2];
-  w[3] = -rt[0] - (lever[1] * wt[2] - lever[2] * wt[1]);
-  w[4] = -rt[1] - (lever[2] * wt[0] - lever[0] * wt[2]);
-  w[5] = -rt[2] - (lever[0] * wt[1] - lever[1] * wt[0]);
+  ts_encoders_read(&p, raw, a->q);
 }
 
-void ts_lowpass(double y[6], const double x[6], double alpha, int64_t *primed) {
-  if (!*primed) {
-    memcpy(y, x, 6 * sizeof(double));
-    *primed = 1;
-    return;
-  }
-  for (int k = 0; k < 6; k++) y[k] += alpha * (x[k] - y[k]);
+void tk_wrist_ft(ts_arm *a, const double *z) {
+  ts_ft_calibration c = {.mass = a->calib_mass};
+  memcpy(c.com_local, a->calib_com, sizeof c.com_local);
+  memcpy(c.gravity, a->gravity, sizeof c.gravity);
+  ts_wrist_ft_params p;
+  ts_wrist_ft_init(&p, &c, a->ft_noise, a->ft_alpha);
+  ts_wrist_ft_state st = {.filter = {.primed = (int)a->ft_primed}};
+  memcpy(st.filter.y, a->ft_y, 6 * sizeof(double));
+  const mjData *d = a->pd;
+  ts_wrist_ft_read(&st, &p, d->site_xmat + 9 * a->ft_site, d->sensordata + a->ft_force_adr,
+                   d->sensordata + a->ft_torque_adr, d->xmat + 9 * a->ft_body, d->xpos + 3 * a->ft_body,
+                   d->site_xpos + 3 * a->ft_site, a->ft_noisy ? z : NULL, a->ft_y);
+  a->ft_primed = st.filter.primed;
+  memcpy(a->ft_last_true, st.last_true, sizeof st.last_true);
 }
 
-#define FULL_SCALE_G 2.0
-
-double ts_accel_read(double phi, double g, double bias, double noise_std, double z) {
-  double a = g * sin(phi) + bias, fs = FULL_SCALE_G * g;
-  if (noise_std > 0.0) a += noise_std * z;
-  return fmin(fmax(a, -fs), fs);
+double tk_accel_swivel(const ts_session *s, double z) {
+  ts_accelerometer acc = {.noise_std = s->acc_noise, .bias = s->acc_bias, .g = s->acc_g};
+  return ts_accel_swivel(&acc, ts_accel_read(&acc, s->op_swivel, z));
 }
 
-double ts_accel_swivel(double a, double g) { return asin(fmin(fmax(a / g, -1.0), 1.0)); }
-
-static void cap3(double v[3], double limit, int *capped) {
-  double n = sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2]);
-  *capped = 0;
-  if (n <= limit) return;
-  double f = limit / n;
-  for (int k = 0; k < 3; k++) v[k] *= f;
-  *capped = 1;
+int tk_swivel_ik(const ts_session *s, const double P[3], const double R[9], double phi, const double *q_ref,
+                 double q[7], double E[3]) {
+  const ts_swivel_geom *g = &s->swivel;
+  ts_swivel_geometry geo;
+  ts_swivel_geometry_init(&geo, g->L1, g->L2, g->Q0, g->q_min, g->q_max, g->q_home);
+  return ts_swivel_solve(&geo, P, R, phi, q_ref, 0, q, E, NULL);
 }
 
-void ts_operator_advance(ts_session *s) {
+static ts_operator_params op_params(const ts_session *s) {
+  ts_operator_params p = {.K = s->op_K, .B = s->op_B, .K_rot = s->op_Kr, .B_rot = s->op_Br};
+  p.omega = s->op_omega; /* Operator.omega as Python computed it */
+  p.dt = s->op_dt;
+  return p;
+}
+
+static void op_state_in(const ts_session *s, ts_operator_state *o) {
+  memcpy(o->goal_p, s->op_goal_p, sizeof o->goal_p);
+  memcpy(o->goal_R, s->op_goal_R, sizeof o->goal_R);
+  o->goal_swivel = s->op_goal_swivel;
+  memcpy(o->p, s->op_p, sizeof o->p);
+  memcpy(o->R, s->op_R, sizeof o->R);
+  memcpy(o->v, s->op_v, sizeof o->v);
+  memcpy(o->w, s->op_w, sizeof o->w);
+  o->swivel = s->op_swivel;
+  o->swivel_rate = s->op_swivel_rate;
+  o->scripted = (int)s->op_scripted;
+  o->engaged = (int)s->op_engaged;
+}
+
+void tk_operator_advance(ts_session *s) {
   if (s->op_scripted) return;
-  double dt = s->op_dt, wn = s->op_omega, k = wn * wn, c = 2.0 * wn;
-  double v[3], step[3], err[3], w[3], turn[3], RgRt[9], E[9], R[9];
-  int capped;
-  for (int i = 0; i < 3; i++) v[i] = s->op_v[i] + (k * (s->op_goal_p[i] - s->op_p[i]) - c * s->op_v[i]) * dt;
-  for (int i = 0; i < 3; i++) step[i] = v[i] * dt;
-  cap3(step, s->op_max_speed * dt, &capped);
-  if (capped)
-    for (int i = 0; i < 3; i++) v[i] = step[i] / dt;
-  for (int i = 0; i < 3; i++) {
-    s->op_v[i] = v[i];
-    s->op_p[i] = s->op_p[i] + step[i];
-  }
-  for (int i = 0; i < 3; i++)
-    for (int j = 0; j < 3; j++) {
-      double t = 0.0;
-      for (int m = 0; m < 3; m++) t += s->op_goal_R[3 * i + m] * s->op_R[3 * j + m];
-      RgRt[3 * i + j] = t;
-    }
-  ts_log3(RgRt, err);
-  for (int i = 0; i < 3; i++) w[i] = s->op_w[i] + (k * err[i] - c * s->op_w[i]) * dt;
-  for (int i = 0; i < 3; i++) turn[i] = w[i] * dt;
-  cap3(turn, s->op_max_rate * dt, &capped);
-  if (capped)
-    for (int i = 0; i < 3; i++) w[i] = turn[i] / dt;
-  for (int i = 0; i < 3; i++) {
-    s->op_w[i] = w[i];
-    turn[i] = w[i] * dt;
-  }
-  ts_exp3(turn, E);
-  for (int i = 0; i < 3; i++)
-    for (int j = 0; j < 3; j++) {
-      double t = 0.0;
-      for (int m = 0; m < 3; m++) t += E[3 * i + m] * s->op_R[3 * m + j];
-      R[3 * i + j] = t;
-    }
-  memcpy(s->op_R, R, sizeof R);
-  double sa = k * (s->op_goal_swivel - s->op_swivel) - c * s->op_swivel_rate;
-  s->op_swivel_rate += sa * dt;
-  s->op_swivel += s->op_swivel_rate * dt;
+  ts_operator_params p = op_params(s);
+  ts_operator_state o;
+  op_state_in(s, &o);
+  ts_operator_advance(&o, &p);
+  memcpy(s->op_p, o.p, sizeof o.p);
+  memcpy(s->op_R, o.R, sizeof o.R);
+  memcpy(s->op_v, o.v, sizeof o.v);
+  memcpy(s->op_w, o.w, sizeof o.w);
+  s->op_swivel = o.swivel;
+  s->op_swivel_rate = o.swivel_rate;
 }
 
-void ts_operator_apply(ts_session *s) {
+void tk_operator_apply(ts_session *s) {
   ts_arm *a = &s->arm[0];
   mjData *d = a->pd;
-  if (!s->op_engaged) {
-    memset(s->op_wrench, 0, sizeof s->op_wrench);
-  } else {
-    double *vel = s->op_vel, RRt[9], e[3];
-    mj_objectVelocity(a->pm, d, mjOBJ_SITE, (int)a->wrist_site, vel, 0); /* (angular, linear) */
-    const double *p = d->site_xpos + 3 * a->wrist_site, *Rs = d->site_xmat + 9 * a->wrist_site;
-    for (int i = 0; i < 3; i++)
-      for (int j = 0; j < 3; j++) {
-        double t = 0.0;
-        for (int m = 0; m < 3; m++) t += s->op_R[3 * i + m] * Rs[3 * j + m];
-        RRt[3 * i + j] = t;
-      }
-    ts_log3(RRt, e);
-    for (int i = 0; i < 3; i++) {
-      s->op_wrench[i] = s->op_K * (s->op_p[i] - p[i]) + s->op_B * (s->op_v[i] - vel[3 + i]);
-      s->op_wrench[3 + i] = s->op_Kr * e[i] + s->op_Br * (s->op_w[i] - vel[i]);
-    }
-  }
+  ts_operator_params p = op_params(s);
+  ts_operator_state o;
+  op_state_in(s, &o);
+  if (s->op_engaged) mj_objectVelocity(a->pm, d, mjOBJ_SITE, (int)a->wrist_site, s->op_vel, 0);
+  ts_operator_wrench(&o, &p, d->site_xpos + 3 * a->wrist_site, d->site_xmat + 9 * a->wrist_site, s->op_vel,
+                     s->op_wrench);
   memcpy(d->xfrc_applied + 6 * a->ft_body, s->op_wrench, 6 * sizeof(double));
 }
 
-void ts_safety_shape(ts_arm *a, const double *tau_in, double *tau_out) {
-  int saturated = 0;
-  for (int64_t i = 0; i < a->nv; i++) {
-    double qi = a->q[i], vi = a->qd[i], ti = tau_in[i], tmax = a->tau_max[i];
-    /* the watchdog looks at the law's own command */
-    a->pinned[i] = (ti >= tmax || ti <= -tmax) ? a->pinned[i] + 1 : 0;
-    if (qi < a->s_lo[i])
-      ti += -a->s_k[i] * (qi - a->s_lo[i]) - a->s_d[i] * fmin(vi, 0.0);
-    else if (qi > a->s_hi[i])
-      ti -= a->s_k[i] * (qi - a->s_hi[i]) + a->s_d[i] * fmax(vi, 0.0);
-    if (vi > a->s_vmax[i])
-      ti -= a->s_dv[i] * (vi - a->s_vmax[i]);
-    else if (vi < -a->s_vmax[i])
-      ti -= a->s_dv[i] * (vi + a->s_vmax[i]);
-    if (ti >= tmax)
-      ti = tmax, saturated = 1;
-    else if (ti <= -tmax)
-      ti = -tmax, saturated = 1;
-    tau_out[i] = ti;
-  }
-  a->saturated = saturated;
+static void safety_in(const ts_arm *a, double dt, ts_safety_params *p, ts_safety_state *st) {
+  p->n = (int)a->nv;
+  p->dt = dt;
+  size_t n = (size_t)a->nv * sizeof(double);
+  memcpy(p->lo, a->s_lo, n);
+  memcpy(p->hi, a->s_hi, n);
+  memcpy(p->speed, a->s_vmax, n);
+  memcpy(p->tau, a->tau_max, n);
+  memcpy(p->k_wall, a->s_k, n);
+  memcpy(p->d_wall, a->s_d, n);
+  memcpy(p->d_speed, a->s_dv, n);
+  memcpy(st->pinned, a->pinned, (size_t)a->nv * sizeof(int64_t));
+  st->tick = a->s_tick;
+  st->saturated = (int)a->saturated;
 }
 
-int64_t ts_safety_check(ts_arm *a, double dt, double saturation_time, double energy_limit, int64_t *joint,
-                        double *value) {
-  int64_t worst = 0;
-  for (int64_t i = 1; i < a->nv; i++)
-    if (a->pinned[i] > a->pinned[worst]) worst = i;
-  if ((double)a->pinned[worst] * dt > saturation_time) {
-    *joint = worst;
-    *value = a->tau_max[worst];
-    return TS_TRIP_PINNED;
-  }
-  a->s_tick++;
-  if (a->s_tick % 10) return 0; /* the energy needs M(q): every 10 ms is enough */
-  double M[TS_NV * TS_NV], Mq[TS_NV], e = 0.0;
-  ts_arm_mass(a, a->q, M);
-  for (int64_t j = 0; j < a->nv; j++) {
-    double t = 0.0;
-    for (int64_t i = 0; i < a->nv; i++) t += a->qd[i] * M[i * a->nv + j];
-    Mq[j] = t;
-  }
-  for (int64_t j = 0; j < a->nv; j++) e += Mq[j] * a->qd[j];
-  e = 0.5 * e;
-  if (e > energy_limit) {
-    *joint = -1;
-    *value = e;
-    return TS_TRIP_ENERGY;
-  }
-  return 0;
+static void safety_out(ts_arm *a, const ts_safety_state *st) {
+  memcpy(a->pinned, st->pinned, (size_t)a->nv * sizeof(int64_t));
+  a->s_tick = st->tick;
+  a->saturated = st->saturated;
 }
 
-#if __has_include("ts_swivel.h")
-#include "ts_swivel.h"
-int ts_has_swivel(void) { return 1; }
-#else
-/* The swivel IK kernel (ts_swivel.c) is not in this build: the telesar scenario then runs
- * on the Python engine (telesar.engine.compiled checks ts_has_swivel). */
-int ts_has_swivel(void) { return 0; }
-int ts_swivel_ik(const ts_swivel_geom *g, const double P[3], const double R[9], double phi,
-                 const double *q_ref, double q[7], double E[3]) {
-  (void)g, (void)P, (void)R, (void)phi, (void)q_ref, (void)q, (void)E;
-  return -1;
+void tk_safety_shape(ts_arm *a, const double *tau_in, double *tau_out) {
+  ts_safety_params p;
+  ts_safety_state st;
+  safety_in(a, 0.0, &p, &st);
+  ts_safety_shape(&st, &p, a->q, a->qd, tau_in, tau_out);
+  safety_out(a, &st);
 }
-#endif
+
+int64_t tk_safety_check(ts_arm *a, double dt, int64_t *joint, double *value) {
+  ts_safety_params p;
+  ts_safety_state st;
+  safety_in(a, dt, &p, &st);
+  double M[TS_NV * TS_NV];
+  const double *Mp = NULL;
+  if (ts_safety_energy_due(&st)) {
+    ts_arm_mass(a, a->q, M);
+    Mp = M;
+  }
+  int j = -1;
+  int why = ts_safety_check(&st, &p, a->qd, Mp, &j, value);
+  safety_out(a, &st);
+  *joint = j;
+  return why == TS_SAFETY_PINNED ? TS_TRIP_PINNED : why == TS_SAFETY_ENERGY ? TS_TRIP_ENERGY : 0;
+}

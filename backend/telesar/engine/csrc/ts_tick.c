@@ -13,27 +13,14 @@
 
 #include "ts_engine.h"
 #include "ts_kernels.h"
+#include "ts_numeric.h"
+#include "ts_safety.h"
 
 void ts_arm_task_state(ts_arm *a);
 void ts_arm_rnea(ts_arm *a, const double *qdd, double *tau);
 void ts_arm_gravity(ts_arm *a, const double *q, int payload, double *g);
 void ts_arm_mass(ts_arm *a, const double *q, double *M);
 
-/* Python's float % (result has the divisor's sign). */
-static double pymod(double a, double b) {
-  double r = fmod(a, b);
-  if (r != 0.0) {
-    if ((b < 0.0) != (r < 0.0)) r += b;
-  } else {
-    r = copysign(0.0, b);
-  }
-  return r;
-}
-
-static int finite_sum(const double *v, int64_t n, double *acc) {
-  for (int64_t i = 0; i < n; i++) *acc += v[i];
-  return isfinite(*acc);
-}
 
 /* ---- channel frames -------------------------------------------------------------------- */
 enum { F_X = 0, F_R = 3, F_XD = 12, F_FORCE = 18, F_TH3 = 24, F_TH3D = 25, F_HAS_TH3 = 26, F_HAS_R = 27 };
@@ -203,7 +190,7 @@ static void pd_roll(const ts_arm *a, const ts_ctrl *c, const double *remote, dou
   int64_t j = a->pd_joint;
   if (j < 0 || remote[F_HAS_TH3] == 0.0) return;
   double ref_d = remote[F_TH3D];
-  double err = pymod(remote[F_TH3] - a->q[j] + M_PI, 2.0 * M_PI) - M_PI;
+  double err = ts_py_mod(remote[F_TH3] - a->q[j] + M_PI, 2.0 * M_PI) - M_PI;
   tau[j] += c->Kp3 * err + c->Kd3 * (ref_d - a->qd[j]);
 }
 
@@ -274,22 +261,14 @@ static void safe_torque(ts_session *s, ts_arm *a, double *tau) {
 
 /* ---- measurement ------------------------------------------------------------------------ */
 static void measure(ts_session *s, ts_arm *a) {
-  const mjData *pd = a->pd;
-  for (int64_t i = 0; i < a->nv; i++) {
-    double r = a->enc_res[i];
-    a->q[i] = rint(pd->qpos[a->qpos_adr[i]] / r) * r;
-    a->qd[i] = pd->qvel[a->dof_adr[i]];
-  }
+  tk_encoders(a);
   ts_arm_task_state(a);
-  double w[6];
-  ts_external_wrench(a, w);
-  memcpy(a->ft_last_true, w, sizeof w);
+  const double *z = NULL;
   if (a->ft_noisy) {
-    const double *z = s->noise + s->noise_pos;
+    z = s->noise + s->noise_pos;
     s->noise_pos += 6;
-    for (int k = 0; k < 6; k++) w[k] = w[k] + z[k] * a->ft_noise[k];
   }
-  ts_lowpass(a->ft_y, w, a->ft_alpha, &a->ft_primed);
+  tk_wrist_ft(a, z);
   if (a->task_kind == TS_TASK_ARC) {
     double t = 0.0;
     for (int r = 0; r < 6; r++) t += a->Jfull[r * a->nv + a->arc_joint] * a->ft_y[r];
@@ -304,17 +283,16 @@ static void update_swivel(ts_session *s) {
   if (!s->telesar) return;
   double z = 0.0;
   if (s->acc_noise > 0.0) z = s->noise[s->noise_pos++];
-  double a = ts_accel_read(s->op_swivel, s->acc_g, s->acc_bias, s->acc_noise, z);
-  s->phi_measured = ts_accel_swivel(a, s->acc_g);
+  s->phi_measured = tk_accel_swivel(s, z);
   ts_arm *m = &s->arm[0];
   double q[7], E[3];
   const double *ref = s->has_operator_q ? s->operator_q : NULL;
-  if (ts_swivel_ik(&s->swivel, m->x, m->R, s->phi_measured, ref, q, E) != 0) return; /* keep theta3 */
+  if (tk_swivel_ik(s, m->x, m->R, s->phi_measured, ref, q, E) != 0) return; /* keep theta3 */
   memcpy(s->operator_q, q, sizeof q);
   s->has_operator_q = 1;
   double theta3 = q[2];
   if (s->has_theta3_prev) {
-    double raw = (pymod(theta3 - s->theta3_prev + M_PI, 2.0 * M_PI) - M_PI) / s->dt;
+    double raw = (ts_py_mod(theta3 - s->theta3_prev + M_PI, 2.0 * M_PI) - M_PI) / s->dt;
     s->theta3d += 0.1 * (raw - s->theta3d); /* ~16 Hz low-pass of the difference */
   }
   s->theta3_prev = theta3;
@@ -408,7 +386,7 @@ static void record(ts_session *s) {
 /* ---- the tick ----------------------------------------------------------------------------- */
 static void tick(ts_session *s, int64_t k) {
   ts_arm *ma = &s->arm[0], *sa = &s->arm[1];
-  ts_operator_advance(s);
+  tk_operator_advance(s);
   measure(s, ma);
   measure(s, sa);
   update_swivel(s);
@@ -452,24 +430,22 @@ static void tick(ts_session *s, int64_t k) {
     }
     if (s->damped)
       for (int64_t i = 0; i < ma->nv; i++) tm[i] = tm[i] - s->hold_damping * ma->tau_max[i] * ma->qd[i];
-    double acc = 0.0;
-    int ok = finite_sum(tm, ma->nv, &acc);
-    ok = finite_sum(ts, sa->nv, &acc) && ok;
-    if (!ok) {
+    /* One sum per arm: finite iff every torque is (short of 1e308 N m). */
+    if (!isfinite(ts_py_sum((int)ma->nv, tm) + ts_py_sum((int)sa->nv, ts))) {
       trip(s, TS_TRIP_TORQUE, -1, -1, 0.0);
       safe_torque(s, ma, tm);
       safe_torque(s, sa, ts);
     }
   }
   /* safety layer: virtual walls, speed limits, saturation at the motor limits */
-  ts_safety_shape(ma, tm, ma->tau);
-  ts_safety_shape(sa, ts, sa->tau);
+  tk_safety_shape(ma, tm, ma->tau);
+  tk_safety_shape(sa, ts, sa->tau);
   s->saturated = ma->saturated || sa->saturated;
   for (int side = 0; side < 2; side++) {
     ts_arm *a = &s->arm[side];
     for (int64_t i = 0; i < a->nv; i++) a->pd->ctrl[a->act_id[i]] = a->tau[i];
   }
-  ts_operator_apply(s);
+  tk_operator_apply(s);
   for (int side = 0; side < 2; side++) {
     ts_arm *a = &s->arm[side];
     if (a->has_wire) memcpy(a->pd->xfrc_applied + 6 * a->wire_body, a->wire_wrench, 6 * sizeof(double));
@@ -479,11 +455,8 @@ static void tick(ts_session *s, int64_t k) {
   for (int64_t w = 0; w < s->nworlds; w++) {
     mjModel *m = s->wm[w];
     mjData *d = s->wd[w];
-    double acc = 0.0;
-    int ok = finite_sum(d->qpos, m->nq, &acc);
-    ok = finite_sum(d->qvel, m->nv, &acc) && ok;
     double *gq = s->good_q + w * TS_NQ, *gv = s->good_v + w * TS_NQ;
-    if (d->warning[mjWARN_BADQACC].number > 0 || !ok) {
+    if (!ts_state_ok(m->nq, d->qpos, m->nv, d->qvel, d->warning[mjWARN_BADQACC].number)) {
       memcpy(d->qpos, gq, (size_t)m->nq * sizeof(double));
       memset(d->qvel, 0, (size_t)m->nv * sizeof(double));
       d->warning[mjWARN_BADQACC].number = 0;
@@ -496,19 +469,16 @@ static void tick(ts_session *s, int64_t k) {
   }
   for (int side = 0; side < 2; side++) {
     ts_arm *a = &s->arm[side];
-    double top = -1.0;
-    int64_t j = 0;
-    for (int64_t i = 0; i < a->nv; i++) {
-      double v = fabs(a->pd->qvel[a->dof_adr[i]]);
-      if (v > top) top = v, j = i;
-    }
-    if (top > s->unstable_speed) trip(s, TS_TRIP_SPEED, side, j, top);
+    double qd[TS_NV], top;
+    int j;
+    for (int64_t i = 0; i < a->nv; i++) qd[i] = a->pd->qvel[a->dof_adr[i]];
+    if (ts_runaway((int)a->nv, qd, s->unstable_speed, &j, &top)) trip(s, TS_TRIP_SPEED, side, j, top);
   }
   if (!s->faulted && !s->estopped) {
     for (int side = 0; side < 2; side++) {
       int64_t joint;
       double value;
-      int64_t why = ts_safety_check(&s->arm[side], s->dt, s->saturation_time, s->energy_limit, &joint, &value);
+      int64_t why = tk_safety_check(&s->arm[side], s->dt, &joint, &value);
       if (why) {
         trip(s, why, side, joint, value);
         break;
