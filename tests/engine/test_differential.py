@@ -84,8 +84,49 @@ def lockstep(config: SessionConfig, script: Script, ticks: int) -> tuple[Session
     return ref, com
 
 
+TELESAR = SessionConfig(scenario="telesar")
 DUAL = SessionConfig(scenario="dual_master")
 YAW = SessionConfig(scenario="dual_master", axes="yaw")
+
+
+def _swivel_goal(offset: list[float], swivel: float) -> Script:
+    """At tick 0 an operator goal `offset` [m] from home, the elbow swivel moved by `swivel`."""
+
+    def drive(k: int, s: Session) -> None:
+        if k == 0:
+            s.set_operator_goal(
+                s.operator.p + np.array(offset), [1.0, 0.0, 0.0, 0.0], s.operator.swivel + swivel
+            )
+
+    return drive
+
+
+@pytest.mark.parametrize("law", ["impedance", "symmetric", "force_feedback"])
+def test_lockstep_telesar_laws(law: str) -> None:
+    """The 6-DOF master and 7-DOF slave: modified scheme, swivel IK, shoulder-roll PD."""
+    lockstep(replace(TELESAR, law=law), _swivel_goal([0.03, -0.02, 0.02], 0.15), 400)
+
+
+def test_lockstep_telesar_noise_delay_weight() -> None:
+    cfg = replace(
+        TELESAR,
+        ft_noise=(0.2, 0.01),
+        accel_noise=0.05,
+        accel_bias=0.02,
+        channel_delay_ticks=5,
+        environment=Environment(forearm_weight=True, partner=True),
+        seed=11,
+    )
+    lockstep(cfg, _swivel_goal([0.02, 0.02, -0.03], -0.1), 300)
+
+
+def test_lockstep_telesar_switch_align_estop() -> None:
+    """A law switch after the arms moved apart re-aligns the slave (aligning), then e-stop."""
+    moved = _swivel_goal([0.05, 0.0, 0.04], 0.1)
+    switch = _at(150, lambda s: s.set_control("force_feedback"))
+    stop = _at(380, lambda s: s.estop("test"))
+    _ref, com = lockstep(TELESAR, _both(moved, switch, stop), 450)
+    assert com.status == "estopped"
 
 
 @pytest.mark.parametrize("law", ["impedance", "symmetric", "force_feedback"])
@@ -147,7 +188,17 @@ def _run(config: SessionConfig, script: Script, ticks: int) -> dict[str, np.ndar
     return s.telemetry.window()
 
 
-@pytest.mark.parametrize("config", [DUAL, YAW, replace(DUAL, law="force_feedback", ft_noise=(0.1, 0.005))])
+@pytest.mark.parametrize(
+    "config",
+    [
+        TELESAR,
+        replace(TELESAR, law="symmetric", ft_noise=(0.1, 0.005), accel_noise=0.05),
+        DUAL,
+        YAW,
+        replace(DUAL, law="force_feedback", ft_noise=(0.1, 0.005)),
+    ],
+    ids=["telesar", "telesar-noise", "dual", "yaw", "dual-ff-noise"],
+)
 def test_free_running_agreement_3s(config: SessionConfig) -> None:
     script = _both(_goal([0.04, -0.03, 0.02]), _at(1500, lambda s: s.set_control("symmetric")))
     a = _run(replace(config, engine="python"), script, 3000)
@@ -160,17 +211,23 @@ def test_free_running_agreement_3s(config: SessionConfig) -> None:
         assert err <= 1e-6 * scale, f"{f}: {err:.3g}"
 
 
-def test_compiled_is_deterministic() -> None:
-    cfg = replace(DUAL, engine="compiled", ft_noise=(0.2, 0.01), seed=9, channel_delay_ticks=3)
+@pytest.mark.parametrize("config", [TELESAR, DUAL], ids=["telesar", "dual"])
+def test_compiled_is_deterministic(config: SessionConfig) -> None:
+    cfg = replace(
+        config, engine="compiled", ft_noise=(0.2, 0.01), accel_noise=0.05, seed=9, channel_delay_ticks=3
+    )
     script = _goal([0.03, 0.02, -0.01])
     a, b = _run(cfg, script, 1500), _run(cfg, script, 1500)
     for f in a:
         assert a[f].tobytes() == b[f].tobytes(), f
 
 
-def test_state_save_and_restore_is_exact() -> None:
+@pytest.mark.parametrize("config", [TELESAR, DUAL], ids=["telesar", "dual"])
+def test_state_save_and_restore_is_exact(config: SessionConfig) -> None:
     """Save at tick k, run m ticks, restore, run again: the same m ticks bit for bit."""
-    cfg = replace(DUAL, engine="compiled", ft_noise=(0.2, 0.01), seed=2, channel_delay_ticks=4)
+    cfg = replace(
+        config, engine="compiled", ft_noise=(0.2, 0.01), accel_noise=0.05, seed=2, channel_delay_ticks=4
+    )
     s = Session(cfg)
     s.set_operator_goal(s.operator.p + [0.03, 0.0, 0.02], [1, 0, 0, 0], 0.0)
     s.step(250)
@@ -187,10 +244,11 @@ def test_state_save_and_restore_is_exact() -> None:
     assert q_first.tobytes() == s.rig.worlds[0].data.qpos.tobytes()
 
 
-def test_replay_of_a_compiled_recording_is_exact(tmp_path: Path) -> None:
+@pytest.mark.parametrize("config", [TELESAR, DUAL], ids=["telesar", "dual"])
+def test_replay_of_a_compiled_recording_is_exact(tmp_path: Path, config: SessionConfig) -> None:
     from telesar.recording.replay import replay
 
-    s = Session(replace(DUAL, engine="compiled", seed=3, ft_noise=(0.1, 0.005)))
+    s = Session(replace(config, engine="compiled", seed=3, ft_noise=(0.1, 0.005), accel_noise=0.05))
     s.step(100)
     rec = s.start_recording(str(tmp_path / "run.mcap"))
     s.set_operator_goal(s.operator.p + [0.03, 0.0, 0.0], [1, 0, 0, 0], 0.0)

@@ -63,7 +63,8 @@ def _views(struct: ctypes.Structure) -> dict[str, Array]:
     """numpy views of every numeric array field of a ctypes struct (made once: making a
     view costs microseconds, using one nanoseconds)."""
     out = {}
-    for name, typ in struct._fields_:  # type: ignore[misc]
+    fields: list[tuple[str, Any]] = list(struct._fields_)  # type: ignore[arg-type]
+    for name, typ in fields:
         if issubclass(typ, ctypes.Array) and typ._type_ in (ctypes.c_double, ctypes.c_int64):
             out[name] = _np(getattr(struct, name))
     return out
@@ -617,7 +618,9 @@ def save_state(engine: CompiledEngine) -> bytes:
         "rng": s.rng.bit_generator.state,
         "law": s.law.name,
         "params": {k: v.tolist() for k, v in s.params.items()},
-        "blend": None if blend is None else [_law_of(blend[0]), {k: v.tolist() for k, v in blend[0].params.items()}],
+        "blend": None
+        if blend is None
+        else [_law_of(blend[0]), {k: v.tolist() for k, v in blend[0].params.items()}],
         "environment": dict(s.env.__dict__),
         "fault": s.fault,
         "operator_state": s.operator_state,
@@ -670,8 +673,8 @@ def load_state(engine: CompiledEngine, blob: bytes) -> None:
             setattr(st.arm[i], k, v)
     for k, v in keep.items():
         setattr(st, k, v)
-    for w in range(2):
-        st.wm[w], st.wd[w] = keep_w[0][w], keep_w[1][w]
+    for i in range(2):
+        st.wm[i], st.wd[i] = keep_w[0][i], keep_w[1][i]
     engine.ring[...] = np.frombuffer(ring, dtype=np.float64).reshape(engine.ring.shape)
     for w, n in zip(s.rig.worlds, head["worlds"], strict=True):
         chunk = blob[pos : pos + n]
