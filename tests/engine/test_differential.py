@@ -258,6 +258,9 @@ def test_replay_of_a_compiled_recording_is_exact(tmp_path: Path, config: Session
     s.estop("test")
     s.step(50)
     s.stop_recording()
+    from telesar.recording import reader
+
+    assert reader.read(rec.path).config["session"]["engine"] == "compiled"
     report = replay(rec.path)
     assert report.states >= 60
     assert report.max_deviation == 0.0, report.deviation

@@ -157,6 +157,7 @@ class SessionManager:
             seed=req.seed,
             axes=req.axes,
             environment=env,
+            **({"engine": req.engine} if req.engine is not None else {}),
         )
         return await self.adopt(lambda: Session(config), req, session_id, default)
 

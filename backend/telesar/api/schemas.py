@@ -86,6 +86,10 @@ class SessionCreate(_Request):
     environment: EnvironmentSpec = Field(
         default_factory=lambda: EnvironmentSpec(), description="remote-site options"
     )
+    engine: Literal["compiled", "python"] | None = Field(
+        default=None,
+        description="the tick's engine: compiled (C, the default where it is built) or python (the reference)",
+    )
 
 
 class ControlUpdate(_Request):
@@ -277,6 +281,7 @@ class SessionState(_Response):
     )
     total_ticks: int = Field(description="ticks of 1 ms since creation (not reset)")
     runner: RunnerStats = Field(description="pacing figures of the session's runner")
+    engine: str = Field(description="the tick's engine: compiled (C) or python (the reference)")
 
 
 class SessionInfo(_Response):
@@ -296,6 +301,7 @@ class SessionInfo(_Response):
     default: bool = Field(description="the session created at start-up")
     viewer_url: str = Field(description="the 3D viewer of this session (relative URL)")
     stream_url: str = Field(description="WebSocket of state frames (relative URL, ?hz=1..60)")
+    engine: str = Field(description="the tick's engine: compiled (C) or python (the reference)")
 
 
 class ControlState(_Response):

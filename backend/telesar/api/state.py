@@ -72,6 +72,7 @@ def state_dict(entry: ManagedSession, snap: Snapshot | None = None) -> dict[str,
         "recording": _recording(entry, s),
         "total_ticks": int(getattr(s, "total_ticks", s.tick)),
         "runner": sanitize(entry.handle.stats()),
+        "engine": entry.session.config.engine,
     }
 
 
@@ -111,4 +112,5 @@ def info_dict(entry: ManagedSession) -> dict[str, Any]:
         "default": entry.default,
         "viewer_url": f"/viewer/{entry.id}/",
         "stream_url": f"/api/sessions/{entry.id}/stream",
+        "engine": s.config.engine,
     }
