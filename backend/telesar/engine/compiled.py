@@ -145,9 +145,6 @@ class CompiledEngine:
         st.hold_damping = session_mod.HOLD_DAMPING
         st.safe_damping = session_mod.SAFE_DAMPING
         st.unstable_speed = session_mod.UNSTABLE_SPEED
-        # ts_safety.h holds SafetyLayer's constants: they must not have drifted apart.
-        if (safety_mod.SATURATION_TIME, safety_mod.ENERGY_LIMIT) != (1.0, 30.0):
-            raise ValueError("sim/safety.py's constants differ from the C kernel's (ts_safety.h)")
         st.blend_ticks = round(session_mod.BLEND_TIME / DT)
         # channel ring: the delay line plus the frame of this tick
         st.delay = session.channel.delay_ticks
@@ -165,7 +162,6 @@ class CompiledEngine:
             raise ValueError(f"telemetry width {buf.shape[1]} != the engine's row {self._row_width()}")
         self.noise = np.zeros(0)
         self.per_tick_noise = 0
-        self.supported_reason: str | None = None
 
     # -- construction ----------------------------------------------------------------------
     def _fill_arm(self, a: layout.Arm, side: Side, layer: safety_mod.SafetyLayer, nom: NominalArm) -> None:
@@ -221,11 +217,13 @@ class CompiledEngine:
     # -- Python objects -> C -----------------------------------------------------------------
     def supported(self) -> str | None:
         """Why the next batch cannot run compiled (then Python ticks it), or None."""
-        if self.supported_reason:
-            return self.supported_reason
+        if (safety_mod.SATURATION_TIME, safety_mod.ENERGY_LIMIT) != _KERNEL_SAFETY:
+            return "sim/safety.py's limits differ from the C kernel's (ts_safety.h)"
         for c in self.session.controllers + (self.session._blend_from or ()):
             if type(c) not in _CONTROLLERS:
                 return f"the compiled engine has no controller {type(c).__name__}"
+            if "torque" in vars(c):  # a torque replaced on the object (a test's fault injection)
+                return "a controller's torque is overridden in Python"
         return None
 
     def sync_in(self) -> None:
@@ -451,6 +449,9 @@ class CompiledEngine:
             )
         return f"{layer.arm.spec.name}: kinetic energy {st.trip_value:.1f} J > {safety_mod.ENERGY_LIMIT:g} J"
 
+
+#: SATURATION_TIME [s] and ENERGY_LIMIT [J] as the C safety kernel has them (ts_safety.h).
+_KERNEL_SAFETY = (1.0, 30.0)
 
 _CONTROLLERS: dict[type, int] = {
     ImpedanceSide: layout.LAW_IDS["impedance"],
