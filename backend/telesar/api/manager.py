@@ -10,7 +10,7 @@ import threading
 import time
 import uuid
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
 import anyio.to_thread
@@ -157,8 +157,9 @@ class SessionManager:
             seed=req.seed,
             axes=req.axes,
             environment=env,
-            **({"engine": req.engine} if req.engine is not None else {}),
         )
+        if req.engine is not None:
+            config = replace(config, engine=req.engine)
         return await self.adopt(lambda: Session(config), req, session_id, default)
 
     async def adopt(
