@@ -72,6 +72,8 @@ def _open() -> ctypes.CDLL:
     lib.ts_run.argtypes = [P, I64]
     lib.ts_log3.argtypes = [P, P]
     lib.ts_exp3.argtypes = [P, P]
+    lib.ts_step_worlds.restype = None
+    lib.ts_step_worlds.argtypes = [P, P, I64, I64]
     lib.ts_save_data.restype = I64
     lib.ts_save_data.argtypes = [P, P, I64]
     lib.ts_load_data.restype = I64

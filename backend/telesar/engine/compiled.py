@@ -120,6 +120,7 @@ class CompiledEngine:
         self.av = [_views(st.arm[0]), _views(st.arm[1])]
         self._ctrl_src: tuple[Any, ...] | None = None
         self._blend_src: tuple[Any, ...] | None = None
+        self._marks_out: tuple[Any, ...] | None = None  # `_marks` as sync_out left them
         for i, (side, layer) in enumerate(zip((rig.master, rig.slave), session.safety, strict=True)):
             self._fill_arm(st.arm[i], side, layer, self.nominal[i])
         st.nworlds = len(rig.worlds)
@@ -226,12 +227,44 @@ class CompiledEngine:
                 return "a controller's torque is overridden in Python"
         return None
 
-    def sync_in(self) -> None:
+    def _marks(self) -> tuple[Any, ...]:
+        """Objects that every change of the Session's tick state outside `sync_out` rebinds:
+        an input (goal, target, freeze: the operator's arrays; control: the controllers and
+        the aligner's start; environment; reset: the watchdog's arrays) or a Python tick
+        (the torques, the F/T readings)."""
+        s = self.session
+        op, m, sl = s.operator, s.rig.master.ft, s.rig.slave.ft
+        return (
+            op.goal_p,
+            op.p,
+            op.v,
+            s.controllers,
+            s._blend_from,
+            s.env,
+            s._good,
+            s.aligner._x0,
+            s.tau_m,
+            m.last_true,
+            sl.last_true,
+            m._noise,
+            sl._noise,
+        )
+
+    def sync_in(self, full: bool = False) -> None:
+        """Copy the Session's state into the C struct: all of it unless nothing but the
+        flags below changed since `sync_out` wrote it (see `_marks`)."""
         s, st = self.session, self.state
-        rig = s.rig
-        st.tick, st.total_ticks = s.tick, s.total_ticks
         st.estopped, st.faulted = int(s.estopped), int(s.fault is not None)
         st.damped = int(s.operator_state == "damped")
+        st.op_engaged = int(s.operator.engaged)
+        marks = self._marks_out
+        if not full and marks is not None and s.total_ticks == st.total_ticks and s.tick == st.tick:
+            now = self._marks()
+            if all(a is b for a, b in zip(now, marks, strict=True)):
+                return
+        self._marks_out = None
+        rig = s.rig
+        st.tick, st.total_ticks = s.tick, s.total_ticks
         for i, side in enumerate((rig.master, rig.slave)):
             a, av, ft, layer = st.arm[i], self.av[i], side.ft, s.safety[i]
             av["ft_y"][:] = ft.filter.y
@@ -368,6 +401,7 @@ class CompiledEngine:
         if tel.count:
             tel._row[:] = tel._buf[(tel.count - 1) % tel.capacity]
         self._channel_out()
+        self._marks_out = self._marks()
 
     def _channel_out(self) -> None:
         """Mirror the C line into the Python channel (what Channel would hold now)."""
@@ -602,7 +636,7 @@ def save_state(engine: CompiledEngine) -> bytes:
     (law and parameters, environment, e-stop, fault, operator watchdog). Telemetry history
     is not part of it (its count is)."""
     s = engine.session
-    engine.sync_in()
+    engine.sync_in(full=True)
     lib, st = engine.lib, engine.state
     raw = ctypes.string_at(ctypes.addressof(st), ctypes.sizeof(st))
     worlds = []
@@ -696,4 +730,5 @@ def load_state(engine: CompiledEngine, blob: bytes) -> None:
     al._R0 = sv["align_R0"].reshape(3, 3).copy() if st.align_has_R0 else None
     engine._ctrl_src = engine._blend_src = None
     engine._deque_tail = None
+    engine._marks_out = None
     engine.sync_out()  # the Python objects (and channel) now mirror the restored state

@@ -17,6 +17,9 @@
 
 #ifndef M_PI
 #define M_PI 3.14159265358979323846 /* -std=c11 does not define it */
+/* n mj_steps of each of `count` worlds and nothing else (the physics floor, benchmarks). */
+void ts_step_worlds(mjModel **m, mjData **d, int64_t count, int64_t n);
+
 #endif
 
 #define TS_ABI 1
@@ -153,5 +156,8 @@ void ts_arm_algebra(ts_arm *a, const double *q, const double *qd, const double *
 /* Run ticks_todo ticks of each session, in order; a session stops early after a tick that
  * tripped a fault. The ticks run are in ticks_done. */
 void ts_run(ts_session **sessions, int64_t count);
+
+/* n mj_steps of each of `count` worlds and nothing else (the physics floor, benchmarks). */
+void ts_step_worlds(mjModel **m, mjData **d, int64_t count, int64_t n);
 
 #endif

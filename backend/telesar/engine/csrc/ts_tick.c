@@ -528,3 +528,9 @@ int64_t ts_load_data(mjData *d, const char *in, int64_t len) {
   memcpy(d->arena, in + head + d->nbuffer, d->parena);
   return 0;
 }
+
+/* n mj_steps of each world, nothing else: the physics floor of a tick (benchmarks). */
+void ts_step_worlds(mjModel **m, mjData **d, int64_t count, int64_t n) {
+  for (int64_t k = 0; k < n; k++)
+    for (int64_t w = 0; w < count; w++) mj_step(m[w], d[w]);
+}
