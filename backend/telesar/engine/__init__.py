@@ -17,6 +17,7 @@ C compiler at install; built against another MuJoCo than the one loaded).
 
 from __future__ import annotations
 
+import contextlib
 import ctypes
 import glob
 import os
@@ -38,9 +39,12 @@ class EngineUnavailableError(ImportError):
     """The compiled engine cannot be used here (the message says why and what to do)."""
 
 
+#: Where `pip install -e .` (or a wheel) puts the compiled library.
+LIB_DIR = os.path.dirname(os.path.abspath(__file__))
+
+
 def _find() -> str:
-    here = os.path.dirname(os.path.abspath(__file__))
-    found = sorted(glob.glob(os.path.join(here, "_tsengine*.so")))
+    found = sorted(glob.glob(os.path.join(LIB_DIR, "_tsengine*.so")))
     if not found:
         raise EngineUnavailableError(
             "telesar's compiled engine is not built (no _tsengine*.so beside telesar/engine): "
@@ -48,6 +52,16 @@ def _find() -> str:
             "without one use SessionConfig(engine='python')"
         )
     return found[-1]
+
+
+def check_versions(header: int, library: int) -> None:
+    """The MuJoCo version the engine was compiled with (mjVERSION_HEADER) must be the one of
+    the loaded library (mj_version()): MuJoCo's structs change between versions."""
+    if header != library:
+        raise EngineUnavailableError(
+            f"telesar's compiled engine was built against MuJoCo headers {header} but MuJoCo "
+            f"library {library} is loaded (mujoco {mujoco.__version__}): rebuild it with `pip install -e .`"
+        )
 
 
 def _open() -> ctypes.CDLL:
@@ -58,12 +72,7 @@ def _open() -> ctypes.CDLL:
     lib.ts_abi.restype = ctypes.c_int
     lib.ts_layout_check.restype = ctypes.c_int64
     lib.ts_layout_check.argtypes = [ctypes.c_int64]
-    header, library = lib.ts_header_version(), lib.ts_library_version()
-    if header != library:
-        raise EngineUnavailableError(
-            f"telesar's compiled engine was built against MuJoCo headers {header} but MuJoCo "
-            f"library {library} is loaded (mujoco {mujoco.__version__}): rebuild it with `pip install -e .`"
-        )
+    check_versions(lib.ts_header_version(), lib.ts_library_version())
     layout.check(lib)
     P, I64 = ctypes.c_void_p, ctypes.c_int64
     lib.ts_arm_algebra.restype = None
@@ -123,7 +132,10 @@ def step_compiled(sessions: Sequence[Session], n: int) -> None:
     calls exactly as `Session.step` does."""
     from telesar.engine.compiled import step_many
 
-    step_many(list(sessions), n)
+    with contextlib.ExitStack() as locks:
+        for s in sessions:  # as Session.step: inputs wait for the tick boundary
+            locks.enter_context(s.lock)
+        step_many(list(sessions), n)
 
 
 __all__ = ["EngineUnavailableError", "available", "load", "step_compiled", "unavailable_reason"]

@@ -1,0 +1,75 @@
+"""The compiled engine's packaging and entry points: the import-time checks and their
+messages, the engine option of a session, and `step_compiled` over several sessions."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from telesar import engine
+from telesar.errors import ParameterError
+from telesar.sim.session import Session, SessionConfig, config_from_dict, config_to_dict
+
+needs_engine = pytest.mark.skipif(not engine.available(), reason=engine.unavailable_reason() or "")
+
+
+def test_version_mismatch_is_a_clear_error() -> None:
+    engine.check_versions(4000001, 4000001)
+    with pytest.raises(engine.EngineUnavailableError, match=r"headers 4000001 but MuJoCo library 4000002"):
+        engine.check_versions(4000001, 4000002)
+
+
+def test_missing_extension_says_how_to_build_it(monkeypatch: pytest.MonkeyPatch, tmp_path) -> None:
+    monkeypatch.setattr(engine, "_LIB", None)
+    monkeypatch.setattr(engine, "_ERROR", None)
+    monkeypatch.setattr(engine, "LIB_DIR", str(tmp_path))  # a build without the library
+    with pytest.raises(engine.EngineUnavailableError, match=r"pip install -e \.") as err:
+        engine.load()
+    assert "C compiler" in str(err.value) and "engine='python'" in str(err.value)
+    assert not engine.available()
+    with pytest.raises(ParameterError, match="engine"):
+        Session(SessionConfig(scenario="dual_master", engine="compiled"))
+    assert SessionConfig().engine == "python"  # the default where it does not load
+
+
+def test_unknown_engine_is_refused() -> None:
+    with pytest.raises(ParameterError, match=r"engine: 'numba' is not an engine"):
+        Session(SessionConfig(scenario="dual_master", engine="numba"))
+
+
+@needs_engine
+def test_engine_is_the_default_and_is_recorded() -> None:
+    cfg = SessionConfig(scenario="dual_master")
+    assert cfg.engine == "compiled"
+    d = config_to_dict(cfg)
+    assert d["engine"] == "compiled"
+    assert config_from_dict({**d, "engine": "python"}).engine == "python"
+
+
+@needs_engine
+def test_step_compiled_equals_stepping_each_session() -> None:
+    """One call for several sessions gives each the run it gets alone, bit for bit."""
+    configs = [
+        SessionConfig(scenario="telesar", seed=1, ft_noise=(0.1, 0.005), accel_noise=0.05),
+        SessionConfig(scenario="dual_master", law="symmetric", channel_delay_ticks=3),
+        SessionConfig(scenario="dual_master", axes="yaw", law="force_feedback"),
+    ]
+    alone, together = [Session(c) for c in configs], [Session(c) for c in configs]
+    for s in alone + together:
+        s.set_operator_goal(s.operator.p + np.array([0.02, 0.01, 0.0]), [1, 0, 0, 0], s.operator.swivel)
+    for s in alone:
+        s.step(400)
+    engine.step_compiled(together, 250)
+    engine.step_compiled(together, 150)
+    for a, b in zip(alone, together, strict=True):
+        assert b.total_ticks == 400
+        wa, wb = a.telemetry.window(400), b.telemetry.window(400)
+        for f in wa:
+            assert wa[f].tobytes() == wb[f].tobytes(), f
+
+
+@needs_engine
+def test_step_compiled_refuses_python_sessions() -> None:
+    s = Session(SessionConfig(scenario="dual_master", engine="python"))
+    with pytest.raises(ValueError, match="without the compiled engine"):
+        engine.step_compiled([s], 1)
