@@ -153,18 +153,22 @@ class CompiledEngine:
         self.ring = np.zeros((2, st.ring_cap, layout.FRAME))
         st.ring = self.ring.ctypes.data
         self._deque_tail: tuple[Any, Any] | None = None  # the last frames sync_out appended
-        # telemetry: C writes rows straight into the ring buffer's array
-        tel = session.telemetry
-        buf = tel._buf
-        if not (buf.flags.c_contiguous and buf.dtype == np.float64):
-            raise ValueError("telemetry buffer must be a C-contiguous float64 array")
-        st.tel_buf, st.tel_capacity, st.tel_width = buf.ctypes.data, buf.shape[0], buf.shape[1]
-        if self._row_width() != buf.shape[1]:
-            raise ValueError(f"telemetry width {buf.shape[1]} != the engine's row {self._row_width()}")
+        self._bind_telemetry()
         self.noise = np.zeros(0)
         self.per_tick_noise = 0
 
     # -- construction ----------------------------------------------------------------------
+    def _bind_telemetry(self) -> None:
+        """C writes telemetry rows straight into the ring buffer's array."""
+        buf = self.session.telemetry._buf
+        if not (buf.flags.c_contiguous and buf.dtype == np.float64):
+            raise ValueError("telemetry buffer must be a C-contiguous float64 array")
+        if self._row_width() != buf.shape[1]:
+            raise ValueError(f"telemetry width {buf.shape[1]} != the engine's row {self._row_width()}")
+        self._tel_buf = buf  # kept alive while C holds its address
+        st = self.state
+        st.tel_buf, st.tel_capacity, st.tel_width = buf.ctypes.data, buf.shape[0], buf.shape[1]
+
     def _fill_arm(self, a: layout.Arm, side: Side, layer: safety_mod.SafetyLayer, nom: NominalArm) -> None:
         nom.fill(a)
         task, n = side.task, side.model.nv
@@ -257,6 +261,8 @@ class CompiledEngine:
         st.estopped, st.faulted = int(s.estopped), int(s.fault is not None)
         st.damped = int(s.operator_state == "damped")
         st.op_engaged = int(s.operator.engaged)
+        if s.telemetry._buf is not self._tel_buf:
+            self._bind_telemetry()
         marks = self._marks_out
         if not full and marks is not None and s.total_ticks == st.total_ticks and s.tick == st.tick:
             now = self._marks()
