@@ -15,6 +15,8 @@ operator goal every 50 ticks (a 20 Hz gizmo); only `Session.step(50)` is timed.
 - `realtime_factor` = 1000 us / tick_us (on one core).
 
 Batches of the three alternate; each figure is the median over batches of the batch mean.
+Times are this thread's CPU time (`time.thread_time`, the cost of the work, which a busy
+machine does not inflate by descheduling the benchmark); `--wall` times wall-clock instead.
 
     python benchmarks/tick.py            # readable table
     python benchmarks/tick.py --json     # one JSON object (first row's figures at top level)
@@ -51,6 +53,7 @@ ROWS: tuple[tuple[str, str, str, str], ...] = (
 )
 GOAL_EVERY = 50  # ticks between operator goals (20 Hz)
 REFRESH = 100  # physics replays between refreshes of the scratch data
+CLOCK = time.thread_time  # set by --wall to time.perf_counter
 
 
 def _rz(a: float) -> np.ndarray:
@@ -85,8 +88,8 @@ class Script:
 
 
 def time_ticks(session: Session, script: Script, ticks: int) -> float:
-    """Mean wall time [s] per tick of `step(GOAL_EVERY)` batches, a goal before each."""
-    total, clock = 0.0, time.perf_counter
+    """Mean time [s] per tick of `step(GOAL_EVERY)` batches, a goal before each."""
+    total, clock = 0.0, CLOCK
     for _ in range(max(1, ticks // GOAL_EVERY)):
         script.drive(session)
         t0 = clock()
@@ -96,8 +99,8 @@ def time_ticks(session: Session, script: Script, ticks: int) -> float:
 
 
 def time_step1(session: Session, script: Script, ticks: int) -> float:
-    """Mean wall time [s] of one `step(1)`."""
-    total, clock = 0.0, time.perf_counter
+    """Mean time [s] of one `step(1)`."""
+    total, clock = 0.0, CLOCK
     for k in range(ticks):
         if k % GOAL_EVERY == 0:
             script.drive(session)
@@ -119,8 +122,8 @@ class Physics:
         self.d = (ctypes.c_void_p * n)(*[d._address for d in self.scratch])
 
     def time(self, steps: int) -> float:
-        """Mean wall time [s] of one step of every world."""
-        total, done, clock = 0.0, 0, time.perf_counter
+        """Mean time [s] of one step of every world."""
+        total, done, clock = 0.0, 0, CLOCK
         while done < steps:
             k = min(REFRESH, steps - done)
             for w, d in zip(self.worlds, self.scratch, strict=True):
@@ -208,7 +211,11 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--ticks", type=int, default=1000, help="compiled ticks per batch (default 1000)")
     ap.add_argument("--python-ticks", type=int, default=200, help="Python ticks per batch (default 200)")
     ap.add_argument("--rows", type=int, default=1, help="how many rows to run (default 1: the headline)")
+    ap.add_argument("--wall", action="store_true", help="time wall-clock instead of thread CPU time")
     args = ap.parse_args(argv)
+    global CLOCK
+    CLOCK = time.perf_counter if args.wall else time.thread_time
+    clock = "wall" if args.wall else "thread_cpu"
     rows = [
         measure(*r, batches=args.batches, ticks=args.ticks, python_ticks=args.python_ticks)
         for r in ROWS[: max(1, args.rows)]
@@ -227,6 +234,7 @@ def main(argv: list[str] | None = None) -> None:
         )
         out = {k: head[k] for k in keys}
         out.update(
+            clock=clock,
             batches=args.batches,
             ticks_per_batch=args.ticks,
             python_ticks_per_batch=args.python_ticks,
@@ -238,7 +246,7 @@ def main(argv: list[str] | None = None) -> None:
         return
     m = machine()
     print(
-        f"tick benchmark: {args.batches} batches per row, median of batch means; {m['nproc']} cores, "
+        f"tick benchmark ({clock} time): {args.batches} batches per row, median of batch means; {m['nproc']} cores, "
         f"{m['cpu']}, load {m['loadavg']}; mujoco {m['mujoco']}, pinocchio {m['pinocchio']}"
     )
     header = (
