@@ -154,6 +154,20 @@ class CompiledEngine:
         st.ring = self.ring.ctypes.data
         self._deque_tail: tuple[Any, Any] | None = None  # the last frames sync_out appended
         self._bind_telemetry()
+        # Views of the struct used every batch, sliced once.
+        sv, av = self.sv, self.av
+        self._good_views = [
+            (
+                sv["good_q"][w * layout.NQ : w * layout.NQ + world.model.nq],
+                sv["good_v"][w * layout.NQ : w * layout.NQ + world.model.nv],
+            )
+            for w, world in enumerate(rig.worlds)
+        ]
+        self._tau_views = [av[i]["tau"][: st.arm[i].nv] for i in range(2)]
+        self._pinned_views = [av[i]["pinned"][: st.arm[i].nv] for i in range(2)]
+        self._op_R33 = sv["op_R"].reshape(3, 3)
+        self._sides = (rig.master, rig.slave)
+        self._one = (ctypes.c_void_p * 1)(self.ptr.value)  # ts_run's argument for this session alone
         self.noise = np.zeros(0)
         self.per_tick_noise = 0
 
@@ -278,7 +292,7 @@ class CompiledEngine:
             av["ft_last_true"][:] = ft.last_true
             av["ft_noise"][:] = ft.noise
             a.ft_noisy = int(ft._noisy)
-            av["pinned"][: a.nv] = layer.pinned
+            self._pinned_views[i][:] = layer.pinned
             a.saturated, a.s_tick = int(layer.saturated), layer._tick
         mass = rig.weight_mass if (s.env.forearm_weight and rig.weight_body >= 0) else 0.0
         if st.arm[1].payload_mass != mass:
@@ -291,9 +305,9 @@ class CompiledEngine:
             self._ctrl(st.blend_from, s._blend_from)
             self._blend_src = s._blend_from
         st.blend_left = s._blend_left
-        for w, (gq, gv) in enumerate(s._good):
-            self.sv["good_q"][w * layout.NQ : w * layout.NQ + len(gq)] = gq
-            self.sv["good_v"][w * layout.NQ : w * layout.NQ + len(gv)] = gv
+        for (gq, gv), (vq, vv) in zip(s._good, self._good_views, strict=True):
+            vq[:] = gq
+            vv[:] = gv
         op = s.operator
         self.sv["op_goal_p"][:] = op.goal_p
         self.sv["op_goal_R"][:] = op.goal_R.ravel()
@@ -369,43 +383,41 @@ class CompiledEngine:
     # -- C -> Python objects -----------------------------------------------------------------
     def sync_out(self) -> None:
         s, st = self.session, self.state
-        rig = s.rig
         s.tick, s.total_ticks = st.tick, st.total_ticks
-        for i, side in enumerate((rig.master, rig.slave)):
+        for i, side in enumerate(self._sides):
             a, av, ft, layer = st.arm[i], self.av[i], side.ft, s.safety[i]
-            n = a.nv
             ft.filter.y[:] = av["ft_y"]
             ft.filter.primed = bool(a.ft_primed)
             ft.last_true = av["ft_last_true"].copy()
-            layer.pinned[:] = av["pinned"][:n]
+            layer.pinned[:] = self._pinned_views[i]
             layer.saturated, layer._tick = bool(a.saturated), a.s_tick
-        s.tau_m = self.av[0]["tau"][: st.arm[0].nv].copy()
-        s.tau_s = self.av[1]["tau"][: st.arm[1].nv].copy()
+        s.tau_m = self._tau_views[0].copy()
+        s.tau_s = self._tau_views[1].copy()
         s.saturated = bool(st.saturated)
         s._blend_left = st.blend_left
         if not st.blending:
             s._blend_from = None
-        for w, (gq, gv) in enumerate(s._good):
-            gq[:] = self.sv["good_q"][w * layout.NQ : w * layout.NQ + len(gq)]
-            gv[:] = self.sv["good_v"][w * layout.NQ : w * layout.NQ + len(gv)]
-        op = s.operator
-        op.p, op.R = self.sv["op_p"].copy(), self.sv["op_R"].reshape(3, 3).copy()
-        op.v, op.w = self.sv["op_v"].copy(), self.sv["op_w"].copy()
+        for (gq, gv), (vq, vv) in zip(s._good, self._good_views, strict=True):
+            gq[:] = vq
+            gv[:] = vv
+        op, sv = s.operator, self.sv
+        op.p, op.R = sv["op_p"].copy(), self._op_R33.copy()
+        op.v, op.w = sv["op_v"].copy(), sv["op_w"].copy()
         op.swivel, op.swivel_rate = st.op_swivel, st.op_swivel_rate
-        op.wrench = self.sv["op_wrench"].copy()
+        op.wrench = sv["op_wrench"].copy()
         s.theta3 = st.theta3 if st.has_theta3 else None
         s._theta3_prev = st.theta3_prev if st.has_theta3_prev else None
         s.theta3d, s.phi_measured = st.theta3d, st.phi_measured
         if st.has_operator_q:
-            q = self.sv["operator_q"].copy()
+            q = sv["operator_q"].copy()
             s._operator_q = tuple(q.tolist())
             s.operator_q = q
         al = s.aligner
         al.active, al.elapsed = bool(st.align_active), st.align_elapsed
         tel = s.telemetry
-        tel.count = st.tel_count
-        if tel.count:
-            tel._row[:] = tel._buf[(tel.count - 1) % tel.capacity]
+        tel.count = count = st.tel_count
+        if count:
+            tel._row[:] = tel._buf[(count - 1) % tel.capacity]
         self._channel_out()
         self._marks_out = self._marks()
 
@@ -548,38 +560,59 @@ def _post_batch(s: Session, e: CompiledEngine) -> None:
         rec.write("/telesar/state", s.total_ticks, s.record_state())
 
 
+def _prepare(s: Session, e: CompiledEngine | None, left: int) -> int:
+    """The Python side of a batch start; the ticks the batch may run (the C state is ready
+    for them), or minus the ticks the Python tick ran instead."""
+    if e is None:
+        raise ValueError("step_compiled: a session without the compiled engine")
+    _pre_tick(s)
+    k = _ticks_to_event(s, left)
+    if e.supported() is not None:
+        for _ in range(k):  # a law the engine lacks, or a Python override: the Python tick
+            s._tick()
+        return -k
+    e.sync_in()
+    e.draw_noise(k)
+    e.state.ticks_todo = k
+    return k
+
+
 def step_many(sessions: list[Session], n: int) -> None:
     """Advance each session n ticks; the C part of every round in one GIL-free call."""
-    left = {id(s): n for s in sessions}
     lib = load()
+    if len(sessions) == 1:  # Session.step: no batch bookkeeping
+        s = sessions[0]
+        e = s._engine
+        left = n
+        while left > 0:
+            k = _prepare(s, e, left)
+            if k < 0:
+                left += k
+                continue
+            lib.ts_run(e._one, 1)  # ctypes releases the GIL for the call
+            _post_batch(s, e)
+            left -= e.state.ticks_done
+        return
+    left_of = [n] * len(sessions)
     while True:
-        batch: list[tuple[Session, CompiledEngine]] = []
-        for s in sessions:
-            if left[id(s)] <= 0:
+        batch: list[tuple[int, Session, CompiledEngine]] = []
+        for i, s in enumerate(sessions):
+            if left_of[i] <= 0:
                 continue
-            e = s._engine
-            if e is None:
-                raise ValueError("step_compiled: a session without the compiled engine")
-            _pre_tick(s)
-            k = _ticks_to_event(s, left[id(s)])
-            if e.supported() is not None:
-                for _ in range(k):  # a law or kernel the engine lacks: the Python tick
-                    s._tick()
-                left[id(s)] -= k
-                continue
-            e.sync_in()
-            e.draw_noise(k)
-            e.state.ticks_todo = k
-            batch.append((s, e))
+            k = _prepare(s, s._engine, left_of[i])
+            if k < 0:
+                left_of[i] += k
+            else:
+                batch.append((i, s, s._engine))
         if not batch:
-            if all(v <= 0 for v in left.values()):
+            if max(left_of) <= 0:
                 return
             continue
-        ptrs = (ctypes.c_void_p * len(batch))(*[e.ptr.value for _, e in batch])
+        ptrs = (ctypes.c_void_p * len(batch))(*[e.ptr.value for _, _, e in batch])
         lib.ts_run(ptrs, len(batch))  # ctypes releases the GIL for the call
-        for s, e in batch:
+        for i, s, e in batch:
             _post_batch(s, e)
-            left[id(s)] -= e.state.ticks_done
+            left_of[i] -= e.state.ticks_done
 
 
 class ArmAlgebra:
