@@ -73,3 +73,32 @@ def test_step_compiled_refuses_python_sessions() -> None:
     s = Session(SessionConfig(scenario="dual_master", engine="python"))
     with pytest.raises(ValueError, match="without the compiled engine"):
         engine.step_compiled([s], 1)
+
+
+@needs_engine
+def test_channel_takes_a_delivery_model() -> None:
+    """A per-tick delivered-index model that reproduces a fixed 6-tick delay gives the run
+    of channel_delay_ticks=6 bit for bit; one with jitter gives another run."""
+    from telesar.engine.compiled import CompiledEngine
+
+    def fixed(first: int, n: int) -> np.ndarray:
+        k = np.maximum(np.arange(first, first + n) - 6, 0)
+        return np.stack([k, k], axis=1)
+
+    def jitter(first: int, n: int) -> np.ndarray:
+        k = np.arange(first, first + n) - 6 - (np.arange(first, first + n) % 5)
+        return np.stack([k, k], axis=1)
+
+    runs = []
+    for delay, model in ((6, None), (0, fixed), (0, jitter)):
+        s = Session(SessionConfig(scenario="dual_master", channel_delay_ticks=delay))
+        e: CompiledEngine = s._engine
+        if model is not None:
+            e.set_delivery(model, max_delay=12)
+        s.set_operator_goal(s.operator.p + np.array([0.03, 0.0, 0.02]), [1, 0, 0, 0], 0.0)
+        s.step(137)
+        s.step(263)
+        runs.append(s.telemetry.window(400))
+    for f in runs[0]:
+        assert runs[0][f].tobytes() == runs[1][f].tobytes(), f
+    assert np.max(np.abs(runs[2]["tau_s"] - runs[0]["tau_s"])) > 1e-6

@@ -20,8 +20,8 @@ a buffer the C tick consumes; a batch that ends early rewinds the rng to what it
 Channel: a ring of frames with one send index per tick; by default each side receives the
 frame sent `delay_ticks` earlier (the first frame until the line has filled), as
 sim/channel.py does. The ring can instead take, per tick and direction, the send index to
-deliver from a buffer Python fills per batch (`SessionState.deliver`; e.g. a jitter/loss
-model), as long as the index lies within the last `ring_cap` frames sent.
+deliver from a buffer Python fills per batch (`CompiledEngine.set_delivery`: a jitter/loss
+model), the index clamped to the frames still in the ring.
 """
 
 from __future__ import annotations
@@ -29,6 +29,7 @@ from __future__ import annotations
 import ctypes
 import json
 from collections import deque
+from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
 import mujoco
@@ -50,6 +51,8 @@ if TYPE_CHECKING:
     from telesar.sim.session import Session
 
 Array = np.ndarray
+#: A channel model: (first send index, ticks) -> (ticks, 2) send indices to deliver.
+Delivery = Callable[[int, int], Array]
 #: Radius and height [m] of the 0.5 kg forearm weight (ArmModel.set_payload, the scenes).
 PAYLOAD_R, PAYLOAD_H = 0.055, 0.04
 
@@ -153,6 +156,8 @@ class CompiledEngine:
         self.ring = np.zeros((2, st.ring_cap, layout.FRAME))
         st.ring = self.ring.ctypes.data
         self._deque_tail: tuple[Any, Any] | None = None  # the last frames sync_out appended
+        self.delivery: Delivery | None = None
+        self._deliver = np.zeros((0, 2), dtype=np.int64)
         self._bind_telemetry()
         # Views of the struct used every batch, sliced once.
         sv, av = self.sv, self.av
@@ -452,6 +457,33 @@ class CompiledEngine:
             float(f[25]),
         )
 
+    # -- channel delivery ------------------------------------------------------------------
+    def set_delivery(self, delivery: Delivery | None, max_delay: int) -> None:
+        """Deliver, instead of the fixed delay, the frames a model chooses (jitter, loss):
+        `delivery(first, n)` returns an int64 array (n, 2) of send indices, per tick from
+        the tick with send index `first` (send index = the session's `tick` when the frame
+        was sent), to the slave then to the master; an index is clamped to the frames sent
+        and to the last `max_delay + 1` of them. None restores the fixed delay. The Python
+        channel's mirror of the line keeps the fixed delay's frames."""
+        st = self.state
+        cap = max(st.delay, max_delay) + 2
+        if cap > st.ring_cap:  # keep the frames in flight at their send indices
+            ring = np.zeros((2, cap, layout.FRAME))
+            for k in range(max(0, st.sent - st.ring_cap), st.sent):
+                ring[:, k % cap] = self.ring[:, k % st.ring_cap]
+            self.ring, st.ring, st.ring_cap = ring, ring.ctypes.data, cap
+        self.delivery = delivery
+        if delivery is None:
+            st.deliver = None
+
+    def _fill_delivery(self, n: int) -> None:
+        if self.delivery is None:
+            return
+        st = self.state
+        d = np.ascontiguousarray(self.delivery(st.sent, n), dtype=np.int64).reshape(n, 2)
+        self._deliver = d
+        st.deliver = d.ctypes.data
+
     # -- noise ----------------------------------------------------------------------------
     def draw_noise(self, n: int) -> None:
         st = self.state
@@ -573,6 +605,7 @@ def _prepare(s: Session, e: CompiledEngine | None, left: int) -> int:
         return -k
     e.sync_in()
     e.draw_noise(k)
+    e._fill_delivery(k)
     e.state.ticks_todo = k
     return k
 

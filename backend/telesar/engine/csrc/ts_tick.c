@@ -397,9 +397,12 @@ static void tick(ts_session *s, int64_t k) {
   frame_from_arm(to_master_ring + idx * TS_FRAME, sa, sa->fext, 0, 0.0, 0.0);
   s->sent++;
   int64_t ds, dm;
-  if (s->deliver) {
+  if (s->deliver) { /* a channel model's choice, clamped to the frames in the ring */
+    int64_t lo = s->sent > cap ? s->sent - cap : 0, hi = s->sent - 1;
     ds = s->deliver[2 * k];
     dm = s->deliver[2 * k + 1];
+    ds = ds < lo ? lo : ds > hi ? hi : ds;
+    dm = dm < lo ? lo : dm > hi ? hi : dm;
   } else {
     ds = dm = s->sent - 1 - s->delay > 0 ? s->sent - 1 - s->delay : 0;
   }
