@@ -367,23 +367,24 @@ class CompiledEngine:
         # Foreign frames (a reset, another engine): the line as Python holds it.
         st.sent = len(dq_s)
         for i, (fs, fm) in enumerate(zip(dq_s, dq_m, strict=True)):
-            self._frame_in(self.ring[0, i % st.ring_cap], fs, self.state.arm[0])
-            self._frame_in(self.ring[1, i % st.ring_cap], fm, self.state.arm[1])
+            self._frame_in(self.ring[0, i % st.ring_cap], fs)
+            self._frame_in(self.ring[1, i % st.ring_cap], fm)
         self._deque_tail = tail
 
     @staticmethod
-    def _frame_in(f: Array, frame: ChannelFrame, a: layout.Arm) -> None:
+    def _frame_in(f: Array, frame: ChannelFrame) -> None:
+        L = layout
         f[:] = 0.0
         x = np.asarray(frame.pose.x)
-        f[: len(x)] = x
+        f[L.F_X : L.F_X + len(x)] = x
         if frame.pose.R is not None:
-            f[3:12] = np.asarray(frame.pose.R).ravel()
-            f[27] = 1.0
-        f[12 : 12 + len(frame.xd)] = frame.xd
-        f[18 : 18 + len(frame.force)] = frame.force
+            f[L.F_R : L.F_R + 9] = np.asarray(frame.pose.R).ravel()
+            f[L.F_HAS_R] = 1.0
+        f[L.F_XD : L.F_XD + len(frame.xd)] = frame.xd
+        f[L.F_FORCE : L.F_FORCE + len(frame.force)] = frame.force
         if frame.theta3 is not None:
-            f[24], f[26] = frame.theta3, 1.0
-        f[25] = frame.theta3d or 0.0
+            f[L.F_TH3], f[L.F_HAS_TH3] = frame.theta3, 1.0
+        f[L.F_TH3D] = frame.theta3d or 0.0
 
     # -- C -> Python objects -----------------------------------------------------------------
     def sync_out(self) -> None:
@@ -446,15 +447,16 @@ class CompiledEngine:
 
     @staticmethod
     def _frame_out(f: Array, a: layout.Arm) -> ChannelFrame:
+        L = layout
         nx = 1 if a.task_kind == 1 else 3
-        R = f[3:12].reshape(3, 3).copy() if f[27] else None
-        th3 = float(f[24]) if f[26] else None
+        R = f[L.F_R : L.F_R + 9].reshape(3, 3).copy() if f[L.F_HAS_R] else None
+        th3 = float(f[L.F_TH3]) if f[L.F_HAS_TH3] else None
         return ChannelFrame(
-            TaskPose(f[:nx].copy(), R),
-            f[12 : 12 + a.dim].copy(),
-            f[18 : 18 + a.dim].copy(),
+            TaskPose(f[L.F_X : L.F_X + nx].copy(), R),
+            f[L.F_XD : L.F_XD + a.dim].copy(),
+            f[L.F_FORCE : L.F_FORCE + a.dim].copy(),
             th3,
-            float(f[25]),
+            float(f[L.F_TH3D]),
         )
 
     # -- channel delivery ------------------------------------------------------------------
