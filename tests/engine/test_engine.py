@@ -59,7 +59,7 @@ def test_step_compiled_equals_stepping_each_session() -> None:
         s.set_operator_goal(s.operator.p + np.array([0.02, 0.01, 0.0]), [1, 0, 0, 0], s.operator.swivel)
     for s in alone:
         s.step(400)
-    engine.step_compiled(together, 250)
+    assert engine.step_compiled(together, 250) == [None, None, None]
     engine.step_compiled(together, 150)
     for a, b in zip(alone, together, strict=True):
         assert b.total_ticks == 400
@@ -69,10 +69,17 @@ def test_step_compiled_equals_stepping_each_session() -> None:
 
 
 @needs_engine
-def test_step_compiled_refuses_python_sessions() -> None:
-    s = Session(SessionConfig(scenario="dual_master", engine="python"))
-    with pytest.raises(ValueError, match="without the compiled engine"):
-        engine.step_compiled([s], 1)
+def test_step_compiled_isolates_errors_and_steps_python_sessions() -> None:
+    """A session whose tick raises is reported, the others step on; a Python-engine
+    session in the batch is stepped by its own engine."""
+    good = Session(SessionConfig(scenario="dual_master"))
+    bad = Session(SessionConfig(scenario="dual_master"))
+    ref = Session(SessionConfig(scenario="dual_master", engine="python"))
+    bad.schedule([{"tick": 5, "kind": "nonsense", "data": {}}])
+    errors = engine.step_compiled([good, bad, ref], 20)
+    assert errors[0] is None and errors[2] is None
+    assert isinstance(errors[1], ParameterError) and "nonsense" in str(errors[1])
+    assert good.total_ticks == 20 and ref.total_ticks == 20 and bad.total_ticks == 5
 
 
 @needs_engine

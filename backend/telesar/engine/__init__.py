@@ -126,16 +126,31 @@ def unavailable_reason() -> str | None:
     return None
 
 
-def step_compiled(sessions: Sequence[Session], n: int) -> None:
-    """Advance each session (all with engine="compiled") by n ticks, their C ticks in one
-    call with the GIL released. Inputs, faults and recordings are handled between the C
-    calls exactly as `Session.step` does."""
+def step_compiled(sessions: Sequence[Session], n: int) -> list[BaseException | None]:
+    """Advance each session by n ticks: the compiled ones' C ticks in one call per round
+    with the GIL released, the Python-engine ones by `step(n)`. Inputs, faults and
+    recordings are handled between the C calls exactly as `Session.step` does. Entry i of
+    the result is the exception session i raised (its remaining ticks are skipped) or None:
+    a failing session never keeps the others from stepping (the runner's `step_all`)."""
     from telesar.engine.compiled import step_many
 
+    errors: list[BaseException | None] = [None] * len(sessions)
+    compiled = [i for i, s in enumerate(sessions) if getattr(s, "_engine", None) is not None]
     with contextlib.ExitStack() as locks:
-        for s in sessions:  # as Session.step: inputs wait for the tick boundary
-            locks.enter_context(s.lock)
-        step_many(list(sessions), n)
+        for i in compiled:  # as Session.step: inputs wait for the tick boundary
+            locks.enter_context(sessions[i].lock)
+        sub: list[BaseException | None] = [None] * len(compiled)
+        step_many([sessions[i] for i in compiled], n, sub)
+        for i, err in zip(compiled, sub, strict=True):
+            errors[i] = err
+    done = set(compiled)
+    for i, s in enumerate(sessions):
+        if i not in done:
+            try:
+                s.step(n)
+            except Exception as exc:  # isolated per session, as the runner's step_all
+                errors[i] = exc
+    return errors
 
 
 __all__ = ["EngineUnavailableError", "available", "load", "step_compiled", "unavailable_reason"]

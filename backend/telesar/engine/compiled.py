@@ -612,10 +612,12 @@ def _prepare(s: Session, e: CompiledEngine | None, left: int) -> int:
     return k
 
 
-def step_many(sessions: list[Session], n: int) -> None:
-    """Advance each session n ticks; the C part of every round in one GIL-free call."""
+def step_many(sessions: list[Session], n: int, errors: list[BaseException | None] | None = None) -> None:
+    """Advance each session n ticks; the C part of every round in one GIL-free call. With
+    `errors` (one entry per session) a session that raises is recorded there and skipped
+    for the rest of the call, and the others go on; without, the exception propagates."""
     lib = load()
-    if len(sessions) == 1:  # Session.step: no batch bookkeeping
+    if len(sessions) == 1 and errors is None:  # Session.step: no batch bookkeeping
         s = sessions[0]
         e = s._engine
         left = n
@@ -629,12 +631,23 @@ def step_many(sessions: list[Session], n: int) -> None:
             left -= e.state.ticks_done
         return
     left_of = [n] * len(sessions)
+
+    def failed(i: int, exc: BaseException) -> None:
+        if errors is None:
+            raise exc
+        errors[i] = exc
+        left_of[i] = 0
+
     while True:
         batch: list[tuple[int, Session, CompiledEngine]] = []
         for i, s in enumerate(sessions):
             if left_of[i] <= 0:
                 continue
-            k = _prepare(s, s._engine, left_of[i])
+            try:
+                k = _prepare(s, s._engine, left_of[i])
+            except Exception as exc:
+                failed(i, exc)
+                continue
             if k < 0:
                 left_of[i] += k
             else:
@@ -646,7 +659,11 @@ def step_many(sessions: list[Session], n: int) -> None:
         ptrs = (ctypes.c_void_p * len(batch))(*[e.ptr.value for _, _, e in batch])
         lib.ts_run(ptrs, len(batch))  # ctypes releases the GIL for the call
         for i, s, e in batch:
-            _post_batch(s, e)
+            try:
+                _post_batch(s, e)
+            except Exception as exc:
+                failed(i, exc)
+                continue
             left_of[i] -= e.state.ticks_done
 
 
