@@ -257,10 +257,12 @@ class CompiledEngine:
         (the torques, the F/T readings)."""
         s = self.session
         op, m, sl = s.operator, s.rig.master.ft, s.rig.slave.ft
-        return (
+        return (  # the operator's first (_OPERATOR_MARKS), the rest after
             op.goal_p,
             op.p,
             op.v,
+            op.w,
+            op.R,
             s.controllers,
             s._blend_from,
             s.env,
@@ -285,7 +287,10 @@ class CompiledEngine:
         marks = self._marks_out
         if not full and marks is not None and s.total_ticks == st.total_ticks and s.tick == st.tick:
             now = self._marks()
-            if all(a is b for a, b in zip(now, marks, strict=True)):
+            if all(a is b for a, b in zip(now[_OPERATOR_MARKS:], marks[_OPERATOR_MARKS:], strict=True)):
+                if not all(a is b for a, b in zip(now, marks, strict=True)):
+                    self._operator_in()  # only the operator changed (a goal or scripted target)
+                    self._marks_out = self._marks()
                 return
         self._marks_out = None
         rig = s.rig
@@ -313,15 +318,7 @@ class CompiledEngine:
         for (gq, gv), (vq, vv) in zip(s._good, self._good_views, strict=True):
             vq[:] = gq
             vv[:] = gv
-        op = s.operator
-        self.sv["op_goal_p"][:] = op.goal_p
-        self.sv["op_goal_R"][:] = op.goal_R.ravel()
-        st.op_goal_swivel = op.goal_swivel
-        self.sv["op_p"][:], self.sv["op_R"][:] = op.p, op.R.ravel()
-        self.sv["op_v"][:], self.sv["op_w"][:] = op.v, op.w
-        st.op_swivel, st.op_swivel_rate = op.swivel, op.swivel_rate
-        self.sv["op_wrench"][:] = op.wrench
-        st.op_scripted, st.op_engaged = int(op.scripted), int(op.engaged)
+        self._operator_in()
         acc = s.accelerometer
         st.acc_g, st.acc_bias, st.acc_noise = acc.g, acc.bias, acc.noise_std
         st.has_theta3 = int(s.theta3 is not None)
@@ -342,6 +339,17 @@ class CompiledEngine:
         st.tel_count = s.telemetry.count
         self._channel_in()
         st.saturated = int(s.saturated)
+
+    def _operator_in(self) -> None:
+        op, st, sv = self.session.operator, self.state, self.sv
+        sv["op_goal_p"][:] = op.goal_p
+        sv["op_goal_R"][:] = op.goal_R.ravel()
+        st.op_goal_swivel = op.goal_swivel
+        sv["op_p"][:], sv["op_R"][:] = op.p, op.R.ravel()
+        sv["op_v"][:], sv["op_w"][:] = op.v, op.w
+        st.op_swivel, st.op_swivel_rate = op.swivel, op.swivel_rate
+        sv["op_wrench"][:] = op.wrench
+        st.op_scripted, st.op_engaged = int(op.scripted), int(op.engaged)
 
     def _ctrl(self, out: Any, controllers: tuple[Any, Any]) -> None:
         for i, c in enumerate(controllers):
@@ -535,6 +543,9 @@ class CompiledEngine:
             )
         return f"{layer.arm.spec.name}: kinetic energy {st.trip_value:.1f} J > {safety_mod.ENERGY_LIMIT:g} J"
 
+
+#: How many of `CompiledEngine._marks` are the operator's.
+_OPERATOR_MARKS = 5
 
 #: SATURATION_TIME [s] and ENERGY_LIMIT [J] as the C safety kernel has them (ts_safety.h).
 _KERNEL_SAFETY = (1.0, 30.0)
