@@ -11,7 +11,13 @@ built from the arm's MJCF (the file Pinocchio reads), never the plant's.
 What stays in Python, at batch boundaries and exactly as `Session._tick` does it: inputs
 scheduled for a tick (playback), the operator watchdog (freeze / damp transitions), writing
 recorded states every `record_every` ticks, and formatting and reporting a fault. A batch
-ends where one of these is due; a tick that trips a fault ends it too.
+ends where one of these is due; a tick that trips a fault ends it too. A batch runs the
+Python tick instead when the C tick would not compute what Python would: a controller
+class it does not know (a future law) or a torque overridden on a controller object, or
+safety limits changed in sim/safety.py (the C kernel has them as constants).
+
+Copying all of it each batch costs ~15 us, so `sync_in` skips it when nothing but flags
+changed since `sync_out` (the objects an input or a Python tick rebinds are the marks).
 
 Noise: Python draws each batch's F/T and accelerometer noise from the session's rng, in the
 order the Python tick draws it (master F/T 6, slave F/T 6, accelerometer 1, per tick), into
