@@ -109,3 +109,35 @@ def test_channel_takes_a_delivery_model() -> None:
     for f in runs[0]:
         assert runs[0][f].tobytes() == runs[1][f].tobytes(), f
     assert np.max(np.abs(runs[2]["tau_s"] - runs[0]["tau_s"])) > 1e-6
+
+
+@needs_engine
+def test_the_c_batch_runs_without_the_gil() -> None:
+    """With thread switching made rare, another Python thread only runs while the stepping
+    thread has released the GIL: it advances during a compiled batch."""
+    import sys
+    import threading
+
+    s = Session(SessionConfig(scenario="dual_master"))
+    s.step(10)
+    count = [0]
+    stop = threading.Event()
+
+    def spin() -> None:
+        while not stop.is_set():
+            count[0] += 1
+
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(0.5)
+    t = threading.Thread(target=spin, daemon=True)
+    try:
+        t.start()
+        s.step(2)  # hand the GIL over once so that the spinner is running
+        before = count[0]
+        s.step(3000)  # one C call: the spinner runs meanwhile
+        after = count[0]
+    finally:
+        stop.set()
+        sys.setswitchinterval(old)
+        t.join()
+    assert after > before
