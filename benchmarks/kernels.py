@@ -2,11 +2,11 @@
 
 The C kernels (backend/telesar/engine/csrc) are compiled with the engine's flags into a
 temporary library together with a small timing loop (C calls timed in C, so no ctypes
-overhead is counted; the ctypes call time is printed beside it). Inputs: `--n` random in-range
+overhead is counted). Inputs: `--n` random in-range
 slave arm poses (solve_unchecked with q_ref and no limit check, as the session calls it) and
 random master/slave torque commands near the limits (SafetyLayer.shape). Per call, the median
 over `--repeats` batches of the batch mean [us]; also the largest deviation of C from Python
-over the inputs.
+over the inputs (and of the watchdog's kinetic energy, relative).
 
     python benchmarks/kernels.py            # readable table
     python benchmarks/kernels.py --json     # one JSON object
@@ -96,15 +96,8 @@ def run(n: int, repeats: int) -> dict[str, float | int]:
             sw.solve_unchecked(P[i], R[i], phi[i], refs[i], False, g)
         return (time.perf_counter() - t0) / n
 
-    def ctypes_swivel() -> float:
-        t0 = time.perf_counter()
-        for i in range(n):
-            k.swivel_solve(cg, P[i], R[i], phi[i], ref[i], False)
-        return (time.perf_counter() - t0) / n
-
     out["swivel_python_us"] = _median_us(py_swivel, repeats)
     out["swivel_c_us"] = _median_us(lambda: lib.bench_swivel(*args), repeats)
-    out["swivel_ctypes_us"] = _median_us(ctypes_swivel, max(1, repeats // 3))
     dev = 0.0
     for i in range(n):
         q_py, _ = sw.solve_unchecked(P[i], R[i], phi[i], refs[i], False, g)
@@ -140,6 +133,14 @@ def run(n: int, repeats: int) -> dict[str, float | int]:
         [SafetyLayer(layer.arm, lim, home, layer.dt).shape(q[i], qd[i], tau[i]) for i in range(n)]
     )
     out["safety_max_abs_dev_nm"] = float(np.max(np.abs(ref_shape - shaped)))
+    # Kinetic energy of the watchdog: numpy's blocked OpenBLAS product is not reproduced bit for bit.
+    rel = 0.0
+    for i in range(0, n, 5):
+        M = layer.arm.mass_matrix(q[i])
+        want = 0.5 * float(qd[i] @ M @ qd[i])
+        got = k.lib.ts_kinetic_energy(m, ptr(f64(qd[i])), ptr(f64(M)))
+        rel = max(rel, abs(got - want) / abs(want))
+    out["energy_max_rel_dev"] = rel
     out["swivel_speedup"] = out["swivel_python_us"] / out["swivel_c_us"]
     out["safety_speedup"] = out["safety_python_us"] / out["safety_c_us"]
     return out

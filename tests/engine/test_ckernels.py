@@ -11,6 +11,7 @@ from __future__ import annotations
 import copy
 import ctypes
 import math
+from collections.abc import Callable
 from pathlib import Path
 
 import mujoco
@@ -19,6 +20,7 @@ import pinocchio as pin
 import pytest
 from _cbuild import CSRC, build_library, compiler
 from _ckernels import (
+    DP,
     EncoderParams,
     Kernels,
     LowPassParams,
@@ -66,13 +68,56 @@ def numeric(tmp_path_factory: pytest.TempPathFactory) -> ctypes.CDLL:
         "double shim_hypot(double x, double y) { return ts_py_hypot(x, y); }\n"
         "double shim_mod(double x, double y) { return ts_py_mod(x, y); }\n"
         "double shim_wrap(double a) { return ts_wrap(a); }\n"
+        "double shim_dot3(const double *a, const double *b) { return ts_dot3(a, b); }\n"
+        "double shim_rowdot3(const double *a, const double *x) { return ts_rowdot3(a, x); }\n"
     )
     lib = build_library([shim], d, name="numeric")
-    for name in ("shim_hypot", "shim_mod", "shim_wrap"):
+    for name in ("shim_hypot", "shim_mod", "shim_wrap", "shim_dot3", "shim_rowdot3"):
         fn = getattr(lib, name)
         fn.restype = ctypes.c_double
-        fn.argtypes = [ctypes.c_double] * (1 if name == "shim_wrap" else 2)
+        fn.argtypes = {"shim_wrap": [ctypes.c_double], "shim_dot3": [DP, DP], "shim_rowdot3": [DP, DP]}.get(
+            name, [ctypes.c_double] * 2
+        )
     return lib
+
+
+def _numpy_rounding_mismatch(numeric: ctypes.CDLL) -> str | None:
+    """Where numpy's small products do not round as ts_numeric.h assumes (OpenBLAS's FMA
+    kernels), or None."""
+    rng = np.random.default_rng(0)
+    for _ in range(300):
+        A, B, x = rng.standard_normal((3, 3)), rng.standard_normal((3, 3)), rng.standard_normal(3)
+        dot = lambda a, b: numeric.shim_dot3(ptr(f64(a)), ptr(f64(b)))  # noqa: E731
+        row = lambda a, b: numeric.shim_rowdot3(ptr(f64(a)), ptr(f64(b)))  # noqa: E731
+        checks = {
+            "x @ y": (x @ A[0], dot(x, A[0])),
+            "A.T @ x": ((A.T @ x)[1], dot(A[:, 1], x)),
+            "A @ B": ((A @ B)[1, 2], dot(A[1], B[:, 2])),
+            "A @ B.T": ((A @ B.T)[2, 0], dot(A[2], B[0])),
+            "A.T @ B": ((A.T @ B)[0, 1], dot(A[:, 0], B[:, 1])),
+            "A @ x": (A.dot(x)[2], row(A[2], x)),
+        }
+        for what, (want, got) in checks.items():
+            if want != got:
+                return what
+    return None
+
+
+@pytest.fixture(scope="module")
+def same(numeric: ctypes.CDLL) -> Callable[[object, object], None]:
+    """Assert C == Python: bit for bit where numpy rounds as ts_numeric.h assumes, else to
+    1e-12 (a CPU without FMA, or another BLAS, rounds numpy's products differently)."""
+    if _numpy_rounding_mismatch(numeric) is None:
+        return np.testing.assert_array_equal
+    return lambda got, want: np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+
+
+def test_numpy_rounds_as_assumed(numeric: ctypes.CDLL) -> None:
+    what = _numpy_rounding_mismatch(numeric)
+    if what is not None:
+        pytest.skip(
+            f"numpy's BLAS here rounds {what} unlike ts_numeric.h: the kernels agree to 1e-12, not bit for bit"
+        )
 
 
 def test_sources_are_found() -> None:
@@ -124,6 +169,7 @@ def _solve_py(
 
 
 def _compare_solve(
+    same: Callable[[object, object], None],
     k: Kernels,
     g: sw.ArmGeometry,
     P: np.ndarray,
@@ -139,8 +185,8 @@ def _compare_solve(
         assert code != 0
     else:
         assert code == 0
-        np.testing.assert_array_equal(q, want[0])
-        np.testing.assert_array_equal(E, want[1])
+        same(q, want[0])
+        same(E, want[1])
     return code
 
 
@@ -151,27 +197,32 @@ def test_geometry_reach(k: Kernels, geom: sw.ArmGeometry) -> None:
         assert k.lib.ts_swivel_distance(ctypes.byref(c), q4) == geom.distance(float(q4))
 
 
-def test_forward_matches(k: Kernels, geom: sw.ArmGeometry) -> None:
+def test_forward_matches(same: Callable[[object, object], None], k: Kernels, geom: sw.ArmGeometry) -> None:
     c = k.swivel_geometry(geom)
     rng = np.random.default_rng(2)
     for q in rng.uniform(geom.q_min, geom.q_max, (2000, 7)):
         for want, got in zip(sw.forward(q, geom), k.swivel_forward(c, q), strict=True):
-            np.testing.assert_array_equal(got, want)
+            same(got, want)
 
 
-def test_swivel_angle_matches(k: Kernels, geom: sw.ArmGeometry) -> None:
+def test_swivel_angle_matches(
+    same: Callable[[object, object], None], k: Kernels, geom: sw.ArmGeometry
+) -> None:
     rng = np.random.default_rng(3)
     for q in rng.uniform(geom.q_min, geom.q_max, (2000, 7)):
         P, _, E = sw.forward(q, geom)
         code, phi = k.swivel_angle(P, E)
-        assert code == 0 and phi == sw.swivel_angle(P, E)
+        assert code == 0
+        same(phi, sw.swivel_angle(P, E))
     assert k.swivel_angle(np.zeros(3), np.ones(3))[0] == 5  # TS_SWIVEL_AT_ORIGIN
     assert k.swivel_angle(np.array([0.0, -0.4, 0.0]), np.ones(3))[0] == 3  # TS_SWIVEL_LATERAL
     # Elbow on the shoulder-wrist line: undefined swivel is 0.
     assert k.swivel_angle(np.array([0.3, 0.0, -0.3]), np.array([0.1, 0.0, -0.1])) == (0, 0.0)
 
 
-def test_solve_round_trips_match(k: Kernels, geom: sw.ArmGeometry) -> None:
+def test_solve_round_trips_match(
+    same: Callable[[object, object], None], k: Kernels, geom: sw.ArmGeometry
+) -> None:
     """Poses of random in-range arms, perturbed half the time (some become unreachable), random
     swivels and references, with and without the limit check: same code, same bits."""
     rng = np.random.default_rng(4)
@@ -183,7 +234,7 @@ def test_solve_round_trips_match(k: Kernels, geom: sw.ArmGeometry) -> None:
             P = P + rng.normal(0.0, 0.03, 3)
         phi = sw.swivel_angle(P, E) if i % 5 == 0 else rng.uniform(-math.pi, math.pi)
         ref = None if i % 3 == 0 else rng.uniform(geom.q_min, geom.q_max)
-        codes.append(_compare_solve(k, geom, P, R, phi, ref, check=bool(i % 4)))
+        codes.append(_compare_solve(same, k, geom, P, R, phi, ref, check=bool(i % 4)))
     assert {0, 1, 4} <= set(codes)  # solved, too far, outside the ranges all covered
 
 
@@ -195,15 +246,29 @@ def test_solve_round_trips_match(k: Kernels, geom: sw.ArmGeometry) -> None:
     use_ref=st.booleans(),
 )
 def test_solve_matches_hypothesis(
-    k: Kernels, geom: sw.ArmGeometry, q01: list[float], phi: float, check: bool, use_ref: bool
+    same: Callable[[object, object], None],
+    k: Kernels,
+    geom: sw.ArmGeometry,
+    q01: list[float],
+    phi: float,
+    check: bool,
+    use_ref: bool,
 ) -> None:
     g = geom
     q = g.q_min + (np.asarray(q01) + 1.0) / 2.0 * (g.q_max - g.q_min)
     P, R, _ = sw.forward(q, g)
-    _compare_solve(k, g, P, R, phi, np.roll(q, 1) if use_ref else None, check)
+    _compare_solve(same, k, g, P, R, phi, np.roll(q, 1) if use_ref else None, check)
 
 
-def test_solve_edge_cases(k: Kernels, geom: sw.ArmGeometry) -> None:
+def test_solve_edge_cases(
+    same: Callable[[object, object], None],
+    numeric: ctypes.CDLL,
+    k: Kernels,
+    geom: sw.ArmGeometry,
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    if (what := _numpy_rounding_mismatch(numeric)) is not None:
+        pytest.skip(f"singular poses amplify last bits, and numpy rounds {what} unlike ts_numeric.h here")
     g = geom
     home_P, home_R, _ = sw.forward(g.q_home, g)
     reach_min, reach_max = g.reach
@@ -222,7 +287,7 @@ def test_solve_edge_cases(k: Kernels, geom: sw.ArmGeometry) -> None:
     for P, _why in cases:
         for check in (True, False):
             for phi in (0.0, 0.5, -2.0, math.pi):
-                _compare_solve(k, g, P, home_R, phi, None, check)
+                _compare_solve(same, k, g, P, home_R, phi, None, check)
     # Straight arm and wrist at |q6| = 90 deg: the ill-conditioned branches (matrix code).
     for q6 in (math.pi / 2, -math.pi / 2, math.pi / 2 - 1e-4):
         for _ in range(50):
@@ -230,11 +295,25 @@ def test_solve_edge_cases(k: Kernels, geom: sw.ArmGeometry) -> None:
             q[3] = 0.0 if rng.random() < 0.5 else q[3]
             q[5] = q6
             P, R, E = sw.forward(q, g)
-            _compare_solve(k, g, P, R, sw.swivel_angle(P, E), q, check=False)
-    # The reference exactly half-way between the branches: a tie.
-    q = g.q_home.copy()
-    P, R, E = sw.forward(q, g)
-    _compare_solve(k, g, P, R, sw.swivel_angle(P, E), q + 0.0, check=False)
+            _compare_solve(same, k, g, P, R, sw.swivel_angle(P, E), q, check=False)
+    # A reference half-way between the two shoulder branches: a tie, decided by the matrix code.
+    matrix_calls = []
+    branch_array = sw._branch_array
+    monkeypatch.setattr(sw, "_branch_array", lambda *a: matrix_calls.append(1) or branch_array(*a))
+    ties = 0
+    for q in rng.uniform(g.q_min, g.q_max, (40, 7)):
+        P, R, E = sw.forward(q, g)
+        phi = sw.swivel_angle(P, E)
+        A, _ = sw.solve_unchecked(P, R, phi, None, False, g)
+        flip = [A[0] + math.pi, math.pi - A[1], *A[2:]]
+        B, _ = sw.solve_unchecked(P, R, phi, flip, False, g)
+        if abs(sw.wrap(B[0] - A[0])) < 1.0:
+            continue  # the other branch was not chosen
+        mid = np.array(A) + np.array([sw.wrap(b - a) for a, b in zip(A, B, strict=True)]) / 2
+        before = len(matrix_calls)
+        _compare_solve(same, k, g, P, R, phi, mid, check=False)
+        ties += len(matrix_calls) - before == 2  # both branches recomputed
+    assert ties >= 10
 
 
 def test_solve_limit_failure_reports_both_branches(k: Kernels, geom: sw.ArmGeometry) -> None:
@@ -473,7 +552,9 @@ def test_lowpass_alpha_and_steps(k: Kernels) -> None:
             np.testing.assert_array_equal(out, py(x))
 
 
-def test_external_wrench_matches_on_random_poses(k: Kernels, session: Session) -> None:
+def test_external_wrench_matches_on_random_poses(
+    same: Callable[[object, object], None], k: Kernels, session: Session
+) -> None:
     """Random rotations and readings: the tool compensation and numpy's product rounding."""
     rng = np.random.default_rng(11)
     b = session.rig.slave.binding
@@ -484,7 +565,7 @@ def test_external_wrench_matches_on_random_poses(k: Kernels, session: Session) -
         inputs = [f64(R1), f, t, f64(R2), xb, xs]
         # The reference on these inputs: external_wrench with the same arrays in place.
         want = _external_wrench_py(b, R1, f, t, R2, xb, xs)
-        np.testing.assert_array_equal(k.ft_external_wrench(cal, inputs), want)
+        same(k.ft_external_wrench(cal, inputs), want)
 
 
 def _external_wrench_py(b: object, R1, f, t, R2, xb, xs) -> np.ndarray:  # type: ignore[no-untyped-def]
@@ -508,7 +589,7 @@ def _external_wrench_py(b: object, R1, f, t, R2, xb, xs) -> np.ndarray:  # type:
     return fake.external_wrench()
 
 
-def test_wrist_ft_matches_along_a_session(k: Kernels) -> None:
+def test_wrist_ft_matches_along_a_session(same: Callable[[object, object], None], k: Kernels) -> None:
     """WristFT.read (noise, filter) against the C sensor on the live MuJoCo data of a running
     session, both arms, with noise drawn once and given to both."""
     s = Session(SessionConfig(scenario="telesar", ft_noise=(0.5, 0.02), seed=3))
@@ -544,8 +625,8 @@ def test_wrist_ft_matches_along_a_session(k: Kernels) -> None:
             k.lib.ts_wrist_ft_read(
                 ctypes.byref(st_), ctypes.byref(p), *map(ptr, k.ft_inputs(side.binding)), ptr(z), ptr(out)
             )
-            np.testing.assert_array_equal(out, want)
-            np.testing.assert_array_equal(np.array(st_.last_true), py.last_true)
+            same(out, want)
+            same(np.array(st_.last_true), py.last_true)
     assert np.abs(sensors[1][3].last_true).max() > 0.1  # a real load was measured
 
 
@@ -604,15 +685,13 @@ def test_exp3_matches_pinocchio(k: Kernels) -> None:
 # -- operator --------------------------------------------------------------------------------
 
 
-def _assert_operator_equal(s: OperatorState, op: Operator) -> None:
+def _assert_operator_equal(same: Callable[[object, object], None], s: OperatorState, op: Operator) -> None:
     for name in ("goal_p", "goal_R", "p", "R", "v", "w"):
-        np.testing.assert_array_equal(
-            np.array(getattr(s, name)), np.asarray(getattr(op, name)).ravel(), err_msg=name
-        )
-    assert (s.goal_swivel, s.swivel, s.swivel_rate) == (op.goal_swivel, op.swivel, op.swivel_rate)
+        same(np.array(getattr(s, name)), np.asarray(getattr(op, name)).ravel())
+    same([s.goal_swivel, s.swivel, s.swivel_rate], [op.goal_swivel, op.swivel, op.swivel_rate])
 
 
-def test_operator_filter_matches(k: Kernels) -> None:
+def test_operator_filter_matches(same: Callable[[object, object], None], k: Kernels) -> None:
     """Goals that jump (capped steps), turn by up to ~170 deg, and settle; both filters step
     side by side from the same state."""
     s = Session(SessionConfig(scenario="telesar"))
@@ -633,16 +712,16 @@ def test_operator_filter_matches(k: Kernels) -> None:
             st_.scripted = 0
         op.advance()
         k.lib.ts_operator_target_advance(ctypes.byref(st_), ctypes.byref(p))
-        _assert_operator_equal(st_, op)
+        _assert_operator_equal(same, st_, op)
     # Scripted: advance leaves the target alone.
     op.set_target(op.p + 0.01, op.R, np.ones(3), np.zeros(3), 0.3)
     st_ = k.operator_state(op)
     op.advance()
     k.lib.ts_operator_target_advance(ctypes.byref(st_), ctypes.byref(p))
-    _assert_operator_equal(st_, op)
+    _assert_operator_equal(same, st_, op)
 
 
-def test_operator_wrench_matches_on_the_live_grip(k: Kernels) -> None:
+def test_operator_wrench_matches_on_the_live_grip(same: Callable[[object, object], None], k: Kernels) -> None:
     s = Session(SessionConfig(scenario="telesar"))
     op = s.operator
     p = k.operator_params(op)
@@ -674,5 +753,5 @@ def test_operator_wrench_matches_on_the_live_grip(k: Kernels) -> None:
             ptr(vel),
             ptr(got),
         )
-        np.testing.assert_array_equal(got, op.apply())
+        same(got, op.apply())
     assert np.abs(op.wrench).max() > 0.1
