@@ -52,7 +52,7 @@ double bench_safety(ts_safety_state *s, const ts_safety_params *p, int n, const 
                     const double *tau, double *out) {
     int m = p->n;
     double t0 = now();
-    for (int i = 0; i < n; i++) ts_safety_layer_shape(s, p, q + m * i, qd + m * i, tau + m * i, out + m * i);
+    for (int i = 0; i < n; i++) ts_safety_shape(s, p, q + m * i, qd + m * i, tau + m * i, out + m * i);
     return (now() - t0) / n;
 }
 """

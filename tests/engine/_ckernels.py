@@ -116,13 +116,13 @@ _SIGNATURES: dict[str, tuple[object, list[object]]] = {
     "ts_swivel_forward": (None, [POINTER(SwivelGeometry), DP, DP, DP, DP]),
     "ts_swivel_angle": (c_int, [DP, DP, DP]),
     "ts_swivel_solve": (c_int, [POINTER(SwivelGeometry), DP, DP, c_double, DP, c_int, DP, DP, DP]),
-    "ts_accelerometer_read": (c_double, [POINTER(Accelerometer), c_double, c_double]),
-    "ts_accelerometer_swivel": (c_double, [POINTER(Accelerometer), c_double]),
+    "ts_accel_read": (c_double, [POINTER(Accelerometer), c_double, c_double]),
+    "ts_accel_swivel": (c_double, [POINTER(Accelerometer), c_double]),
     "ts_safety_params_init": (c_int, [POINTER(SafetyParams), c_int, c_double, DP, DP, DP, DP, DP]),
     "ts_safety_reset": (None, [POINTER(SafetyState)]),
-    "ts_safety_layer_shape": (None, [POINTER(SafetyState), POINTER(SafetyParams), DP, DP, DP, DP]),
+    "ts_safety_shape": (None, [POINTER(SafetyState), POINTER(SafetyParams), DP, DP, DP, DP]),
     "ts_safety_energy_due": (c_int, [POINTER(SafetyState)]),
-    "ts_safety_layer_check": (c_int, [POINTER(SafetyState), POINTER(SafetyParams), DP, DP, IP, DP]),
+    "ts_safety_check": (c_int, [POINTER(SafetyState), POINTER(SafetyParams), DP, DP, IP, DP]),
     "ts_kinetic_energy": (c_double, [c_int, DP, DP]),
     "ts_py_sum": (c_double, [c_int, DP]),
     "ts_state_ok": (c_int, [c_int, DP, c_int, DP, c_int]),
@@ -138,10 +138,10 @@ _SIGNATURES: dict[str, tuple[object, list[object]]] = {
         None,
         [POINTER(WristFTState), POINTER(WristFTParams), DP, DP, DP, DP, DP, DP, DP, DP],
     ),
-    "ts_rot_log3": (None, [DP, DP]),
-    "ts_rot_exp3": (None, [DP, DP]),
+    "ts_log3": (None, [DP, DP]),
+    "ts_exp3": (None, [DP, DP]),
     "ts_operator_params_init": (None, [POINTER(OperatorParams), *[c_double] * 6]),
-    "ts_operator_target_advance": (None, [POINTER(OperatorState), POINTER(OperatorParams)]),
+    "ts_operator_advance": (None, [POINTER(OperatorState), POINTER(OperatorParams)]),
     "ts_operator_wrench": (None, [POINTER(OperatorState), POINTER(OperatorParams), DP, DP, DP, DP]),
 }
 
@@ -213,7 +213,7 @@ class Kernels:
         self, state: SafetyState, params: SafetyParams, q: Array, qd: Array, tau: Array
     ) -> Array:
         out = np.empty(params.n)
-        self.lib.ts_safety_layer_shape(
+        self.lib.ts_safety_shape(
             ctypes.byref(state), ctypes.byref(params), ptr(f64(q)), ptr(f64(qd)), ptr(f64(tau)), ptr(out)
         )
         return out
@@ -223,7 +223,7 @@ class Kernels:
     ) -> tuple[int, int, float]:
         joint, value = c_int(-1), c_double(np.nan)
         Mp = None if M is None else ptr(f64(M))
-        code = self.lib.ts_safety_layer_check(
+        code = self.lib.ts_safety_check(
             ctypes.byref(state),
             ctypes.byref(params),
             ptr(f64(qd)),
@@ -263,12 +263,12 @@ class Kernels:
     # -- rotations and operator ---------------------------------------------------------------
     def log3(self, R: Array) -> Array:
         out = np.empty(3)
-        self.lib.ts_rot_log3(ptr(f64(R, 9)), ptr(out))
+        self.lib.ts_log3(ptr(f64(R, 9)), ptr(out))
         return out
 
     def exp3(self, w: Array) -> Array:
         out = np.empty(9)
-        self.lib.ts_rot_exp3(ptr(f64(w, 3)), ptr(out))
+        self.lib.ts_exp3(ptr(f64(w, 3)), ptr(out))
         return out.reshape(3, 3)
 
     @staticmethod

@@ -346,11 +346,9 @@ def test_accelerometer_matches(
     py = ElbowAccelerometer(noise_std=noise, bias=bias, g=gravity, rng=rng)  # type: ignore[arg-type]
     c = k.accelerometer(noise, bias, gravity)
     a = py.read(phi)
-    assert k.lib.ts_accelerometer_read(ctypes.byref(c), phi, z) == a
-    assert k.lib.ts_accelerometer_swivel(ctypes.byref(c), a) == py.swivel(a)
-    assert (
-        k.lib.ts_accelerometer_swivel(ctypes.byref(c), 3 * gravity) == py.swivel(3 * gravity) == math.pi / 2
-    )
+    assert k.lib.ts_accel_read(ctypes.byref(c), phi, z) == a
+    assert k.lib.ts_accel_swivel(ctypes.byref(c), a) == py.swivel(a)
+    assert k.lib.ts_accel_swivel(ctypes.byref(c), 3 * gravity) == py.swivel(3 * gravity) == math.pi / 2
 
 
 class _FixedNormal:
@@ -365,9 +363,9 @@ class _FixedNormal:
 
 def test_accelerometer_clips_at_full_scale(k: Kernels) -> None:
     c = k.accelerometer(0.0, 30.0, 9.81)
-    assert k.lib.ts_accelerometer_read(ctypes.byref(c), 1.0, 0.0) == 2.0 * 9.81
+    assert k.lib.ts_accel_read(ctypes.byref(c), 1.0, 0.0) == 2.0 * 9.81
     c = k.accelerometer(0.0, -30.0, 9.81)
-    assert k.lib.ts_accelerometer_read(ctypes.byref(c), 1.0, 0.0) == -2.0 * 9.81
+    assert k.lib.ts_accel_read(ctypes.byref(c), 1.0, 0.0) == -2.0 * 9.81
 
 
 def test_f64_helper() -> None:
@@ -711,13 +709,13 @@ def test_operator_filter_matches(same: Callable[[object, object], None], k: Kern
             )
             st_.scripted = 0
         op.advance()
-        k.lib.ts_operator_target_advance(ctypes.byref(st_), ctypes.byref(p))
+        k.lib.ts_operator_advance(ctypes.byref(st_), ctypes.byref(p))
         _assert_operator_equal(same, st_, op)
     # Scripted: advance leaves the target alone.
     op.set_target(op.p + 0.01, op.R, np.ones(3), np.zeros(3), 0.3)
     st_ = k.operator_state(op)
     op.advance()
-    k.lib.ts_operator_target_advance(ctypes.byref(st_), ctypes.byref(p))
+    k.lib.ts_operator_advance(ctypes.byref(st_), ctypes.byref(p))
     _assert_operator_equal(same, st_, op)
 
 

@@ -28,7 +28,7 @@ static int cap(double step[3], double limit) {
     return 1;
 }
 
-void ts_operator_target_advance(ts_operator_state *s, const ts_operator_params *p) {
+void ts_operator_advance(ts_operator_state *s, const ts_operator_params *p) {
     if (s->scripted) return;
     double dt = p->dt, wn = p->omega;
     double k = wn * wn, c = 2.0 * wn;
@@ -45,7 +45,7 @@ void ts_operator_target_advance(ts_operator_state *s, const ts_operator_params *
     }
     double D[9], err[3], w[3], turn[3];
     ts_matmul_bt(s->goal_R, s->R, D); /* np.dot(goal_R, R.T) */
-    ts_rot_log3(D, err);
+    ts_log3(D, err);
     for (int i = 0; i < 3; i++) {
         w[i] = s->w[i] + (k * err[i] - c * s->w[i]) * dt;
         turn[i] = w[i] * dt;
@@ -57,7 +57,7 @@ void ts_operator_target_advance(ts_operator_state *s, const ts_operator_params *
         s->w[i] = w[i];
         wdt[i] = w[i] * dt;
     }
-    ts_rot_exp3(wdt, E);
+    ts_exp3(wdt, E);
     ts_matmul(E, s->R, Rn); /* np.dot(exp3(w dt), R) */
     memcpy(s->R, Rn, sizeof Rn);
     double sa = k * (s->goal_swivel - s->swivel) - c * s->swivel_rate;
@@ -74,7 +74,7 @@ void ts_operator_wrench(const ts_operator_state *s, const ts_operator_params *p,
     }
     double D[9], e[3];
     ts_matmul_bt(s->R, grip_xmat, D); /* np.dot(R, R_grip.T) */
-    ts_rot_log3(D, e);
+    ts_log3(D, e);
     for (int i = 0; i < 3; i++) {
         wrench[i] = p->K * (s->p[i] - grip_xpos[i]) + p->B * (s->v[i] - grip_vel[3 + i]);
         wrench[3 + i] = p->K_rot * e[i] + p->B_rot * (s->w[i] - grip_vel[i]);

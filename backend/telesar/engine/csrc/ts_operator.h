@@ -41,7 +41,7 @@ void ts_operator_params_init(ts_operator_params *p, double K, double B, double K
 
 /* Operator.advance: one tick of the goal filter (nothing when scripted). The target's step is
  * capped at TS_MAX_TARGET_SPEED dt [m] and TS_MAX_TARGET_RATE dt [rad]. */
-void ts_operator_target_advance(ts_operator_state *s, const ts_operator_params *p);
+void ts_operator_advance(ts_operator_state *s, const ts_operator_params *p);
 
 /* The hand wrench on the grip [N, N m], world axes, about the grip point (Operator.apply):
  * K (p - p_grip) + B (v - v_grip), K_rot log3(R R_grip^T) + B_rot (w - w_grip); zeros when

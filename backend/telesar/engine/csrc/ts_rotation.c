@@ -39,7 +39,7 @@ static void theta_axis(int i0, double val, double N[3][3], double *angle, double
     for (int k = 0; k < 3; k++) axis[k] /= axis_norm;
 }
 
-void ts_rot_log3(const double R[9], double w[3]) {
+void ts_log3(const double R[9], double w[3]) {
     /* renormalize_rotation_matrix, on columns: N[c] is column c. */
     double N[3][3];
     double c0[3] = {R[0], R[3], R[6]}, c1[3] = {R[1], R[4], R[7]};
@@ -75,7 +75,7 @@ void ts_rot_log3(const double R[9], double w[3]) {
     for (int k = 0; k < 3; k++) w[k] = nominal ? t * a[k] : theta_singular * axis_k[pick][k];
 }
 
-void ts_rot_exp3(const double v[3], double R[9]) {
+void ts_exp3(const double v[3], double R[9]) {
     double t2 = sqnorm3(v) + EPS * EPS;
     double t = sqrt(t2);
     double st = sin(t), ct = cos(t);

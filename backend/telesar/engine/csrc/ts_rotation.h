@@ -11,10 +11,10 @@ extern "C" {
 #endif
 
 /* Rotation vector w [rad] of R (pin.log3: R is first re-orthonormalised; angle in [0, pi]). */
-void ts_rot_log3(const double R[9], double w[3]);
+void ts_log3(const double R[9], double w[3]);
 
 /* Rotation matrix of the rotation vector w [rad] (pin.exp3). */
-void ts_rot_exp3(const double w[3], double R[9]);
+void ts_exp3(const double w[3], double R[9]);
 
 #ifdef __cplusplus
 }

@@ -29,7 +29,7 @@ int ts_safety_params_init(ts_safety_params *p, int n, double dt, const double *q
 
 void ts_safety_reset(ts_safety_state *s) { memset(s, 0, sizeof *s); }
 
-void ts_safety_layer_shape(ts_safety_state *s, const ts_safety_params *p, const double *q,
+void ts_safety_shape(ts_safety_state *s, const ts_safety_params *p, const double *q,
                      const double *qd, const double *tau_in, double *tau_out) {
     int saturated = 0;
     for (int i = 0; i < p->n; i++) {
@@ -69,7 +69,7 @@ double ts_kinetic_energy(int n, const double *qd, const double *M) {
     return 0.5 * e;
 }
 
-int ts_safety_layer_check(ts_safety_state *s, const ts_safety_params *p, const double *qd,
+int ts_safety_check(ts_safety_state *s, const ts_safety_params *p, const double *qd,
                     const double *M, int *joint, double *value) {
     int worst = 0; /* np.argmax: the first of the largest */
     for (int i = 1; i < p->n; i++)

@@ -23,7 +23,7 @@ extern "C" {
 #define TS_SPEED_SOFTNESS 0.5  /* [rad/s] excess speed at which the damping reaches tau max */
 #define TS_SATURATION_TIME 1.0 /* [s] a joint may stay pinned at its limit */
 #define TS_ENERGY_LIMIT 30.0   /* [J] kinetic energy of an arm running away */
-#define TS_ENERGY_EVERY 10     /* the energy is checked every 10th call of ts_safety_layer_check */
+#define TS_ENERGY_EVERY 10     /* the energy is checked every 10th call of ts_safety_check */
 
 /* check() results. Python formats the same messages from (code, joint, value). */
 enum {
@@ -48,7 +48,7 @@ typedef struct {
 /* The watchdog state. */
 typedef struct {
     int64_t pinned[TS_SAFETY_MAX_JOINTS]; /* consecutive ticks each joint's command was at/over tau */
-    int64_t tick;                         /* calls of ts_safety_layer_check since reset */
+    int64_t tick;                         /* calls of ts_safety_check since reset */
     int saturated;                        /* 1 if the last shape() saturated any joint */
 } ts_safety_state;
 
@@ -64,17 +64,17 @@ void ts_safety_reset(ts_safety_state *s);
 
 /* SafetyLayer.shape: tau_out [N m] from the law's tau_in at joint angles q [rad] and rates
  * qd [rad/s]; updates the pinned counters and s->saturated. tau_out may alias tau_in. */
-void ts_safety_layer_shape(ts_safety_state *s, const ts_safety_params *p, const double *q,
+void ts_safety_shape(ts_safety_state *s, const ts_safety_params *p, const double *q,
                      const double *qd, const double *tau_in, double *tau_out);
 
-/* 1 if the next ts_safety_layer_check will evaluate the kinetic energy (and so reads M). */
+/* 1 if the next ts_safety_check will evaluate the kinetic energy (and so reads M). */
 int ts_safety_energy_due(const ts_safety_state *s);
 
 /* SafetyLayer.check: a reason to safe-stop. M is the n x n joint-space mass matrix at q,
  * row-major [kg m^2], read only when the energy is due (may be NULL otherwise). On
  * TS_SAFETY_PINNED *joint is the worst joint and *value its torque limit [N m]; on
  * TS_SAFETY_ENERGY *value is the energy [J] (joint -1). */
-int ts_safety_layer_check(ts_safety_state *s, const ts_safety_params *p, const double *qd,
+int ts_safety_check(ts_safety_state *s, const ts_safety_params *p, const double *qd,
                     const double *M, int *joint, double *value);
 
 /* Kinetic energy 0.5 qd^T M qd [J] (numpy's `0.5 * (qd @ M @ qd)`). */

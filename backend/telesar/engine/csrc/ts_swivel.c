@@ -280,13 +280,13 @@ int ts_swivel_solve(const ts_swivel_geometry *g, const double P[3], const double
     return TS_SWIVEL_OK;
 }
 
-double ts_accelerometer_read(const ts_accelerometer *a, double phi_true, double z) {
+double ts_accel_read(const ts_accelerometer *a, double phi_true, double z) {
     double r = a->g * sin(phi_true) + a->bias;
     if (a->noise_std > 0.0) r += a->noise_std * z;
     double fs = 2.0 * a->g; /* ADXL202E full scale, +-2 g */
     return ts_py_min(ts_py_max(r, -fs), fs);
 }
 
-double ts_accelerometer_swivel(const ts_accelerometer *a, double reading) {
+double ts_accel_swivel(const ts_accelerometer *a, double reading) {
     return asin(ts_py_min(ts_py_max(reading / a->g, -1.0), 1.0));
 }

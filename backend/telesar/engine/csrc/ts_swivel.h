@@ -75,10 +75,10 @@ typedef struct {
 
 /* Reading [m/s^2] at swivel phi_true [rad]; z is the standard-normal sample (used only when
  * noise_std > 0, as the Python model draws one only then). */
-double ts_accelerometer_read(const ts_accelerometer *a, double phi_true, double z);
+double ts_accel_read(const ts_accelerometer *a, double phi_true, double z);
 
 /* Swivel [rad] of a reading [m/s^2]: asin(a / g) (eq 14), in [-pi/2, pi/2]. */
-double ts_accelerometer_swivel(const ts_accelerometer *a, double reading);
+double ts_accel_swivel(const ts_accelerometer *a, double reading);
 
 #ifdef __cplusplus
 }
