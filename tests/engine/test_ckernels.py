@@ -11,6 +11,8 @@ from __future__ import annotations
 import copy
 import ctypes
 import math
+import re
+import sys
 from collections.abc import Callable
 from pathlib import Path
 
@@ -661,6 +663,15 @@ def _rotations(rng: np.random.Generator, n: int) -> list[np.ndarray]:
         out.append(pin.exp3(e))
         out.append(pin.exp3(-e))
     return out
+
+
+def test_taylor_precisions_are_pows() -> None:
+    """ts_rotation.c's literals of Pinocchio's TaylorSeriesExpansion precisions."""
+    src = (CSRC / "ts_rotation.c").read_text()
+    for degree in (2, 3):
+        literal = re.search(rf"#define PRECISION_{degree} (\S+)", src)
+        assert literal is not None
+        assert float.fromhex(literal.group(1)) == math.pow(sys.float_info.epsilon, 1.0 / (degree + 1))
 
 
 def test_log3_matches_pinocchio(k: Kernels) -> None:

@@ -1,9 +1,9 @@
 /* Pinocchio's log3 / exp3 ported to C; see ts_rotation.h. Eigen's reductions as the wheel's
  * build evaluates them (found by comparing with pin.log3 bit for bit): a vectorised squared
  * norm of a contiguous 3-vector sums (x0^2 + x1^2) + x2^2, the strided trace is unrolled as a
- * tree, R00 + (R11 + R22); the cross product is the textbook formula. The rest is written
- * out in Pinocchio's order; the branches that Pinocchio selects with if_then_else are computed the same way
- * (both sides evaluated, one kept), so NaNs of the unused side never leak. */
+ * tree, R00 + (R11 + R22); the cross product is the textbook formula. The rest follows
+ * Pinocchio's expressions in order. Pinocchio evaluates both sides of each if_then_else and
+ * keeps one; here only the kept side is computed (the same value: each is a pure function). */
 #include "ts_rotation.h"
 
 #include <float.h>
@@ -21,8 +21,11 @@ static void cross3(const double a[3], const double b[3], double out[3]) {
     out[2] = a[0] * b[1] - a[1] * b[0];
 }
 
-/* TaylorSeriesExpansion<double>::precision<degree>(): eps^(1 / (degree + 1)). */
-static double precision(int degree) { return pow(EPS, 1.0 / (double)(degree + 1)); }
+/* TaylorSeriesExpansion<double>::precision<degree>() = pow(eps, 1 / (degree + 1)), as the C
+ * library computes it (Pinocchio evaluates it once at run time; the test suite checks these
+ * literals against pow). */
+#define PRECISION_2 0x1.965fea53d6e41p-18 /* pow(eps, 1/3) */
+#define PRECISION_3 0x1.0000000000000p-13 /* pow(eps, 1/4) */
 
 /* internal::compute_theta_axis<i0>, N column-major as Pinocchio sees it: N[c][r] = R(r, c). */
 static void theta_axis(int i0, double val, double N[3][3], double *angle, double axis[3]) {
@@ -50,16 +53,12 @@ void ts_log3(const double R[9], double w[3]) {
 #define RC(r, c) N[c][r]
     double tr = RC(0, 0) + (RC(1, 1) + RC(2, 2)); /* Eigen's unrolled diagonal().sum() */
     double cos_value = (tr - 1.0) / 2.0;
-    double prec = precision(2);
+    double prec = PRECISION_2;
 
     /* Singular case theta = pi: the axis from the largest diagonal entry. */
-    double val[3], theta_k[3], axis_k[3][3];
-    for (int k = 0; k < 3; k++) {
-        val[k] = 2.0 * RC(k, k) - tr + 1.0;
-        theta_axis(k, val[k], N, &theta_k[k], axis_k[k]);
-    }
+    double val[3];
+    for (int k = 0; k < 3; k++) val[k] = 2.0 * RC(k, k) - tr + 1.0;
     int pick = val[0] >= val[1] ? (val[0] >= val[2] ? 0 : 2) : (val[1] >= val[2] ? 1 : 2);
-    double theta_singular = theta_k[pick];
 
     double acos_expansion = sqrt(2.0 * (1.0 - cos_value) + EPS * EPS);
     double theta_nominal = tr <= 3.0 - prec
@@ -71,15 +70,21 @@ void ts_log3(const double R[9], double w[3]) {
     double n2 = sqnorm3(a);
     double t = theta_nominal >= prec ? theta_nominal / sin(theta_nominal)
                                      : 1.0 + n2 / 6.0 + n2 * n2 * 3.0 / 40.0;
-    int nominal = cos_value >= -1.0 + prec;
-    for (int k = 0; k < 3; k++) w[k] = nominal ? t * a[k] : theta_singular * axis_k[pick][k];
+    if (cos_value >= -1.0 + prec) {
+        for (int k = 0; k < 3; k++) w[k] = t * a[k];
+        return;
+    }
+    /* Pinocchio evaluates all three candidate axes and keeps one; only that one is needed. */
+    double theta_singular, axis[3];
+    theta_axis(pick, val[pick], N, &theta_singular, axis);
+    for (int k = 0; k < 3; k++) w[k] = theta_singular * axis[k];
 }
 
 void ts_exp3(const double v[3], double R[9]) {
     double t2 = sqnorm3(v) + EPS * EPS;
     double t = sqrt(t2);
     double st = sin(t), ct = cos(t);
-    double prec = precision(3);
+    double prec = PRECISION_3;
     int big = t > prec;
     double alpha_vxvx = big ? (1.0 - ct) / t2 : 0.5 - t2 / 24.0;
     double alpha_vx = big ? st / t : 1.0 - t2 / 6.0;
