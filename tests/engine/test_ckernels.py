@@ -23,6 +23,7 @@ import pytest
 from _cbuild import CSRC, build_library, compiler
 from _ckernels import (
     DP,
+    SOURCES,
     EncoderParams,
     Kernels,
     LowPassParams,
@@ -122,8 +123,9 @@ def test_numpy_rounds_as_assumed(numeric: ctypes.CDLL) -> None:
         )
 
 
-def test_sources_are_found() -> None:
-    assert (CSRC / "ts_swivel.c").is_file()
+def test_kernels_compile_without_warnings(tmp_path: Path) -> None:
+    strict = ["-Wall", "-Wextra", "-Wpedantic", "-Wshadow", "-Werror"]
+    build_library(SOURCES, tmp_path, name="strict", extra_flags=strict)
 
 
 # -- Python float arithmetic ---------------------------------------------------------------

@@ -80,8 +80,9 @@ int ts_safety_check(ts_safety_state *s, const ts_safety_params *p, const double 
 /* Kinetic energy 0.5 qd^T M qd [J] (numpy's `0.5 * (qd @ M @ qd)`). */
 double ts_kinetic_energy(int n, const double *qd, const double *M);
 
-/* Python's sum(a) over doubles (left to right from 0): finite iff every entry is (short of
- * an overflowing sum), the session's one-sum finiteness test. */
+/* Python 3.11's sum(a) over doubles (left to right from 0): finite iff every entry is (short
+ * of an overflowing sum), the session's one-sum finiteness test. (Python 3.12+ sums floats
+ * with compensation: other last bits, the same finiteness.) */
 double ts_py_sum(int n, const double *a);
 
 /* Session._check_state's test of one world: 1 if sum(qpos) + sum(qvel) is finite and the
