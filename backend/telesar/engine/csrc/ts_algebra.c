@@ -78,10 +78,11 @@ void ts_arm_gravity(ts_arm *a, const double *q, int payload, double *g) {
   rne(a, NULL, g);
 }
 
-/* Joint-space inertia [kg m^2] (armature included), nv x nv row-major, payload model. */
-void ts_arm_mass(ts_arm *a, const double *q, double *M) {
+/* Joint-space inertia [kg m^2] (armature included), nv x nv row-major, of the dynamic
+ * (payload) or nominal model. */
+void ts_arm_mass(ts_arm *a, const double *q, int payload, double *M) {
   double full[TS_NV * TS_NV];
-  set_payload(a, 1);
+  set_payload(a, payload);
   a->prepared = 0;
   for (int64_t i = 0; i < a->nv; i++) a->d->qpos[a->dof[i]] = q[i];
   mj_kinematics(a->m, a->d);
@@ -135,15 +136,7 @@ void ts_arm_algebra(ts_arm *a, const double *q, const double *qd, const double *
   if (jdq) ts_arm_jdot_qdot(a, qd, jdq);
   if (tau) rne(a, qdd, tau);
   if (g) ts_arm_gravity(a, q, (int)payload, g);
-  if (M) {
-    double Mm[TS_NV * TS_NV];
-    int64_t saved = a->payload_body;
-    if (!payload) a->payload_body = -1; /* M of the model without payload: mass stays 0 */
-    if (!payload) set_payload(a, 0);
-    ts_arm_mass(a, q, Mm);
-    a->payload_body = saved;
-    memcpy(M, Mm, (size_t)(a->nv * a->nv) * sizeof(double));
-  }
+  if (M) ts_arm_mass(a, q, (int)payload, M);
 }
 
 int ts_abi(void) { return TS_ABI; }

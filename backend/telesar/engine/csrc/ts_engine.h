@@ -17,6 +17,12 @@
 
 #ifndef M_PI
 #define M_PI 3.14159265358979323846 /* -std=c11 does not define it */
+/* Exact save / restore of an MjData: the header before `buffer`, the buffer and the used
+ * arena. ts_save_data returns the bytes needed (out NULL or too small: nothing written);
+ * ts_load_data returns 0, or -1 for a blob of another model. */
+int64_t ts_save_data(const mjData *d, char *out, int64_t cap);
+int64_t ts_load_data(mjData *d, const char *in, int64_t len);
+
 /* n mj_steps of each of `count` worlds and nothing else (the physics floor, benchmarks). */
 void ts_step_worlds(mjModel **m, mjData **d, int64_t count, int64_t n);
 
@@ -153,9 +159,25 @@ int64_t ts_layout_check(int64_t which);
 void ts_arm_algebra(ts_arm *a, const double *q, const double *qd, const double *qdd, int64_t payload,
                     double *p, double *R, double *J, double *jdq, double *tau, double *g, double *M);
 
+/* The tick's arm algebra on the nominal model (ts_algebra.c). The task state of the arm's
+ * measurement (a->q, a->qd) fills x, R, xd, J, jdq, Jfull and prepares the nominal data
+ * for ts_arm_rnea; gravity and mass are at q, of the payload (1) or nominal (0) model. */
+void ts_arm_task_state(ts_arm *a);
+void ts_arm_rnea(ts_arm *a, const double *qdd, double *tau);
+void ts_arm_gravity(ts_arm *a, const double *q, int payload, double *g);
+void ts_arm_mass(ts_arm *a, const double *q, int payload, double *M);
+void ts_arm_jacobian_full(ts_arm *a, double *Jfull);
+void ts_arm_jdot_qdot(ts_arm *a, const double *qd, double *jdq);
+
 /* Run ticks_todo ticks of each session, in order; a session stops early after a tick that
  * tripped a fault. The ticks run are in ticks_done. */
 void ts_run(ts_session **sessions, int64_t count);
+
+/* Exact save / restore of an MjData: the header before `buffer`, the buffer and the used
+ * arena. ts_save_data returns the bytes needed (out NULL or too small: nothing written);
+ * ts_load_data returns 0, or -1 for a blob of another model. */
+int64_t ts_save_data(const mjData *d, char *out, int64_t cap);
+int64_t ts_load_data(mjData *d, const char *in, int64_t len);
 
 /* n mj_steps of each of `count` worlds and nothing else (the physics floor, benchmarks). */
 void ts_step_worlds(mjModel **m, mjData **d, int64_t count, int64_t n);

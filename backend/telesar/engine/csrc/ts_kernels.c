@@ -7,7 +7,6 @@
 #include "ts_sensors.h"
 #include "ts_swivel.h"
 
-void ts_arm_mass(ts_arm *a, const double *q, double *M);
 
 void tk_encoders(ts_arm *a) {
   ts_encoder_params p = {.n = (int)a->nv};
@@ -134,7 +133,7 @@ int64_t tk_safety_check(ts_arm *a, double dt, int64_t *joint, double *value) {
   double M[TS_NV * TS_NV];
   const double *Mp = NULL;
   if (ts_safety_energy_due(&st)) {
-    ts_arm_mass(a, a->q, M);
+    ts_arm_mass(a, a->q, 1, M);
     Mp = M;
   }
   int j = -1;

@@ -16,10 +16,6 @@
 #include "ts_numeric.h"
 #include "ts_safety.h"
 
-void ts_arm_task_state(ts_arm *a);
-void ts_arm_rnea(ts_arm *a, const double *qdd, double *tau);
-void ts_arm_gravity(ts_arm *a, const double *q, int payload, double *g);
-void ts_arm_mass(ts_arm *a, const double *q, double *M);
 
 
 /* ---- channel frames -------------------------------------------------------------------- */
