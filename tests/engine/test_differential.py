@@ -264,3 +264,24 @@ def test_replay_of_a_compiled_recording_is_exact(tmp_path: Path, config: Session
     report = replay(rec.path)
     assert report.states >= 60
     assert report.max_deviation == 0.0, report.deviation
+
+
+@pytest.mark.parametrize("config", [TELESAR, DUAL], ids=["telesar", "dual"])
+def test_reset_gives_the_fresh_run_again(config: SessionConfig) -> None:
+    """After a reset (with a fault, a law switch and noise before it) the compiled engine
+    re-runs what a fresh session runs, bit for bit."""
+    cfg = replace(config, engine="compiled", ft_noise=(0.1, 0.005), accel_noise=0.05, channel_delay_ticks=2)
+    script = _goal([0.02, 0.01, 0.02])
+    fresh = _run(cfg, script, 400)
+    s = Session(replace(cfg, telemetry_seconds=0.4))
+    s_script_batches(s, _both(script, _at(100, lambda x: x.set_control("symmetric"))), 300)
+    s.rig.worlds[0].data.qvel[0] = 40.0  # a fault
+    s.step(5)
+    assert s.status == "faulted"
+    s.reset()
+    s.set_control("impedance")  # the fresh run's law (reset keeps the law)
+    s.reset()
+    s_script_batches(s, script, 400)
+    again = s.telemetry.window()
+    for f in fresh:
+        assert fresh[f].tobytes() == again[f].tobytes(), f
