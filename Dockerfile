@@ -3,12 +3,13 @@
 FROM python:3.11-slim-bookworm
 
 ENV PYTHONDONTWRITEBYTECODE=1 PIP_NO_CACHE_DIR=1 TELESAR_DATA_DIR=/data
+# gcc and libc6-dev build the compiled tick (telesar.engine) at `pip install -e .`.
 RUN apt-get update -q \
-    && apt-get install -y -q --no-install-recommends libgl1 libglib2.0-0 \
+    && apt-get install -y -q --no-install-recommends libgl1 libglib2.0-0 gcc libc6-dev \
     && rm -rf /var/lib/apt/lists/*
 
 WORKDIR /app
-COPY pyproject.toml README.md ./
+COPY pyproject.toml setup.py README.md ./
 COPY backend ./backend
 COPY models ./models
 COPY frontend_static ./frontend_static
