@@ -285,3 +285,15 @@ def test_reset_gives_the_fresh_run_again(config: SessionConfig) -> None:
     again = s.telemetry.window()
     for f in fresh:
         assert fresh[f].tobytes() == again[f].tobytes(), f
+
+
+def test_lockstep_energy_watchdog_trips_alike() -> None:
+    """The kinetic energy watchdog trips both engines at the same tick with the same
+    reason (the saturation watchdog's kernel is checked against SafetyLayer in
+    test_ckernels.py)."""
+
+    def fling(s: Session) -> None:
+        s.rig.worlds[1].data.qvel[:2] = 15.0  # below the runaway speed, far above 30 J
+
+    _ref, com = lockstep(TELESAR, _at(20, fling), 60)
+    assert "kinetic energy" in (com.fault or "")
