@@ -41,7 +41,8 @@ import numpy as np
 import pinocchio as pin
 
 from telesar.engine import load
-from telesar.sim.session import Session, SessionConfig
+from telesar.sim.config import SessionConfig
+from telesar.sim.session import Session
 
 #: (label, scenario, axes, law); the first row is the headline figure.
 ROWS: tuple[tuple[str, str, str, str], ...] = (

@@ -15,7 +15,7 @@ engine = pytest.importorskip("telesar.engine")
 if not engine.available():  # pragma: no cover - only without a C compiler at install
     pytest.skip(engine.unavailable_reason() or "", allow_module_level=True)
 
-from telesar.engine.compiled import ArmAlgebra  # noqa: E402
+from telesar.engine.nominal import ArmAlgebra  # noqa: E402
 
 RTOL = 1e-12
 

@@ -22,7 +22,8 @@ engine = pytest.importorskip("telesar.engine")
 if not engine.available():  # pragma: no cover - only without a C compiler at install
     pytest.skip(engine.unavailable_reason() or "", allow_module_level=True)
 
-from telesar.engine.compiled import CompiledEngine, load_state, save_state  # noqa: E402
+from telesar.engine.state_io import load_state, save_state  # noqa: E402
+from telesar.sim.session import compiled_engine  # noqa: E402
 
 RTOL = 1e-9
 Script = Callable[[int, Session], None]
@@ -66,7 +67,7 @@ def _close(a: np.ndarray, b: np.ndarray, what: str) -> None:
 def lockstep(config: SessionConfig, script: Script, ticks: int) -> tuple[Session, Session]:
     ref = Session(replace(config, engine="python"))
     com = Session(replace(config, engine="compiled"))
-    mirror = CompiledEngine(ref)  # reads the reference session's objects into a C state
+    mirror = compiled_engine(ref)  # reads the reference session's objects into a C state
     fields = list(ref.telemetry.fields)
     for k in range(ticks):
         script(k, ref)
@@ -247,10 +248,11 @@ def test_state_save_and_restore_is_exact(config: SessionConfig) -> None:
 @pytest.mark.parametrize("config", [TELESAR, DUAL], ids=["telesar", "dual"])
 def test_replay_of_a_compiled_recording_is_exact(tmp_path: Path, config: SessionConfig) -> None:
     from telesar.recording.replay import replay
+    from telesar.recording.writer import start_recording
 
     s = Session(replace(config, engine="compiled", seed=3, ft_noise=(0.1, 0.005), accel_noise=0.05))
     s.step(100)
-    rec = s.start_recording(str(tmp_path / "run.mcap"))
+    rec = start_recording(s, str(tmp_path / "run.mcap"))
     s.set_operator_goal(s.operator.p + [0.03, 0.0, 0.0], [1, 0, 0, 0], 0.0)
     s.step(300)
     s.set_control("symmetric")

@@ -8,7 +8,8 @@ import pytest
 
 from telesar import engine
 from telesar.errors import ParameterError
-from telesar.sim.session import Session, SessionConfig, config_from_dict, config_to_dict
+from telesar.sim.config import SessionConfig, config_from_dict, config_to_dict
+from telesar.sim.session import Session
 
 needs_engine = pytest.mark.skipif(not engine.available(), reason=engine.unavailable_reason() or "")
 
@@ -20,9 +21,11 @@ def test_version_mismatch_is_a_clear_error() -> None:
 
 
 def test_missing_extension_says_how_to_build_it(monkeypatch: pytest.MonkeyPatch, tmp_path) -> None:
-    monkeypatch.setattr(engine, "_LIB", None)
-    monkeypatch.setattr(engine, "_ERROR", None)
-    monkeypatch.setattr(engine, "LIB_DIR", str(tmp_path))  # a build without the library
+    from telesar.engine import library
+
+    monkeypatch.setattr(library, "_LIB", None)
+    monkeypatch.setattr(library, "_ERROR", None)
+    monkeypatch.setattr(library, "LIB_DIR", str(tmp_path))  # a build without the library
     with pytest.raises(engine.EngineUnavailableError, match=r"pip install -e \.") as err:
         engine.load()
     assert "C compiler" in str(err.value) and "engine='python'" in str(err.value)

@@ -1,4 +1,5 @@
-"""The compiled engine of one session: its C state, built from the Session's objects.
+"""The compiled engine of one session: its C state, built from the Session's objects
+(long because it mirrors every piece of a Session's tick state into the C struct and back).
 
 The Python objects of a Session (operator, sensors, safety layers, channel, aligner,
 controllers, telemetry) stay the state that every reader and every input sees. Before each
@@ -33,12 +34,10 @@ model), the index clamped to the frames still in the ring.
 from __future__ import annotations
 
 import ctypes
-import json
 from collections import deque
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
-import mujoco
 import numpy as np
 
 from telesar.control.base import DT, ChannelFrame
@@ -47,20 +46,19 @@ from telesar.control.impedance import ImpedanceSide
 from telesar.control.position import PositionServoSlave
 from telesar.control.symmetric import SymmetricMaster
 from telesar.control.task import ArcTask, TaskPose, WristTask
-from telesar.engine import layout, load
+from telesar.engine import layout
+from telesar.engine.library import load
+from telesar.engine.nominal import NominalArm, set_payload
 from telesar.kinematics import swivel as swivel_ik
 from telesar.sim import safety as safety_mod
 
 if TYPE_CHECKING:
-    from telesar.arms.model import ArmModel
     from telesar.sim.rig import Side
     from telesar.sim.session import Session
 
 Array = np.ndarray
 #: A channel model: (first send index, ticks) -> (ticks, 2) send indices to deliver.
 Delivery = Callable[[int, int], Array]
-#: Radius and height [m] of the 0.5 kg forearm weight (ArmModel.set_payload, the scenes).
-PAYLOAD_R, PAYLOAD_H = 0.055, 0.04
 
 
 def _np(field: Any) -> Array:
@@ -79,46 +77,12 @@ def _views(struct: ctypes.Structure) -> dict[str, Array]:
     return out
 
 
-class NominalArm:
-    """The controllers' own MuJoCo model of one arm: the arm's MJCF, locked joints held at
-    their lock angles (a reduced model), the forearm payload body's mass set on demand."""
-
-    def __init__(self, arm: ArmModel) -> None:
-        self.arm = arm
-        self.model = mujoco.MjModel.from_xml_path(arm.spec.path)
-        self.data = mujoco.MjData(self.model)
-        m = self.model
-        for name, value in arm.locked.items():
-            self.data.qpos[m.jnt_qposadr[m.joint(name).id]] = value
-        self.dof = [int(m.jnt_dofadr[m.joint(n).id]) for n in arm.joint_names]
-        site = m.site(arm.spec.wrist_site)
-        self.site, self.site_body = int(site.id), int(site.bodyid[0])
-        self.payload_body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "forearm_weight")
-
-    def fill(self, a: layout.Arm, payload_mass: float = 0.0) -> None:
-        arm = self.arm
-        a.m, a.d = self.model._address, self.data._address
-        a.nv, a.nvm = arm.nv, self.model.nv
-        _np(a.dof)[: arm.nv] = self.dof
-        a.site, a.site_body, a.payload_body = self.site, self.site_body, self.payload_body
-        set_payload(a, payload_mass)
-        _np(a.damping)[: arm.nv] = arm._damping
-        _np(a.frictionloss)[: arm.nv] = arm._friction
-        _np(a.tau_max)[: arm.nv] = arm.tau_max
-
-
-def set_payload(a: layout.Arm, mass: float) -> None:
-    """The payload of the dynamic model [kg] (a 0.055 m x 0.04 m cylinder, 0: none)."""
-    r, h = PAYLOAD_R, PAYLOAD_H
-    a.payload_mass = mass
-    side = mass * (3 * r * r + h * h) / 12.0
-    _np(a.payload_inertia)[:] = (side, side, 0.5 * mass * r * r)
-
-
 class CompiledEngine:
     """The C state of one Session and its synchronisation with the Session's objects."""
 
-    def __init__(self, session: Session) -> None:
+    def __init__(self, session: Session, hold_damping: float, blend_time: float) -> None:
+        """`hold_damping` [s/rad] and `blend_time` [s]: the session's HOLD_DAMPING and
+        BLEND_TIME (passed in: this module does not import the session's)."""
         self.lib = load()
         self.session = session
         rig = session.rig
@@ -149,13 +113,11 @@ class CompiledEngine:
             sg.L1, sg.L2 = g.L1, g.L2
             _np(sg.Q0)[:] = g.Q0.ravel()
             _np(sg.q_min)[:], _np(sg.q_max)[:], _np(sg.q_home)[:] = g.q_min, g.q_max, g.q_home
-        from telesar.sim import session as session_mod
-
         st.dt = DT
-        st.hold_damping = session_mod.HOLD_DAMPING
-        st.safe_damping = session_mod.SAFE_DAMPING
-        st.unstable_speed = session_mod.UNSTABLE_SPEED
-        st.blend_ticks = round(session_mod.BLEND_TIME / DT)
+        st.hold_damping = hold_damping
+        st.safe_damping = safety_mod.SAFE_DAMPING
+        st.unstable_speed = safety_mod.UNSTABLE_SPEED
+        st.blend_ticks = round(blend_time / DT)
         # channel ring: the delay line plus the frame of this tick
         st.delay = session.channel.delay_ticks
         st.ring_cap = st.delay + 2
@@ -167,7 +129,7 @@ class CompiledEngine:
         self._bind_telemetry()
         # Views of the struct used every batch, sliced once.
         sv, av = self.sv, self.av
-        self._good_views = [
+        self._good_views = [  # StateGuard's last finite state per world
             (
                 sv["good_q"][w * layout.NQ : w * layout.NQ + world.model.nq],
                 sv["good_v"][w * layout.NQ : w * layout.NQ + world.model.nv],
@@ -272,7 +234,7 @@ class CompiledEngine:
             s.controllers,
             s._blend_from,
             s.env,
-            s._good,
+            s.guard._watch,
             s.aligner._x0,
             s.tau_m,
             m.last_true,
@@ -321,7 +283,7 @@ class CompiledEngine:
             self._ctrl(st.blend_from, s._blend_from)
             self._blend_src = s._blend_from
         st.blend_left = s._blend_left
-        for (gq, gv), (vq, vv) in zip(s._good, self._good_views, strict=True):
+        for (*_, gq, gv), (vq, vv) in zip(s.guard._watch, self._good_views, strict=True):
             vq[:] = gq
             vv[:] = gv
         self._operator_in()
@@ -417,7 +379,7 @@ class CompiledEngine:
         s._blend_left = st.blend_left
         if not st.blending:
             s._blend_from = None
-        for (gq, gv), (vq, vv) in zip(s._good, self._good_views, strict=True):
+        for (*_, gq, gv), (vq, vv) in zip(s.guard._watch, self._good_views, strict=True):
             gq[:] = vq
             gv[:] = vv
         op, sv = s.operator, self.sv
@@ -562,281 +524,3 @@ _CONTROLLERS: dict[type, int] = {
     PositionServoSlave: layout.LAW_IDS["symmetric"],  # the servo slave of both classical laws
     ForceFeedbackMaster: layout.LAW_IDS["force_feedback"],
 }
-
-
-# -- batches ------------------------------------------------------------------------------------
-def _ticks_to_event(s: Session, n: int) -> int:
-    """Ticks (<= n, >= 1) until the next Python-side event: a scheduled input, an operator
-    watchdog transition, a recorded state."""
-    k = n
-    t0 = s.total_ticks
-    if s._scheduled:
-        k = min(k, max(1, int(s._scheduled[-1]["tick"]) - t0))
-    if s.driver is not None or s.operator_state != "active":
-        limit = {"active": 1.0, "frozen": 2.0}.get(s.operator_state)
-        if limit is not None:
-            timeout = limit * s.config.operator_timeout
-            # First tick t > t0 at which (t - seen) * DT > timeout, as _watch_operator computes it.
-            t = max(t0 + 1, s._driver_seen + int(timeout / DT) - 1)
-            while (t - s._driver_seen) * DT <= timeout:
-                t += 1
-            k = min(k, max(1, t - t0))
-    if s.recorder is not None:
-        every = s.config.record_every
-        k = min(k, every - t0 % every)
-    return k
-
-
-def _pre_tick(s: Session) -> None:
-    """The part of `Session._tick` before the measurements: due inputs, operator watchdog."""
-    while s._scheduled and int(s._scheduled[-1]["tick"]) <= s.total_ticks:
-        msg = s._scheduled.pop()
-        s.apply_input(msg["kind"], msg["data"])
-    s._watch_operator()
-
-
-def _post_batch(s: Session, e: CompiledEngine) -> None:
-    e.sync_out()
-    e.rewind_noise(e.state.ticks_done)
-    reason = e.trip_reason()
-    if reason is not None:
-        # The fault happened inside the last tick, before its tick count: report it there.
-        s.total_ticks -= 1
-        try:
-            s._trip(reason)
-        finally:
-            s.total_ticks += 1
-    rec = s.recorder
-    if rec is not None and s.total_ticks % s.config.record_every == 0:
-        rec.write("/telesar/state", s.total_ticks, s.record_state())
-
-
-def _prepare(s: Session, e: CompiledEngine | None, left: int) -> int:
-    """The Python side of a batch start; the ticks the batch may run (the C state is ready
-    for them), or minus the ticks the Python tick ran instead."""
-    if e is None:
-        raise ValueError("step_compiled: a session without the compiled engine")
-    _pre_tick(s)
-    k = _ticks_to_event(s, left)
-    if e.supported() is not None:
-        for _ in range(k):  # a law the engine lacks, or a Python override: the Python tick
-            s._tick()
-        return -k
-    e.sync_in()
-    e.draw_noise(k)
-    e._fill_delivery(k)
-    e.state.ticks_todo = k
-    return k
-
-
-def step_many(sessions: list[Session], n: int, errors: list[BaseException | None] | None = None) -> None:
-    """Advance each session n ticks; the C part of every round in one GIL-free call. With
-    `errors` (one entry per session) a session that raises is recorded there and skipped
-    for the rest of the call, and the others go on; without, the exception propagates."""
-    lib = load()
-    if len(sessions) == 1 and errors is None:  # Session.step: no batch bookkeeping
-        s = sessions[0]
-        e = s._engine
-        left = n
-        while left > 0:
-            k = _prepare(s, e, left)
-            if k < 0:
-                left += k
-                continue
-            lib.ts_run(e._one, 1)  # ctypes releases the GIL for the call
-            _post_batch(s, e)
-            left -= e.state.ticks_done
-        return
-    left_of = [n] * len(sessions)
-
-    def failed(i: int, exc: BaseException) -> None:
-        if errors is None:
-            raise exc
-        errors[i] = exc
-        left_of[i] = 0
-
-    while True:
-        batch: list[tuple[int, Session, CompiledEngine]] = []
-        for i, s in enumerate(sessions):
-            if left_of[i] <= 0:
-                continue
-            try:
-                k = _prepare(s, s._engine, left_of[i])
-            except Exception as exc:
-                failed(i, exc)
-                continue
-            if k < 0:
-                left_of[i] += k
-            else:
-                batch.append((i, s, s._engine))
-        if not batch:
-            if max(left_of) <= 0:
-                return
-            continue
-        ptrs = (ctypes.c_void_p * len(batch))(*[e.ptr.value for _, _, e in batch])
-        lib.ts_run(ptrs, len(batch))  # ctypes releases the GIL for the call
-        for i, s, e in batch:
-            try:
-                _post_batch(s, e)
-            except Exception as exc:
-                failed(i, exc)
-                continue
-            left_of[i] -= e.state.ticks_done
-
-
-class ArmAlgebra:
-    """The compiled arm algebra of one ArmModel, callable from Python (tests, checks)."""
-
-    def __init__(self, arm: ArmModel, payload_mass: float = 0.0) -> None:
-        self.lib = load()
-        self.nominal = NominalArm(arm)
-        self.arm = layout.Arm()
-        self.nominal.fill(self.arm, payload_mass)
-        self.nv = arm.nv
-
-    def evaluate(self, q: Array, qd: Array, qdd: Array, payload: bool = True) -> dict[str, Array]:
-        """Wrist p [m], R, J (6 x nv, LOCAL_WORLD_ALIGNED), jdot_qdot (6), rnea tau [N m],
-        gravity g [N m] and mass matrix M [kg m^2] at (q, qd, qdd)."""
-        n = self.nv
-        q, qd, qdd = (np.ascontiguousarray(x, dtype=float) for x in (q, qd, qdd))
-        out = {
-            "p": np.zeros(3),
-            "R": np.zeros(9),
-            "J": np.zeros((6, n)),
-            "jdot_qdot": np.zeros(6),
-            "tau": np.zeros(n),
-            "g": np.zeros(n),
-            "M": np.zeros((n, n)),
-        }
-        self.lib.ts_arm_algebra(
-            ctypes.byref(self.arm),
-            q.ctypes.data,
-            qd.ctypes.data,
-            qdd.ctypes.data,
-            int(payload),
-            *(out[k].ctypes.data for k in ("p", "R", "J", "jdot_qdot", "tau", "g", "M")),
-        )
-        out["R"] = out["R"].reshape(3, 3)
-        return out
-
-
-# -- state in and out --------------------------------------------------------------------------
-_ARM_POINTERS = ("m", "d", "pm", "pd")
-_POINTERS = ("wm", "wd", "ring", "deliver", "tel_buf", "noise")
-_BLOB_MAGIC = b"TSENGINE1\n"
-
-
-def _law_of(controller: Any) -> str:
-    for law, classes in (
-        ("impedance", (ImpedanceSide,)),
-        ("symmetric", (SymmetricMaster,)),
-        ("force_feedback", (ForceFeedbackMaster,)),
-    ):
-        if isinstance(controller, classes):
-            return law
-    raise ValueError(f"no law of controller {type(controller).__name__}")
-
-
-def save_state(engine: CompiledEngine) -> bytes:
-    """The engine's whole state as bytes: the C struct (both arms' filters, safety layers,
-    operator, swivel, channel, aligner, blend, counters), the channel ring, both worlds'
-    MjData (exact: header, buffer, used arena), the rng and the Python-side inputs in force
-    (law and parameters, environment, e-stop, fault, operator watchdog). Telemetry history
-    is not part of it (its count is)."""
-    s = engine.session
-    engine.sync_in(full=True)
-    lib, st = engine.lib, engine.state
-    raw = ctypes.string_at(ctypes.addressof(st), ctypes.sizeof(st))
-    worlds = []
-    for w in s.rig.worlds:
-        need = lib.ts_save_data(w.data._address, None, 0)
-        buf = ctypes.create_string_buffer(need)
-        lib.ts_save_data(w.data._address, buf, need)
-        worlds.append(buf.raw)
-    blend = s._blend_from
-    head = {
-        "struct": len(raw),
-        "ring": engine.ring.nbytes,
-        "worlds": [len(b) for b in worlds],
-        "rng": s.rng.bit_generator.state,
-        "law": s.law.name,
-        "params": {k: v.tolist() for k, v in s.params.items()},
-        "blend": None
-        if blend is None
-        else [_law_of(blend[0]), {k: v.tolist() for k, v in blend[0].params.items()}],
-        "environment": dict(s.env.__dict__),
-        "fault": s.fault,
-        "operator_state": s.operator_state,
-        "driver_seen": s._driver_seen - s.total_ticks,
-    }
-    text = json.dumps(head).encode()
-    return b"".join([_BLOB_MAGIC, len(text).to_bytes(8, "little"), text, raw, engine.ring.tobytes(), *worlds])
-
-
-def load_state(engine: CompiledEngine, blob: bytes) -> None:
-    """Restore a `save_state` blob into this engine's session (same scenario and axes):
-    the next ticks are bit for bit those that followed the save."""
-    from telesar.control import registry
-    from telesar.sim.session import Environment
-
-    if not blob.startswith(_BLOB_MAGIC):
-        raise ValueError("not a telesar engine state")
-    pos = len(_BLOB_MAGIC)
-    size = int.from_bytes(blob[pos : pos + 8], "little")
-    pos += 8
-    head = json.loads(blob[pos : pos + size])
-    pos += size
-    s, st, lib = engine.session, engine.state, engine.lib
-    if head["struct"] != ctypes.sizeof(st) or head["ring"] != engine.ring.nbytes:
-        raise ValueError("engine state of another layout or channel delay")
-    if len(head["worlds"]) != len(s.rig.worlds):
-        raise ValueError("engine state of another scenario")
-    raw = blob[pos : pos + head["struct"]]
-    pos += head["struct"]
-    ring = blob[pos : pos + head["ring"]]
-    pos += head["ring"]
-    # Python-side inputs first (the environment writes the plant model and mocap data).
-    s.env = Environment(**head["environment"])
-    s._apply_environment()
-    law = registry.load(head["law"])
-    s.law, s.params = law, law.validate(head["params"])
-    s.controllers = s._make_controllers(law, s.params)
-    if head["blend"] is None:
-        s._blend_from = None
-    else:
-        old = registry.load(head["blend"][0])
-        s._blend_from = s._make_controllers(old, old.validate(head["blend"][1]))
-    # The struct, keeping this engine's own pointers.
-    keep_arm = [{k: getattr(st.arm[i], k) for k in _ARM_POINTERS} for i in range(2)]
-    keep = {k: getattr(st, k) for k in _POINTERS if not k.startswith("w")}
-    keep_w = (list(st.wm), list(st.wd))
-    ctypes.memmove(ctypes.addressof(st), raw, len(raw))
-    for i in range(2):
-        for k, v in keep_arm[i].items():
-            setattr(st.arm[i], k, v)
-    for k, v in keep.items():
-        setattr(st, k, v)
-    for i in range(2):
-        st.wm[i], st.wd[i] = keep_w[0][i], keep_w[1][i]
-    engine.ring[...] = np.frombuffer(ring, dtype=np.float64).reshape(engine.ring.shape)
-    for w, n in zip(s.rig.worlds, head["worlds"], strict=True):
-        chunk = blob[pos : pos + n]
-        pos += n
-        if lib.ts_load_data(w.data._address, chunk, n) != 0:
-            raise ValueError(f"{w.scene}: engine state of another model")
-    s.rng.bit_generator.state = head["rng"]
-    s.fault, s.estopped = head["fault"], bool(st.estopped)
-    s.operator_state = head["operator_state"]
-    s._driver_seen = st.total_ticks + int(head["driver_seen"])
-    op, sv = s.operator, engine.sv
-    op.goal_p, op.goal_R = sv["op_goal_p"].copy(), sv["op_goal_R"].reshape(3, 3).copy()
-    op.goal_swivel, op.scripted, op.engaged = st.op_goal_swivel, bool(st.op_scripted), bool(st.op_engaged)
-    al = s.aligner
-    al.duration = st.align_duration
-    nx = 1 if st.arm[1].task_kind == 1 else 3
-    al._x0 = sv["align_x0"][:nx].copy()
-    al._R0 = sv["align_R0"].reshape(3, 3).copy() if st.align_has_R0 else None
-    engine._ctrl_src = engine._blend_src = None
-    engine._deque_tail = None
-    engine._marks_out = None
-    engine.sync_out()  # the Python objects (and channel) now mirror the restored state
