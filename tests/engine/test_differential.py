@@ -299,3 +299,23 @@ def test_lockstep_energy_watchdog_trips_alike() -> None:
 
     _ref, com = lockstep(TELESAR, _at(20, fling), 60)
     assert "kinetic energy" in (com.fault or "")
+
+
+def test_python_channel_mirrors_the_compiled_line() -> None:
+    """Between batches of any length the Python channel holds the frames the Python engine's
+    Channel would hold (its readers see the same line)."""
+    cfg = replace(TELESAR, channel_delay_ticks=40)
+    ref, com = Session(replace(cfg, engine="python")), Session(replace(cfg, engine="compiled"))
+    for s in (ref, com):
+        s.set_operator_goal(s.operator.p + np.array([0.03, 0.0, 0.02]), [1, 0, 0, 0], s.operator.swivel)
+    for n in (7, 13, 50, 1, 1, 39, 41, 3):
+        ref.step(n)
+        com.step(n)
+        for a, b in (
+            (ref.channel._to_slave, com.channel._to_slave),
+            (ref.channel._to_master, com.channel._to_master),
+        ):
+            assert len(a) == len(b)
+            xa = np.array([f.pose.x for f in a])
+            xb = np.array([f.pose.x for f in b])
+            assert np.allclose(xa, xb, rtol=0, atol=1e-9)

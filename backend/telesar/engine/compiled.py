@@ -34,7 +34,6 @@ model), the index clamped to the frames still in the ring.
 from __future__ import annotations
 
 import ctypes
-from collections import deque
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
 
@@ -124,6 +123,7 @@ class CompiledEngine:
         self.ring = np.zeros((2, st.ring_cap, layout.FRAME))
         st.ring = self.ring.ctypes.data
         self._deque_tail: tuple[Any, Any] | None = None  # the last frames sync_out appended
+        self._deque_span = (0, 0)  # send indices [first, end) the Python channel holds
         self.delivery: Delivery | None = None
         self._deliver = np.zeros((0, 2), dtype=np.int64)
         self._bind_telemetry()
@@ -346,6 +346,7 @@ class CompiledEngine:
             self._frame_in(self.ring[0, i % st.ring_cap], fs)
             self._frame_in(self.ring[1, i % st.ring_cap], fm)
         self._deque_tail = tail
+        self._deque_span = (0, st.sent)
 
     @staticmethod
     def _frame_in(f: Array, frame: ChannelFrame) -> None:
@@ -404,22 +405,32 @@ class CompiledEngine:
         self._marks_out = self._marks()
 
     def _channel_out(self) -> None:
-        """Mirror the C line into the Python channel (what Channel would hold now)."""
+        """Mirror the C line into the Python channel (what Channel would hold now): the
+        frames of send index [sent - min(sent, delay), sent), updated in place."""
         st, ch = self.state, self.session.channel
+        dq_s, dq_m = ch._to_slave, ch._to_master
         if st.delay == 0:  # Channel holds nothing between two ticks
-            ch._to_slave.clear()
-            ch._to_master.clear()
+            dq_s.clear()
+            dq_m.clear()
             self._deque_tail = None
             return
-        keep = min(st.sent, st.delay)
-        first = st.sent - keep
-        rs: deque[ChannelFrame] = deque()
-        rm: deque[ChannelFrame] = deque()
-        for k in range(first, st.sent):
-            rs.append(self._frame_out(self.ring[0, k % st.ring_cap], st.arm[0]))
-            rm.append(self._frame_out(self.ring[1, k % st.ring_cap], st.arm[1]))
-        ch._to_slave, ch._to_master = rs, rm
-        self._deque_tail = (rs[-1], rm[-1]) if rs else None
+        first, end = st.sent - min(st.sent, st.delay), st.sent
+        lo, hi = self._deque_span
+        ours = self._deque_tail is not None and bool(dq_s) and dq_s[-1] is self._deque_tail[0]
+        if not ours or first >= hi or first < lo:  # nothing to keep: the line anew
+            dq_s.clear()
+            dq_m.clear()
+            lo = hi = first
+        while lo < first:
+            dq_s.popleft()
+            dq_m.popleft()
+            lo += 1
+        ring, cap = self.ring, st.ring_cap
+        for k in range(hi, end):
+            dq_s.append(self._frame_out(ring[0, k % cap], st.arm[0]))
+            dq_m.append(self._frame_out(ring[1, k % cap], st.arm[1]))
+        self._deque_span = (first, end)
+        self._deque_tail = (dq_s[-1], dq_m[-1]) if dq_s else None
 
     @staticmethod
     def _frame_out(f: Array, a: layout.Arm) -> ChannelFrame:

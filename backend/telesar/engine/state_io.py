@@ -131,5 +131,6 @@ def load_state(engine: CompiledEngine, blob: bytes) -> None:
     al._R0 = sv["align_R0"].reshape(3, 3).copy() if st.align_has_R0 else None
     engine._ctrl_src = engine._blend_src = None
     engine._deque_tail = None
+    engine._deque_span = (0, 0)
     engine._marks_out = None
     engine.sync_out()  # the Python objects (and channel) now mirror the restored state
