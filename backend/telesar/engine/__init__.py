@@ -13,6 +13,13 @@ whole duration, so one call steps many sessions for many ticks with the GIL rele
 
 `load()` returns the library or raises `EngineUnavailableError` saying why (not built, e.g. no
 C compiler at install; built against another MuJoCo than the one loaded).
+
+Modules: `library` (loading and checks), `layout` (ctypes mirrors of the C structs),
+`nominal` (the controllers' own arm models, the algebra for the Pinocchio cross-checks),
+`compiled` (one session's C state and its sync with the Session's objects), `batch` (the
+Python side of a batch around the C call), `state_io` (the whole state as bytes); the C
+sources are in csrc/ (ts_tick.c the tick, ts_algebra.c the arm algebra, ts_kernels.c the
+adapters to the sensor, swivel, operator and safety kernels).
 """
 
 from __future__ import annotations
