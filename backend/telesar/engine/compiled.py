@@ -89,6 +89,7 @@ class CompiledEngine:
         self.ptr = ctypes.cast(ctypes.pointer(st), ctypes.c_void_p)
         self.nominal = [NominalArm(rig.master.model), NominalArm(rig.slave.model)]
         self.sv = _views(st)
+        self.arms = (st.arm[0], st.arm[1])  # indexing st.arm makes a new wrapper each time
         self.av = [_views(st.arm[0]), _views(st.arm[1])]
         self._ctrl_src: tuple[Any, ...] | None = None
         self._blend_src: tuple[Any, ...] | None = None
@@ -264,7 +265,7 @@ class CompiledEngine:
         rig = s.rig
         st.tick, st.total_ticks = s.tick, s.total_ticks
         for i, side in enumerate((rig.master, rig.slave)):
-            a, av, ft, layer = st.arm[i], self.av[i], side.ft, s.safety[i]
+            a, av, ft, layer = self.arms[i], self.av[i], side.ft, s.safety[i]
             av["ft_y"][:] = ft.filter.y
             a.ft_primed = int(ft.filter.primed)
             av["ft_last_true"][:] = ft.last_true
@@ -273,8 +274,8 @@ class CompiledEngine:
             self._pinned_views[i][:] = layer.pinned
             a.saturated, a.s_tick = int(layer.saturated), layer._tick
         mass = rig.weight_mass if (s.env.forearm_weight and rig.weight_body >= 0) else 0.0
-        if st.arm[1].payload_mass != mass:
-            set_payload(st.arm[1], mass)
+        if self.arms[1].payload_mass != mass:
+            set_payload(self.arms[1], mass)
         if s.controllers is not self._ctrl_src:
             self._ctrl(st.ctrl, s.controllers)
             self._ctrl_src = s.controllers
@@ -368,7 +369,7 @@ class CompiledEngine:
         s, st = self.session, self.state
         s.tick, s.total_ticks = st.tick, st.total_ticks
         for i, side in enumerate(self._sides):
-            a, av, ft, layer = st.arm[i], self.av[i], side.ft, s.safety[i]
+            a, av, ft, layer = self.arms[i], self.av[i], side.ft, s.safety[i]
             ft.filter.y[:] = av["ft_y"]
             ft.filter.primed = bool(a.ft_primed)
             ft.last_true = av["ft_last_true"].copy()
@@ -427,8 +428,8 @@ class CompiledEngine:
             lo += 1
         ring, cap = self.ring, st.ring_cap
         for k in range(hi, end):
-            dq_s.append(self._frame_out(ring[0, k % cap], st.arm[0]))
-            dq_m.append(self._frame_out(ring[1, k % cap], st.arm[1]))
+            dq_s.append(self._frame_out(ring[0, k % cap], self.arms[0]))
+            dq_m.append(self._frame_out(ring[1, k % cap], self.arms[1]))
         self._deque_span = (first, end)
         self._deque_tail = (dq_s[-1], dq_m[-1]) if dq_s else None
 
@@ -476,7 +477,11 @@ class CompiledEngine:
     # -- noise ----------------------------------------------------------------------------
     def draw_noise(self, n: int) -> None:
         st = self.state
-        per = 6 * st.arm[0].ft_noisy + 6 * st.arm[1].ft_noisy + int(bool(st.telesar) and st.acc_noise > 0.0)
+        per = (
+            6 * self.arms[0].ft_noisy
+            + 6 * self.arms[1].ft_noisy
+            + int(bool(st.telesar) and st.acc_noise > 0.0)
+        )
         self.per_tick_noise = per
         self._rng_before = None
         st.noise_pos, st.noise_len = 0, per * n
