@@ -33,8 +33,17 @@ def test_head_ranges_torques_inertials_and_cameras(path) -> None:
         np.testing.assert_allclose(np.degrees(m.jnt_range[j]), [lo, hi], atol=1e-9)
         a = m.actuator(name.removesuffix("_joint"))
         assert m.actuator_trnid[a.id, 0] == j
-        np.testing.assert_allclose(a.ctrlrange, [-TORQUE, TORQUE])
+        # An intvelocity servo: ctrl is the set-point's rate (the speed limit), act the
+        # set-point (the usable range, 3 deg inside the stops), the torque at most 2 N m,
+        # gravity feed-forward included (actuatorfrcrange with actuatorgravcomp).
+        assert m.actuator_dyntype[a.id] == mujoco.mjtDyn.mjDYN_INTEGRATOR
+        np.testing.assert_allclose(a.ctrlrange, [-head_mod.SPEED_LIMIT, head_mod.SPEED_LIMIT])
+        np.testing.assert_allclose(np.degrees(m.actuator_actrange[a.id]), [lo + 3, hi - 3], atol=1e-5)
         np.testing.assert_allclose(a.forcerange, [-TORQUE, TORQUE])
+        np.testing.assert_allclose(m.jnt_actfrcrange[j], [-TORQUE, TORQUE])
+        assert m.jnt_actgravcomp[j]
+        np.testing.assert_allclose(m.actuator_gainprm[a.id][0], 600.0)
+        np.testing.assert_allclose(m.actuator_biasprm[a.id][1:3], [-600.0, -6.0])
         assert m.dof_armature[m.jnt_dofadr[j]] == pytest.approx(0.011)
     assert m.body("head_pan").mass[0] == pytest.approx(0.4)
     assert m.body("head_tilt").mass[0] == pytest.approx(0.9)
@@ -93,7 +102,8 @@ def test_head_follows_yaw_pitch_within_speed_and_range() -> None:
     assert not h.clamped and s.status == "running"
     # Beyond the range: clamped to the stops, and the head stays inside them.
     s.set_head(yaw=-2.0, pitch=-1.2)
-    s.step(1500)
+    for _ in range(150):  # as the runner steps: a few ticks per call
+        s.step(10)
     h = s.snapshot().head
     assert h.clamped
     # The usable range: the joint range less the virtual walls' 3 deg.

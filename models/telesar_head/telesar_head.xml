@@ -15,7 +15,10 @@
       <!-- 20 W DC motor on a 100:1 gearhead: armature = 100^2 x 1.1e-6 kg m^2 rotor inertia;
            damping [N m s/rad] and frictionloss [N m] are the gearhead's friction. -->
       <default class="head_motor">
-        <joint armature="0.011" damping="0.02" frictionloss="0.01"/>
+        <!-- The motor's torque at the joint is limited to the gearhead's 2.0 N m, gravity
+             compensation included (the servo's gravity feed-forward, actuatorgravcomp). -->
+        <joint armature="0.011" damping="0.02" frictionloss="0.01" actuatorfrcrange="-2.0 2.0"
+               actuatorgravcomp="true"/>
       </default>
       <default class="head_camera">
         <geom type="cylinder" size="0.012 0.015" rgba="0.1 0.1 0.12 1"/>
@@ -28,12 +31,12 @@
     <body name="head_base" childclass="telesar_head" pos="-0.05 0.2 0.10">
       <geom name="head_neck_mount" type="cylinder" size="0.035 0.01" pos="0 0 0.01" mass="0"/>
       <!-- Pan: about z (up); positive turns the head to the left (+y). -->
-      <body name="head_pan" pos="0 0 0.02">
+      <body name="head_pan" pos="0 0 0.02" gravcomp="1">
         <inertial pos="0 0 0.04" mass="0.4" diaginertia="0.0006 0.0006 0.0003"/>
         <joint name="head_pan_joint" class="head_motor" axis="0 0 1" range="-80 80"/>
         <geom name="head_neck" type="cylinder" size="0.025 0.04" pos="0 0 0.04"/>
         <!-- Tilt: about y (left); positive tilts the head down (x towards -z). -->
-        <body name="head_tilt" pos="0 0 0.08">
+        <body name="head_tilt" pos="0 0 0.08" gravcomp="1">
           <inertial pos="0.03 0 0.02" mass="0.9" diaginertia="0.0041 0.0030 0.0049"/>
           <joint name="head_tilt_joint" class="head_motor" axis="0 1 0" range="-40 60"/>
           <geom name="head_shell" type="box" size="0.06 0.09 0.05" pos="0.01 0 0.03" rgba="0.82 0.82 0.85 1"/>
@@ -51,10 +54,15 @@
   </worldbody>
 
   <actuator>
-    <!-- Torque motors at the joint (gear 1): ctrl = joint torque [N m], the gearhead's
-         rated 2.0 N m. -->
-    <motor name="head_pan" joint="head_pan_joint" class="telesar_head" ctrlrange="-2.0 2.0" forcerange="-2.0 2.0"/>
-    <motor name="head_tilt" joint="head_tilt_joint" class="telesar_head" ctrlrange="-2.0 2.0" forcerange="-2.0 2.0"/>
+    <!-- Position servos with a speed-limited set-point, inside MuJoCo (so every engine that
+         steps the world runs them): ctrl = the set-point's rate [rad/s], limited to the
+         4.0 rad/s speed limit; act = the set-point [rad], kept in the usable range (the
+         joint range less 3 deg at each end, in radians: -77/77 and -37/57 deg); torque =
+         600 N m/rad x (act - q) - 6 N m s/rad x qd, at most the gearhead's 2.0 N m. -->
+    <intvelocity name="head_pan" joint="head_pan_joint" class="telesar_head" kp="600" kv="6"
+                 ctrlrange="-4.0 4.0" actrange="-1.3439035 1.3439035" forcerange="-2.0 2.0"/>
+    <intvelocity name="head_tilt" joint="head_tilt_joint" class="telesar_head" kp="600" kv="6"
+                 ctrlrange="-4.0 4.0" actrange="-0.6457718 0.9948377" forcerange="-2.0 2.0"/>
   </actuator>
 
   <keyframe>

@@ -77,6 +77,7 @@ def state_dict(entry: ManagedSession, snap: Snapshot | None = None) -> dict[str,
         "recording": None if s.recording is None else PurePath(s.recording).stem,
         "total_ticks": s.total_ticks,
         "runner": sanitize(entry.handle.stats()),
+        "engine": entry.session.config.engine,
         "head": head_dict(s.head),
     }
 
@@ -99,4 +100,5 @@ def info_dict(entry: ManagedSession) -> dict[str, Any]:
         "default": entry.default,
         "viewer_url": f"/viewer/{entry.id}/",
         "stream_url": f"/api/sessions/{entry.id}/stream",
+        "engine": s.config.engine,
     }

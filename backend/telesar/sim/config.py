@@ -44,6 +44,19 @@ class SessionConfig:
     telemetry_seconds: float = 10.0
     operator_timeout: float = 1.0  # [s] without operator input before the master holds
     record_every: int = 10  # ticks between recorded states (10 = 100 Hz)
+    # "compiled" (the C tick, default where it is built) or "python" (the reference tick).
+    engine: str = field(default_factory=lambda: _default_engine())
+
+
+# -- engine selection (issue 7) ---------------------------------------------------------------
+ENGINES = ("compiled", "python")
+
+
+def _default_engine() -> str:
+    """The compiled engine where it is built and loads, else the Python one."""
+    from telesar.engine.library import available
+
+    return "compiled" if available() else "python"
 
 
 def config_to_dict(config: SessionConfig) -> dict[str, Any]:

@@ -8,12 +8,16 @@ the left (about +z), pitch positive **down** (about +y). The head has pan and ti
 the roll of a quaternion is dropped, so when the operator rolls the head the robot's
 image stays level with the remote site (the horizon does not tilt).
 
-Targets outside the joint ranges (less the 3 deg of the virtual walls) are clamped to
-them (the head stops at its limits and the state says `clamped`). A set-point generator walks towards the target within the
-speed and acceleration limits; a PD law with MuJoCo's gravity/bias compensation follows
-it; the safety layer adds virtual walls before the stops, damping beyond the speed limit,
-and saturation at the motors' torque limits. Under e-stop or a fault the head holds the
-pose it had when the stop came (a brake: inputs are refused, the set-point stays still).
+Targets outside the joint ranges (less 3 deg at each end) are clamped to them (the head
+stops at its limits and the state says `clamped`). The servo itself is in the MJCF
+(`intvelocity` actuators: a set-point integrated from a rate command, kept in that usable
+range, a PD law of 600 N m/rad and 6 N m s/rad with gravity feed-forward, the torque
+saturated at 2.0 N m), so every engine that steps the world runs it, the compiled one
+too. This module gives the rate command every 10 ticks (`Session.step`): towards the target,
+at most SPEED_LIMIT, changing by at most ACCEL_LIMIT, braking in time and never past the
+target within those ticks. Under e-stop or a fault the rate is 0 from the next command on
+(within 10 ms): the set-point stops and the head holds still there (a brake); inputs are
+refused until reset.
 """
 
 from __future__ import annotations
@@ -35,16 +39,11 @@ LENSES = ("head_lens_left", "head_lens_right")
 #: The screw's range [m]: the adult interpupillary distance.
 BASELINE_MIN, BASELINE_MAX = 0.054, 0.074
 DEFAULT_BASELINE = 0.064
-#: Speed limit [rad/s] and set-point acceleration [rad/s^2] per axis (models/telesar_head).
+#: Speed limit [rad/s] (the actuators' ctrlrange) and set-point acceleration [rad/s^2].
 SPEED_LIMIT = 4.0
 ACCEL_LIMIT = 60.0
-#: PD gains of the position controller [N m/rad], [N m s/rad].
-KP = 600.0
-KD = 6.0
-#: Virtual wall: starts this far [rad] before each stop and reaches the torque limit there.
+#: The usable range ends this far [rad] before each hard stop (the actuators' actrange).
 WALL_MARGIN = math.radians(3.0)
-#: Excess speed [rad/s] at which the speed-limit damping reaches the torque limit.
-SPEED_SOFTNESS = 0.5
 #: Joint speed [rad/s] that counts as a runaway (the session faults).
 RUNAWAY_SPEED = 2.5 * SPEED_LIMIT
 #: Input ranges accepted from the operator [rad] (before clamping to the joints).
@@ -142,7 +141,8 @@ class Head:
         self.act_ids = [int(act_of_joint[j]) for j in self.joint_ids]
         self.q_min = np.array([m.jnt_range[j][0] for j in self.joint_ids])
         self.q_max = np.array([m.jnt_range[j][1] for j in self.joint_ids])
-        self.tau_max = np.array([m.actuator_ctrlrange[a][1] for a in self.act_ids])
+        self.tau_max = np.array([m.actuator_forcerange[a][1] for a in self.act_ids])
+        self.act_adr = [int(m.actuator_actadr[a]) for a in self.act_ids]  # the set-points
         self.cam_ids = [m.camera(c).id for c in CAMERAS]
         self.lens_ids = [m.geom(g).id for g in LENSES]
         self.fovy = float(m.cam_fovy[self.cam_ids[0]])
@@ -158,11 +158,12 @@ class Head:
 
     def reset(self) -> None:
         """Controller state back to the joints' current pose (call after the world reset)."""
+        d = self.world.data
         q = self.q()
+        d.act[self.act_adr] = q  # the set-points start where the joints are
+        d.ctrl[self.act_ids] = 0.0
         self.target = q.copy()
-        self.setpoint = q.copy()
         self.velocity = np.zeros(2)
-        self.tau = np.zeros(2)
         self.clamped = False
         self.seq = 0
         self.hold: Array | None = None
@@ -174,6 +175,14 @@ class Head:
 
     def qd(self) -> Array:
         return self.world.data.qvel[self.dof_adr].copy()
+
+    def setpoint(self) -> Array:
+        """The servos' set-points [rad] (MuJoCo's actuator activations)."""
+        return self.world.data.act[self.act_adr].copy()
+
+    def tau(self) -> Array:
+        """The motors' joint torques [N m], gravity feed-forward included."""
+        return self.world.data.qfrc_actuator[self.dof_adr].copy()
 
     def eyes(self) -> tuple[EyePose, EyePose]:
         """Both eyes' poses from the last kinematics of the world (shoulder frame)."""
@@ -213,57 +222,31 @@ class Head:
             m.cam_pos[cam][1] = sign * self.baseline / 2
             m.geom_pos[lens][1] = sign * self.baseline / 2
 
-    # -- the tick ---------------------------------------------------------------------------------
-    def control(self, halted: bool, dt: float) -> Array:
-        """Write the motors' torques [N m] for this tick. `halted`: e-stop or fault."""
+    # -- the rate command (once per Session.step call) ----------------------------------------
+    def command(self, ticks: int, halted: bool, dt: float) -> Array:
+        """Write the set-points' rates [rad/s] for the next `ticks` ticks of `dt` [s];
+        `halted`: e-stop or fault (rate 0: the head holds still)."""
         d = self.world.data
-        q, qd = self.q(), self.qd()
         if halted:
-            if self.hold is None:  # the brake takes the pose the stop came at
-                self.hold = q.copy()
-                self.target = q.copy()
-            self.setpoint, self.velocity = self.hold.copy(), np.zeros(2)
+            if self.hold is None:  # the brake takes the set-point the stop came at
+                self.hold = self.setpoint()
+                self.target = self.hold.copy()
+            self.velocity[:] = 0.0
         else:
             self.hold = None
-            self._advance_setpoint(dt)
-        bias = d.qfrc_bias[self.dof_adr]  # gravity + Coriolis of the last step
-        tau = KP * (self.setpoint - q) + KD * (self.velocity - qd) + bias
-        self.tau = self._shape(q, qd, tau)
-        d.ctrl[self.act_ids] = self.tau
-        return self.tau
-
-    def _advance_setpoint(self, dt: float) -> None:
-        """Walk the set-point to the target: |v| <= SPEED_LIMIT, |a| <= ACCEL_LIMIT, braking
-        in time to stop at the target."""
-        for i in range(2):
-            e = float(self.target[i] - self.setpoint[i])
-            v = float(self.velocity[i])
-            v_want = math.copysign(min(SPEED_LIMIT, math.sqrt(2 * ACCEL_LIMIT * abs(e))), e)
-            dv = max(-ACCEL_LIMIT * dt, min(ACCEL_LIMIT * dt, v_want - v))
-            v += dv
-            step = v * dt
-            if abs(step) >= abs(e) and e * step >= 0:  # would pass the target: land on it
-                self.setpoint[i] = self.target[i]
-                v = 0.0 if abs(e) < ACCEL_LIMIT * dt * dt else v
-            else:
-                self.setpoint[i] += step
-            self.velocity[i] = v
-
-    def _shape(self, q: Array, qd: Array, tau: Array) -> Array:
-        """Virtual walls before the stops, speed-limit damping, saturation."""
-        out = tau.copy()
-        k_wall = self.tau_max / WALL_MARGIN
-        d_speed = self.tau_max / SPEED_SOFTNESS
-        for i in range(2):
-            lo, hi = self.q_min[i] + WALL_MARGIN, self.q_max[i] - WALL_MARGIN
-            if q[i] < lo:
-                out[i] += k_wall[i] * (lo - q[i]) - 0.05 * k_wall[i] * min(qd[i], 0.0)
-            elif q[i] > hi:
-                out[i] -= k_wall[i] * (q[i] - hi) + 0.05 * k_wall[i] * max(qd[i], 0.0)
-            excess = abs(qd[i]) - SPEED_LIMIT
-            if excess > 0:
-                out[i] -= math.copysign(d_speed[i] * excess, qd[i])
-        return np.clip(out, -self.tau_max, self.tau_max)
+            horizon = max(1, ticks) * dt
+            sp = d.act[self.act_adr]
+            for i in range(2):
+                e = float(self.target[i] - sp[i])
+                v = float(self.velocity[i])
+                # As fast as allowed, slow enough to stop at the target, never past it here.
+                want = math.copysign(
+                    min(SPEED_LIMIT, math.sqrt(2 * ACCEL_LIMIT * abs(e)), abs(e) / horizon), e
+                )
+                dv = ACCEL_LIMIT * horizon
+                self.velocity[i] = max(v - dv, min(v + dv, want))
+        d.ctrl[self.act_ids] = self.velocity
+        return self.velocity
 
     def check(self) -> str | None:
         """A reason to fault the session (a runaway head), or None."""
@@ -279,8 +262,8 @@ class Head:
             q=self.q(),
             qd=self.qd(),
             target=self.target.copy(),
-            setpoint=self.setpoint.copy(),
-            tau=self.tau.copy(),
+            setpoint=self.setpoint(),
+            tau=self.tau(),
             clamped=self.clamped,
             baseline=self.baseline,
             fovy=self.fovy,

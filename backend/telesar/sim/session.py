@@ -37,7 +37,7 @@ from telesar.kinematics import swivel as swivel_ik
 from telesar.kinematics.accelerometer import ElbowAccelerometer
 from telesar.sim.align import Aligner
 from telesar.sim.channel import Channel
-from telesar.sim.config import Environment, SessionConfig, config_to_dict
+from telesar.sim.config import ENGINES, Environment, SessionConfig, config_to_dict
 from telesar.sim.eyes import EyeState
 from telesar.sim.head import Head, validate_input
 from telesar.sim.inputs import environment_with, hand_position, swivel_angle, unit_quaternion
@@ -69,6 +69,9 @@ MASTER_TIP_SPEED = 2.0
 #: watchdog has frozen the target and the inputs still do not come back.
 HOLD_DAMPING = 0.02
 STATUSES = ("running", "aligning", "paused", "faulted", "estopped")
+#: Ticks [1 ms] between two rate commands of the head's servo (issue 9): 100 Hz; an
+#: e-stop freezes the head's set-point within this time.
+HEAD_TICKS = 10
 
 _PI = math.pi
 _TWO_PI = 2.0 * math.pi
@@ -112,6 +115,8 @@ class Session:
         self.watchdog = OperatorWatchdog(config.operator_timeout, DT)
         self.head = Head.attach(self.rig.remote)  # issue 9: the stereo head, if the scene has one
         self._reset_state()
+        # -- engine (issue 7): the compiled tick's C state, built from the objects above.
+        self._engine: Any = _make_engine(self)
 
     def _safety_layer(self, side: Side, tip_speed: float) -> SafetyLayer:
         frame = (
@@ -442,8 +447,33 @@ class Session:
     def step(self, n: int = 1) -> None:
         """Advance n ticks of 1 ms."""
         with self.lock:
-            for _ in range(n):
-                self._tick()
+            # -- the head (issue 9): its servo is in the MJCF, stepped by either engine; its
+            # rate command is set at every HEAD_TICKS-th tick (of total_ticks), whatever the
+            # calls' sizes, so both engines, a replay and a run agree bit for bit.
+            head = self.head
+            left = n
+            while left > 0:
+                k = left
+                if head is not None:
+                    phase = self.total_ticks % HEAD_TICKS
+                    if phase == 0:
+                        head.command(HEAD_TICKS, self.estopped or self.fault is not None, DT)
+                    k = min(left, HEAD_TICKS - phase)
+                self._advance(k)
+                left -= k
+                reason = None if head is None or self.fault is not None else head.check()
+                if reason:
+                    self._trip(reason)
+
+    def _advance(self, n: int) -> None:
+        # -- engine dispatch (issue 7): the compiled engine runs the same tick in C.
+        if self._engine is not None:
+            from telesar.engine.batch import step_many
+
+            step_many([self], n)
+            return
+        for _ in range(n):
+            self._tick()
 
     def schedule(self, inputs: list[dict[str, Any]]) -> None:
         """Apply logged inputs ({"tick", "kind", "data"}) when `total_ticks` reaches their
@@ -503,19 +533,10 @@ class Session:
         for side in (ms, ss):
             if side.wire is not None:
                 side.binding.apply_wrench(side.binding.wire_body, side.wire)
-        # -- the head (issue 9; the compiled engine must run this too) --
-        head = self.head
-        if head is not None:
-            head.control(self.estopped or self.fault is not None, DT)
-        # -- end head --
         for w in rig.worlds:
             w.step()
         for broken in self.guard.check():
             self._trip(broken)
-        if head is not None and self.fault is None:
-            reason = head.check()
-            if reason:
-                self._trip(reason)
         if self.fault is None and not self.estopped:
             for layer, m in ((sm_layer, mm), (ss_layer, sm)):
                 reason = layer.check(m.q, m.qd)
@@ -665,3 +686,28 @@ class Session:
                 goal_swivel=float(self.operator.goal_swivel),
                 head=None if self.head is None else self.head.snapshot(),
             )
+
+
+# -- engine selection (issue 7) ---------------------------------------------------------------
+def _make_engine(session: Session) -> Any:
+    """The compiled engine of a session (None for engine="python"); a clear error if the
+    compiled engine was asked for and cannot load here."""
+    name = session.config.engine
+    if name not in ENGINES:
+        raise ParameterError("engine", f"{name!r} is not an engine", " or ".join(ENGINES))
+    if name == "python":
+        return None
+    from telesar.engine.library import EngineUnavailableError, unavailable_reason
+
+    reason = unavailable_reason()
+    if reason is not None:
+        raise ParameterError("engine", reason, "python") from EngineUnavailableError(reason)
+    return compiled_engine(session)
+
+
+def compiled_engine(session: Session) -> Any:
+    """A compiled engine over a session's objects (whatever its own engine: tests mirror a
+    Python-engine session's state with one)."""
+    from telesar.engine.compiled import CompiledEngine
+
+    return CompiledEngine(session, hold_damping=HOLD_DAMPING, blend_time=BLEND_TIME)
