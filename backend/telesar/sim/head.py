@@ -13,10 +13,10 @@ stops at its limits and the state says `clamped`). The servo itself is in the MJ
 (`intvelocity` actuators: a set-point integrated from a rate command, kept in that usable
 range, a PD law of 600 N m/rad and 6 N m s/rad with gravity feed-forward, the torque
 saturated at 2.0 N m), so every engine that steps the world runs it, the compiled one
-too. This module gives the rate command every 10 ticks (`Session.step`): towards the target,
+too. This module gives the rate command every 4 ticks (`Session.step`): towards the target,
 at most SPEED_LIMIT, changing by at most ACCEL_LIMIT, braking in time and never past the
 target within those ticks. Under e-stop or a fault the rate is 0 from the next command on
-(within 10 ms): the set-point stops and the head holds still there (a brake); inputs are
+(within 4 ms): the set-point stops and the head holds still there (a brake); inputs are
 refused until reset.
 """
 

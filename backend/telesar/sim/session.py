@@ -69,9 +69,9 @@ MASTER_TIP_SPEED = 2.0
 #: watchdog has frozen the target and the inputs still do not come back.
 HOLD_DAMPING = 0.02
 STATUSES = ("running", "aligning", "paused", "faulted", "estopped")
-#: Ticks [1 ms] between two rate commands of the head's servo (issue 9): 100 Hz; an
+#: Ticks [1 ms] between two rate commands of the head's servo (issue 9): 250 Hz; an
 #: e-stop freezes the head's set-point within this time.
-HEAD_TICKS = 10
+HEAD_TICKS = 4
 
 _PI = math.pi
 _TWO_PI = 2.0 * math.pi
