@@ -77,7 +77,21 @@ class Settings(BaseSettings):
     viewer: bool = Field(default=True, description="start a viser viewer per session")
     max_sessions: int = Field(default=16, ge=1, le=256, description="sessions one process may hold")
     runner: Literal["shared", "per_session"] = Field(
-        default="shared", description="one thread steps all realtime sessions, or one thread each"
+        default="shared",
+        description="shared: the stepping workers (runner_workers) step all realtime sessions; "
+        "per_session: one thread each",
+    )
+    # -- runner (telesar.sim.runner) --
+    runner_workers: int = Field(
+        default=0,
+        ge=0,
+        le=256,
+        description="stepping workers (threads) the shared runner spreads sessions over; 0: one per core",
+    )
+    runner_priority: Literal["fifo", "rr", "nice", "normal"] = Field(
+        default="fifo",
+        description="scheduling priority each stepping thread asks for: real-time SCHED_FIFO / "
+        "SCHED_RR (falls back to nice when not permitted), nice -10, or normal",
     )
     batch_ticks: int = Field(default=4, ge=1, le=100, description="most ticks a session catches up per pass")
     max_lag_s: float = Field(

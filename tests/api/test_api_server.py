@@ -259,9 +259,9 @@ def test_shutdown_stops_every_viewer(fake_hub: Any) -> None:
     with TestClient(app) as c:
         assert c.get("/api/health").json()["viewer"] is True and hub.opened == ["default"]
         runner = app.state.manager.shared
-        assert runner._thread is not None and runner._thread.is_alive()
+        assert runner.alive()
     assert hub.stopped == 1 and hub.closed == ["default"] and not hub.servers
-    assert runner._thread is None
+    assert not runner.alive()
 
 
 def test_console_page_is_served(http: httpx.Client) -> None:

@@ -22,7 +22,7 @@ from telesar.api.schemas import SessionCreate
 from telesar.arms.rotation import mat_to_quat
 from telesar.config import Settings
 from telesar.errors import StateError
-from telesar.sim.runner import Runner, SessionRunner
+from telesar.sim.runner import Runner, RunnerPool, SessionRunner
 from telesar.sim.session import Environment, Session, SessionConfig, Snapshot
 
 log = logging.getLogger("telesar.api")
@@ -102,7 +102,13 @@ class SessionManager:
         self.settings = settings
         self.hub = hub
         self.sessions: dict[str, ManagedSession] = {}
-        self.shared = Runner(batch=settings.batch_ticks, max_lag=settings.max_lag_s, mode=settings.runner)
+        self.shared = RunnerPool(  # the stepping workers (threads) of the "shared" mode
+            settings.runner_workers,
+            batch=settings.batch_ticks,
+            max_lag=settings.max_lag_s,
+            mode=settings.runner,
+            priority=settings.runner_priority,
+        )
         self.recordings = RecordingStore(settings.recordings_dir)
         self._lock = asyncio.Lock()
         self._sweeper: asyncio.Task[None] | None = None
@@ -131,7 +137,7 @@ class SessionManager:
 
     def runners(self) -> list[Runner]:
         if self.settings.runner == "shared":
-            return [self.shared]
+            return list(self.shared.workers)
         return [e.runner for e in self.sessions.values() if e.runner is not None]
 
     def load(self) -> float:
@@ -197,6 +203,7 @@ class SessionManager:
                 batch=self.settings.batch_ticks,
                 max_lag=self.settings.max_lag_s,
                 mode="per_session",
+                priority=self.settings.runner_priority,
             )
             handle = runner.add(session, "realtime")
             runner.start()

@@ -237,6 +237,12 @@ class RunnerStats(_Response):
     lateness_ms: Percentiles | None = Field(description="tick lateness over the window [ms]")
     tick_ms: TickCost | None = Field(description="tick compute time over the window [ms]")
     error: str | None = Field(description="why the runner paused the session (a tick raised)")
+    worker: int | None = Field(default=None, description="index of the stepping worker (shared mode)")
+    priority: str | None = Field(
+        default=None,
+        description='scheduling priority of the stepping thread, e.g. "SCHED_FIFO 10", "nice -10" '
+        'or "normal (not permitted)"; null before it first ran or for a manual session',
+    )
 
 
 class SessionState(_Response):

@@ -1,45 +1,81 @@
 """Real-time pacing of sessions at 1 kHz.
 
-A `Runner` owns one thread that steps every realtime session it holds; a server uses one
-runner for all sessions or one per session (`Settings.runner`). Each session gets a
-`SessionRunner` handle: its clock (realtime or manual), pause/resume/reset, stats and a
-shared, briefly cached snapshot for viewers and streams.
+A `Runner` is one stepping worker: a thread that paces the realtime sessions it holds with
+one `step_all` call per millisecond (`telesar.sim.steppable`). A `RunnerPool` spreads
+sessions over several workers (one per core by default, `Settings.runner_workers`); a
+server can also give each session its own worker (`Settings.runner = "per_session"`).
+Each session gets a `SessionRunner` handle: its clock (realtime or manual),
+pause/resume/reset, stats and a shared, briefly cached snapshot for viewers and streams.
 
-Pacing of a realtime session, anchored at wall time t0 [s] and tick count k0: tick number
-d (counted from the anchor) is released at t0 + d*DT and due at t0 + (d+1)*DT, when the
-sim time it produces is reached on the wall clock. The thread sleeps until the next
-release of any session, then steps each session's released ticks, at most `batch` per
-session per pass, holding the session lock only while stepping. Lateness of a tick =
-the wall time it finished minus its due time (negative: early); an overrun is a tick
-that finished late. A session more than `max_lag` behind drops the backlog (re-anchors)
-and counts the dropped ticks as slipped, so the sim time stays near the wall clock.
+Pacing of a realtime session, anchored at time t0 [s] and tick count k0: tick number d
+(counted from the anchor) is released at t0 + d*DT and due at t0 + (d+1)*DT, when the sim
+time it produces is reached on the clock. A worker sleeps until the next release of any
+of its sessions, then steps every released tick: all sessions with a released tick go
+into one `step_all` call (a session more than one tick behind gets further calls in the
+same pass). Lateness of a tick = the time the call that stepped it returned minus its due
+time (negative: early); an overrun is a tick that finished late.
+
+Catch-up is bounded: a session gets at most `batch` ticks per pass (passes follow each
+other without sleeping while anything is released, so a backlog of b ticks is stepped in
+about b / batch passes), and a session more than `max_lag` [s] behind drops the backlog
+beyond `batch` ticks (re-anchors) and counts the dropped ticks as slipped, so its sim time
+never trails the clock by more than `max_lag` + `batch` ticks.
+
+Time comes from an injected `Clock` (`telesar.sim.clock`): the wall clock in a server, a
+`FakeClock` in tests, which drive a worker pass by pass with `Runner.cycle()`.
+
+Why threads and not worker processes (issue 7 asks for processes with snapshots exchanged
+through shared memory): a session's whole API (inputs, law switches, recordings, the
+viewer, telemetry windows) works on the live `Session` object in this process; moving it
+into another process means a proxy for every one of those paths, which is a larger change
+than this step. Workers are therefore threads. They run in parallel only while the tick
+releases the GIL (the compiled engine does, for the whole tick; the Python engine holds it
+for ~95 % of a tick, so with it more workers add no throughput). What threads lose against
+processes: no isolation, a crash in native code takes every session down (a Python
+exception only pauses its own session); no separate address space or allocator per
+worker; and the Python work of the server (event loop, JSON, viewers) still competes for
+the GIL with the part of a tick that holds it. The interface is ready for processes: the
+server only uses `add` / `remove` / `start` / `stop` / `load` / `alive` of a worker or
+pool and the `SessionRunner` handle (controls, stats, snapshot), which a process worker
+can provide by proxy.
+
+Each worker thread raises its own scheduling priority when permitted (`telesar.sim.
+priority`: SCHED_FIFO by default, else nice, else normal) and reports what it got in
+`stats()["priority"]`.
 """
 
 from __future__ import annotations
 
+import contextlib
 import logging
+import os
 import threading
-import time
 from collections import deque
+from collections.abc import Sequence
 from typing import Any, Literal
 
 import numpy as np
 
 from telesar.control.base import DT
 from telesar.errors import StateError
-from telesar.sim.session import Session, Snapshot
+from telesar.sim.clock import WALL, Clock
+from telesar.sim.priority import Policy, raise_priority
+from telesar.sim.steppable import Steppable, step_all
 
 log = logging.getLogger("telesar.runner")
 
-Clock = Literal["realtime", "manual"]
+ClockKind = Literal["realtime", "manual"]
 CLOCKS: tuple[str, ...] = ("realtime", "manual")
 
 #: Ticks over which lateness and tick cost are summarised (1 s at 1 kHz).
 WINDOW = 1000
 #: Age [s] up to which `stats()` returns its last result.
 STATS_MAX_AGE = 0.02
-#: Ticks stepped per lock hold when a manual session is stepped.
-MANUAL_CHUNK = 10
+#: Ticks stepped per lock hold when a manual session is stepped: ~10 ms of the Python
+#: engine, so an e-stop or a reader waits at most that long for the session lock.
+MANUAL_CHUNK = 50
+#: Longest sleep [s] of an idle worker (it also wakes on add / resume).
+IDLE_WAIT = 0.2
 
 
 def _ms(x: float) -> float:
@@ -50,15 +86,24 @@ class SessionRunner:
     """The runner's handle on one session. Provides the viewer controls `pause()`,
     `resume()`, `reset()`, `paused` and `stats()`; `step_ticks(n)` for manual sessions."""
 
-    def __init__(self, session: Session, clock: Clock = "realtime", mode: str = "shared") -> None:
+    def __init__(
+        self,
+        session: Steppable,
+        clock: ClockKind = "realtime",
+        mode: str = "shared",
+        timebase: Clock = WALL,
+    ) -> None:
         if clock not in CLOCKS:
             raise ValueError(f"clock must be one of {CLOCKS}, got {clock!r}")
         self.session = session
-        self.clock: Clock = clock
+        self.clock: ClockKind = clock
         self.mode = mode
+        self.timebase = timebase
         self.lock = threading.Lock()  # pacing state; held by the runner while stepping
         self.removed = False
         self.error: str | None = None  # why the runner stopped stepping this session
+        self.worker: int | None = None  # index of the worker in a pool
+        self.priority: str | None = None  # what the stepping thread was granted
         self._wake: threading.Event | None = None
         self._paused = False
         self._late = np.zeros(WINDOW)  # [s]
@@ -67,15 +112,14 @@ class SessionRunner:
         self.ticks = 0  # ticks stepped through this handle
         self.overruns = 0
         self.slipped = 0
-        self._rtf: deque[tuple[float, float]] = deque(maxlen=40)  # (wall [s], ticks)
-        self._snap: tuple[float, int, int, Snapshot] | None = None  # (wall, tick, gen, snap)
+        self._rtf: deque[tuple[float, float]] = deque(maxlen=40)  # (time [s], ticks)
+        self._snap: tuple[float, int, int, Any] | None = None  # (time, tick, gen, snap)
         self._snap_lock = threading.Lock()
         self._gen = 0  # bumped by every session event: a cached snapshot older is stale
-        listeners = getattr(session, "listeners", None)
-        if listeners is not None:
-            listeners.append(self._on_event)
+        session.listeners.append(self._on_event)
         self._manual_speed: float | None = None  # sim time / wall time of the last step_ticks
         self._stats: tuple[float, dict[str, Any]] | None = None
+        self._due = 0  # ticks released to the current pass
         self._anchor()
 
     # -- controls --------------------------------------------------------------------------
@@ -118,32 +162,38 @@ class SessionRunner:
             raise StateError("session has a realtime clock; only manual sessions are stepped")
         if n < 1:
             raise ValueError("n must be >= 1")
+        now = self.timebase.monotonic
         with self.lock:
             if self._paused:
                 raise StateError("session is paused; resume it before stepping")
             self.session.require_manual()
-            start = time.perf_counter()
+            start = now()
             done = 0
             while done < n and not self.removed:
                 k = min(MANUAL_CHUNK, n - done)
-                t = time.perf_counter()
+                t = now()
                 self.session.step(k)
-                self._record_cost((time.perf_counter() - t) / k, k)
+                self._record_cost((now() - t) / k, k)
                 done += k
             self.ticks += done
-            self._manual_speed = done * DT / max(time.perf_counter() - start, 1e-9)
+            self._manual_speed = done * DT / max(now() - start, 1e-9)
             self.invalidate()
             self._stats = None
 
     def _mark_paused(self, paused: bool) -> None:
-        """Tell the session (its status reads `paused`), if it has the flag."""
-        if hasattr(self.session, "paused"):
-            with self.session.lock:
-                self.session.paused = paused
+        """Tell the session (its status reads `paused`)."""
+        with self.session.lock:
+            self.session.paused = paused
 
-    # -- pacing (runner thread, with self.lock held) --------------------------------------
+    def _fail(self, exc: BaseException, what: str = "tick failed") -> None:
+        """Stop stepping after an error (with self.lock held); the session shows paused."""
+        self._paused, self.error = True, f"{what}: {exc!r}"
+        self._mark_paused(True)
+        self.invalidate()
+
+    # -- pacing (worker thread, with self.lock held) ---------------------------------------
     def _anchor(self) -> None:
-        self._t0 = time.perf_counter()
+        self._t0 = self.timebase.monotonic()
         self._k0 = self.session.tick
         self._rtf.clear()
         self._stats = None
@@ -158,42 +208,51 @@ class SessionRunner:
             self._cost[i] = cost
             self._count += 1
 
-    def _service(self, batch: int, max_lag: float) -> float:
-        """Step the released ticks (at most `batch`); return the next release time [s]."""
-        if self._paused or self.removed or self.clock != "realtime":
+    @property
+    def _live(self) -> bool:
+        return not (self._paused or self.removed or self.clock != "realtime")
+
+    def _release(self, now: float, batch: int, max_lag: float) -> float:
+        """Count the ticks released at `now` (at most `batch`, into `_due`), dropping a
+        backlog beyond `max_lag` [s]; return the time of the next release after those."""
+        self._due = 0
+        if not self._live:
             return float("inf")
-        now = time.perf_counter()
-        session = self.session
-        d = session.tick - self._k0
-        released = int((now - self._t0) / DT) + 1 - d
+        d = self.session.tick - self._k0
+        # The 1e-9 keeps a release computed as t0 + d*DT from rounding down to tick d-1.
+        released = int((now - self._t0) / DT + 1e-9) + 1 - d
         if released * DT > max_lag:
             drop = released - batch
             self.slipped += drop
             self._t0 += drop * DT
             released = batch
-        for _ in range(min(released, batch)):
-            t = time.perf_counter()
-            session.step(1)
-            end = time.perf_counter()
-            d += 1
+        self._due = max(0, min(released, batch))
+        if not self._rtf or now - self._rtf[-1][0] >= 0.05:
+            self._rtf.append((now, float(self.session.tick)))
+        return self._t0 + (d + self._due) * DT
+
+    def _stepped(self, k: int, end: float, cost: float) -> None:
+        """Book k ticks that a call returning at `end` stepped; `cost` [s] is this
+        session's share of the call per tick."""
+        d = self.session.tick - self._k0  # after the step
+        for j in range(k):
+            due = self._t0 + (d - k + j + 1) * DT
+            late = end - due
             i = self._count % WINDOW
-            late = end - (self._t0 + d * DT)
             self._late[i] = late
-            self._cost[i] = end - t
+            self._cost[i] = cost
             self._count += 1
-            self.ticks += 1
             if late > 0:
                 self.overruns += 1
-        if not self._rtf or now - self._rtf[-1][0] >= 0.05:
-            self._rtf.append((now, float(session.tick)))
-        return self._t0 + d * DT
+        self.ticks += k
+        self._due -= k
 
     # -- outputs ---------------------------------------------------------------------------
-    def snapshot(self, max_age: float = 0.005) -> Snapshot:
+    def snapshot(self, max_age: float = 0.005) -> Any:
         """The session's snapshot, shared by all readers while the session has neither
         ticked nor changed (an input, a pause) or for `max_age` [s] of a realtime run."""
         with self._snap_lock:
-            now = time.perf_counter()
+            now = self.timebase.monotonic()
             gen = self._gen
             cached = self._snap
             if cached is not None and cached[2] == gen:
@@ -214,8 +273,9 @@ class SessionRunner:
     def stats(self) -> dict[str, Any]:
         """Runner figures: real-time factor (sim time / wall time over the last ~2 s),
         overruns and slipped ticks (totals), lateness and tick cost [ms] over the last
-        `WINDOW` ticks. Recomputed at most every `STATS_MAX_AGE` s (viewers poll it)."""
-        now = time.perf_counter()
+        `WINDOW` ticks, the worker and its scheduling priority. Recomputed at most every
+        `STATS_MAX_AGE` s (viewers poll it)."""
+        now = self.timebase.monotonic()
         cached = self._stats
         if cached is not None and now - cached[0] < STATS_MAX_AGE:
             return dict(cached[1])
@@ -233,6 +293,8 @@ class SessionRunner:
             "lateness_ms": None,
             "tick_ms": None,
             "error": self.error,
+            "worker": self.worker,
+            "priority": self.priority,
         }
         if n:
             cost = np.sort(self._cost[:n])
@@ -268,34 +330,50 @@ def _quantile(ordered: np.ndarray, q: float) -> float:
 
 
 class Runner:
-    """One thread that paces a set of realtime sessions at 1 kHz."""
+    """One stepping worker: a thread that paces a set of realtime sessions at 1 kHz."""
 
     def __init__(
-        self, name: str = "telesar-runner", batch: int = 4, max_lag: float = 0.1, mode: str = "shared"
+        self,
+        name: str = "telesar-runner",
+        batch: int = 4,
+        max_lag: float = 0.1,
+        mode: str = "shared",
+        clock: Clock = WALL,
+        priority: Policy = "fifo",
+        index: int | None = None,
     ) -> None:
+        if batch < 1:
+            raise ValueError(f"batch must be >= 1 tick, got {batch}")
         self.name = name
         self.batch = batch
         self.max_lag = max_lag  # [s]
         self.mode = mode
+        self.clock = clock
+        self.policy: Policy = priority
+        self.index = index
+        self.priority: str | None = None  # granted, once the thread runs
         self._handles: tuple[SessionRunner, ...] = ()
         self._lock = threading.Lock()
         self._wake = threading.Event()
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self.busy = 0.0  # wall time spent stepping [s]
-        self._started = time.perf_counter()
+        self.busy = 0.0  # time spent stepping [s]
+        self.calls = 0  # step_all calls made
+        self._started = clock.monotonic()
 
-    def add(self, session: Session, clock: Clock = "realtime") -> SessionRunner:
+    def add(self, session: Steppable, clock: ClockKind = "realtime") -> SessionRunner:
         """Hold `session`; a realtime one starts advancing at once."""
-        handle = SessionRunner(session, clock, self.mode)
+        handle = SessionRunner(session, clock, self.mode, self.clock)
         handle._wake = self._wake
+        handle.worker = self.index
+        handle.priority = self.priority
         with self._lock:
             self._handles = (*self._handles, handle)
         self._wake.set()
         return handle
 
     def remove(self, handle: SessionRunner) -> None:
-        """Stop stepping `handle`'s session (waits for a batch in progress)."""
+        """Stop stepping `handle`'s session (waits for a call in progress)."""
         with handle.lock:
             handle.removed = True
         with self._lock:
@@ -304,10 +382,15 @@ class Runner:
     def __len__(self) -> int:
         return len(self._handles)
 
+    def alive(self) -> bool:
+        """Whether the worker thread runs."""
+        return self._thread is not None and self._thread.is_alive()
+
     def start(self) -> None:
         if self._thread is None:
             self._stop.clear()
-            self._started = time.perf_counter()
+            self._started = self.clock.monotonic()
+            self.busy = 0.0
             self._thread = threading.Thread(target=self._loop, name=self.name, daemon=True)
             self._thread.start()
 
@@ -319,24 +402,131 @@ class Runner:
             self._thread = None
 
     def load(self) -> float:
-        """Fraction of wall time the thread spent stepping since start."""
-        return self.busy / max(time.perf_counter() - self._started, 1e-9)
+        """Fraction of time the worker spent stepping since start."""
+        return self.busy / max(self.clock.monotonic() - self._started, 1e-9)
 
+    # -- the loop ---------------------------------------------------------------------------
     def _loop(self) -> None:
+        self.priority = raise_priority(self.policy)
+        for h in self._handles:
+            h.priority = self.priority
+        log.info("runner %s: priority %s", self.name, self.priority)
         while not self._stop.is_set():
-            self._wake.clear()
-            t = time.perf_counter()
-            next_release = float("inf")
-            for h in self._handles:
-                with h.lock:
-                    try:
-                        next_release = min(next_release, h._service(self.batch, self.max_lag))
-                    except Exception as exc:  # a broken session must not stop the others
-                        log.exception("session tick failed; pausing it")
-                        h._paused, h.error = True, f"tick failed: {exc!r}"
-                        h._mark_paused(True)
-            now = time.perf_counter()
-            self.busy += now - t
-            wait = next_release - now
-            if wait > 0:
-                self._wake.wait(min(wait, 0.2))
+            try:
+                self.cycle()
+            except Exception as exc:  # a bug in pacing: stop its sessions, keep the worker
+                log.exception("runner %s failed", self.name)
+                for h in self._handles:
+                    with h.lock:
+                        h._fail(exc, "runner failed")
+                self.clock.sleep_until(self.clock.monotonic() + 0.01, self._stop)
+
+    def cycle(self) -> float:
+        """One pass (`run_pass`), then sleep until the next release (or a wake-up: an
+        add or a resume). Returns the time of that release [s]."""
+        self._wake.clear()
+        next_release = self.run_pass()
+        now = self.clock.monotonic()
+        if next_release > now:
+            self.clock.sleep_until(min(next_release, now + IDLE_WAIT), self._wake)
+        return next_release
+
+    def run_pass(self) -> float:
+        """Step every tick released now (at most `batch` per session): one `step_all`
+        call for all sessions with a released tick, further calls for those still
+        behind. Returns the next release time [s] of any session (inf: none)."""
+        clock = self.clock
+        start = clock.monotonic()
+        handles = self._handles
+        next_release = float("inf")
+        due: list[SessionRunner] = []
+        for h in handles:
+            with h.lock:
+                next_release = min(next_release, h._release(start, self.batch, self.max_lag))
+                if h._due > 0:
+                    due.append(h)
+        while due:
+            k = min(h._due for h in due)
+            due = self._call(due, k)
+        self.busy += clock.monotonic() - start
+        return next_release
+
+    def _call(self, due: Sequence[SessionRunner], k: int) -> list[SessionRunner]:
+        """One `step_all(sessions, k)` with every handle's lock held; returns the handles
+        that still have released ticks."""
+        with contextlib.ExitStack() as held:
+            live: list[SessionRunner] = []
+            for h in due:
+                held.enter_context(h.lock)
+                if h._live:
+                    live.append(h)
+            if not live:
+                return []
+            t = self.clock.monotonic()
+            errors = step_all([h.session for h in live], k)
+            end = self.clock.monotonic()
+            self.calls += 1
+            share = (end - t) / (k * len(live))
+            for h, err in zip(live, errors, strict=True):
+                if err is None:
+                    h._stepped(k, end, share)
+                else:
+                    log.error("session tick failed; pausing it: %r", err)
+                    h._fail(err)
+            return [h for h in live if h._due > 0 and h._live]
+
+
+def default_workers() -> int:
+    """One worker per core this process may run on."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+class RunnerPool:
+    """Sessions spread over `workers` stepping workers (threads); a new session goes to
+    the worker holding the fewest sessions."""
+
+    def __init__(
+        self,
+        workers: int = 0,
+        batch: int = 4,
+        max_lag: float = 0.1,
+        mode: str = "shared",
+        clock: Clock = WALL,
+        priority: Policy = "fifo",
+    ) -> None:
+        count = workers if workers > 0 else default_workers()
+        self.workers = [
+            Runner(f"telesar-runner-{i}", batch, max_lag, mode, clock, priority, index=i)
+            for i in range(count)
+        ]
+
+    def add(self, session: Steppable, clock: ClockKind = "realtime") -> SessionRunner:
+        worker = min(self.workers, key=len)
+        return worker.add(session, clock)
+
+    def remove(self, handle: SessionRunner) -> None:
+        for w in self.workers:
+            if handle in w._handles:
+                w.remove(handle)
+        handle.removed = True
+
+    def __len__(self) -> int:
+        return sum(len(w) for w in self.workers)
+
+    def alive(self) -> bool:
+        return all(w.alive() for w in self.workers)
+
+    def start(self) -> None:
+        for w in self.workers:
+            w.start()
+
+    def stop(self, timeout: float = 2.0) -> None:
+        for w in self.workers:
+            w.stop(timeout)
+
+    def load(self) -> float:
+        """Stepping time summed over workers, per unit of time (up to `len(workers)`)."""
+        return sum(w.load() for w in self.workers)
