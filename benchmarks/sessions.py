@@ -1,14 +1,28 @@
-"""How many realtime sessions one server process holds at 1 kHz.
+"""How many realtime sessions one server holds at 1 kHz, and how fast a manual session
+steps through REST.
 
-Starts `telesar serve` on 127.0.0.1 (a free port, no default session) in a subprocess, then
-adds realtime sessions one at a time, each with a "viewer": a /stream WebSocket at 30 Hz.
-After each addition it waits `--warmup` s, then samples every session's runner stats once
-per second for `--seconds` s. A step's figure is the worst session's p99 tick lateness
-over the last second (median of the samples). The sweep stops when that passes
-`--threshold` ms (default 2 ms), or at `--max` sessions; `sessions` is the last count that
-stayed within it. Talks only to 127.0.0.1 and stops the server at the end.
+Starts `telesar serve` on 127.0.0.1 (a free port) in a subprocess and searches for the
+most realtime sessions that all stay within p99 tick lateness <= `--threshold` ms
+(default 2 ms) and RTF >= `--min-rtf` (default 0.99) over `--seconds` s (default 30),
+each with a /stream WebSocket client at 30 Hz: counts double (1, 2, 4, ...) until one
+fails or `--max` is reached, then bisect. Sessions are added and deleted on the same
+server between trials; each trial waits `--warmup` s before measuring.
 
-    python benchmarks/sessions.py [--runner shared|per_session] [--viser] [--json]
+Per trial and session: RTF = simulated time / wall time over the whole measurement (from
+the session's `t`), and p99 lateness = the worst of its runner's 1 s windows, sampled
+once per second (conservative: a single bad second counts). The trial's figures are
+the worst session's.
+
+Figures (`--json` prints one JSON object):
+- `sessions`: the most sessions that held (server without viewers);
+- `sessions_with_viewer`: the same, each session also with a connected viser viewer (a
+  WebSocket client of /viewer/{id}, frames counted; the server sends 40 fps);
+- `rest_step_rtf`: simulated seconds per wall second of POST /step on a manual session,
+  through a server whose default session runs in real time beside it.
+Sessions use the compiled engine when the server offers it (`engine` on POST
+/api/sessions), else the server's default; `engine` in the output says which.
+
+    python benchmarks/sessions.py [--json] [--quick] [--only sessions|viewer|rest]
 """
 
 from __future__ import annotations
@@ -17,9 +31,7 @@ import argparse
 import asyncio
 import json
 import os
-import socket
 import statistics
-import subprocess
 import sys
 import time
 from typing import Any
@@ -27,173 +39,213 @@ from typing import Any
 import httpx
 from websockets.asyncio.client import connect
 
-HOST = "127.0.0.1"
+from serving import HOST, engine_options, free_port, start_server, stop_server, wait_up
+from telesar.viz.wire import SUBPROTOCOL, camera_message, encode
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind((HOST, 0))
-        return int(s.getsockname()[1])
+class Counter:
+    """A WebSocket client that counts the frames it receives (without parsing them)."""
 
-
-def start_server(port: int, runner: str, viser: bool, max_sessions: int) -> subprocess.Popen[bytes]:
-    env = dict(os.environ)
-    env.update(
-        TELESAR_DEFAULT_SESSION="false",
-        TELESAR_VIEWER="true" if viser else "false",
-        TELESAR_RUNNER=runner,
-        TELESAR_MAX_SESSIONS=str(max_sessions),
-        TELESAR_LOG_LEVEL="warning",
-    )
-    cmd = [sys.executable, "-m", "telesar", "serve", "--host", HOST, "--port", str(port)]
-    return subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-
-
-async def wait_up(client: httpx.AsyncClient, proc: subprocess.Popen[bytes], timeout: float = 120) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if proc.poll() is not None:
-            raise RuntimeError(f"server exited with {proc.returncode}")
-        try:
-            if (await client.get("/api/health")).status_code == 200:
-                return
-        except httpx.HTTPError:
-            pass
-        await asyncio.sleep(0.2)
-    raise RuntimeError("server did not start")
-
-
-class Viewer:
-    """A /stream client at `hz` that counts frames (without parsing them)."""
-
-    def __init__(self, url: str) -> None:
-        self.url = url
+    def __init__(self, url: str, viser: bool = False) -> None:
+        self.url, self.viser = url, viser
         self.frames = 0
-        self.task: asyncio.Task[None] | None = None
+        self.task = asyncio.create_task(self.run())
 
     async def run(self) -> None:
-        async with connect(self.url, max_size=None) as ws:
+        protocols = [SUBPROTOCOL] if self.viser else None
+        async with connect(self.url, max_size=None, compression=None, subprotocols=protocols) as ws:  # type: ignore[arg-type]
+            if self.viser:  # a connection becomes a viser client once it sends its camera
+                await ws.send(encode(camera_message((2.0, 0.0, 0.5))))
             async for _ in ws:
                 self.frames += 1
 
-    def start(self) -> None:
-        self.task = asyncio.create_task(self.run())
+    async def close(self) -> None:
+        self.task.cancel()
+        await asyncio.gather(self.task, return_exceptions=True)
 
 
-async def sample(client: httpx.AsyncClient, ids: list[str]) -> list[dict[str, Any]]:
-    states = await asyncio.gather(*(client.get(f"/api/sessions/{i}/state") for i in ids))
-    return [s.json()["runner"] for s in states]
+class Fleet:
+    """Realtime sessions on one server, each with its clients."""
+
+    def __init__(self, client: httpx.AsyncClient, port: int, viewer: bool, extra: dict[str, Any]) -> None:
+        self.client, self.port, self.viewer, self.extra = client, port, viewer, extra
+        self.ids: list[str] = []
+        self.clients: dict[str, list[Counter]] = {}
+        self.engine: str | None = None
+
+    async def resize(self, n: int, hz: float) -> None:
+        while len(self.ids) > n:
+            sid = self.ids.pop()
+            for c in self.clients.pop(sid):
+                await c.close()
+            (await self.client.delete(f"/api/sessions/{sid}")).raise_for_status()
+        while len(self.ids) < n:
+            body = {"clock": "realtime", "seed": len(self.ids), **self.extra}
+            r = await self.client.post("/api/sessions", json=body)
+            r.raise_for_status()
+            sid = r.json()["id"]
+            self.ids.append(sid)
+            ws = f"ws://{HOST}:{self.port}"
+            clients = [Counter(f"{ws}/api/sessions/{sid}/stream?hz={hz:g}")]
+            if self.viewer:
+                clients.append(Counter(f"{ws}/viewer/{sid}", viser=True))
+            self.clients[sid] = clients
+
+    async def states(self) -> list[dict[str, Any]]:
+        rs = await asyncio.gather(*(self.client.get(f"/api/sessions/{i}/state") for i in self.ids))
+        return [r.json() for r in rs]
+
+    async def measure(self, seconds: float) -> dict[str, Any]:
+        s0, w0 = await self.states(), time.monotonic()
+        self.engine = s0[0].get("engine", "python")
+        f0 = {sid: [c.frames for c in cs] for sid, cs in self.clients.items()}
+        p99: list[list[float]] = [[] for _ in self.ids]
+        for _ in range(max(1, round(seconds))):
+            await asyncio.sleep(1.0)
+            for i, st in enumerate(await self.states()):
+                late = st["runner"]["lateness_ms"]
+                p99[i].append(late["p99"] if late else float("inf"))
+        s1, w1 = await self.states(), time.monotonic()
+        wall = w1 - w0
+        rtf = [(b["t"] - a["t"]) / wall for a, b in zip(s0, s1, strict=True)]
+        rates = [
+            [(c.frames - f) / wall for c, f in zip(cs, f0[sid], strict=True)]
+            for sid, cs in self.clients.items()
+        ]
+        health = (await self.client.get("/api/health")).json()
+        out: dict[str, Any] = {
+            "sessions": len(self.ids),
+            "p99_lateness_ms": round(max(max(p) for p in p99), 3),
+            "p99_lateness_median_ms": round(max(statistics.median(p) for p in p99), 3),
+            "min_rtf": round(min(rtf), 4),
+            "slipped_ticks": sum(
+                b["runner"]["slipped_ticks"] - a["runner"]["slipped_ticks"]
+                for a, b in zip(s0, s1, strict=True)
+            ),
+            "tick_ms": round(statistics.mean(s["runner"]["tick_ms"]["mean"] for s in s1), 4),
+            "min_stream_hz": round(min(r[0] for r in rates), 2),
+            "runner_load": health["runner_load"],
+            "priority": s1[0]["runner"].get("priority"),
+        }
+        if self.viewer:
+            out["min_viewer_fps"] = round(min(r[1] for r in rates), 2)
+        return out
 
 
-async def sweep(args: argparse.Namespace) -> dict[str, Any]:
+async def sweep(args: argparse.Namespace, viewer: bool) -> dict[str, Any]:
+    """The most sessions that hold, by doubling then bisection."""
     port = free_port()
-    base = f"http://{HOST}:{port}"
-    proc = start_server(port, args.runner, args.viser, args.max)
-    steps: list[dict[str, Any]] = []
-    viewers: list[Viewer] = []
-    started = time.monotonic()
+    proc = start_server(
+        port,
+        default_session="false",
+        viewer=str(viewer).lower(),
+        max_sessions=str(args.max + 1),
+        rate_limit="0",
+    )
+    trials: list[dict[str, Any]] = []
     try:
-        async with httpx.AsyncClient(base_url=base, timeout=60) as client:
+        async with httpx.AsyncClient(base_url=f"http://{HOST}:{port}", timeout=120) as client:
             await wait_up(client, proc)
-            ids: list[str] = []
-            while len(ids) < args.max and time.monotonic() - started < args.timeout:
-                r = await client.post("/api/sessions", json={"clock": "realtime", "seed": len(ids)})
-                r.raise_for_status()
-                sid = r.json()["id"]
-                ids.append(sid)
-                v = Viewer(f"ws://{HOST}:{port}/api/sessions/{sid}/stream?hz={args.hz:g}")
-                v.start()
-                viewers.append(v)
+            fleet = Fleet(client, port, viewer, await engine_options(client))
+            good, bad, n = 0, args.max + 1, 1
+            started = time.monotonic()
+            while bad - good > 1 and time.monotonic() - started < args.timeout:
+                await fleet.resize(n, args.hz)
                 await asyncio.sleep(args.warmup)
-                f0 = [v.frames for v in viewers]
-                t0 = time.monotonic()
-                p99s: list[float] = []
-                p50s: list[float] = []
-                rtfs: list[float] = []
-                slipped0 = sum(s["slipped_ticks"] for s in await sample(client, ids))
-                for _ in range(max(1, round(args.seconds))):
-                    await asyncio.sleep(1.0)
-                    stats = await sample(client, ids)
-                    p99s.append(max(s["lateness_ms"]["p99"] for s in stats))
-                    p50s.append(max(s["lateness_ms"]["p50"] for s in stats))
-                    rtfs.append(min(s["rtf"] or 0.0 for s in stats))
-                dt = time.monotonic() - t0
-                slipped = sum(s["slipped_ticks"] for s in stats) - slipped0
-                fps = [(v.frames - f) / dt for v, f in zip(viewers, f0, strict=True)]
-                tick = statistics.mean(s["tick_ms"]["mean"] for s in stats)
-                health = (await client.get("/api/health")).json()
-                step = {
-                    "sessions": len(ids),
-                    "p99_lateness_ms": round(statistics.median(p99s), 3),
-                    "p50_lateness_ms": round(statistics.median(p50s), 3),
-                    "min_rtf": round(min(rtfs), 4),
-                    "slipped_ticks": slipped,
-                    "tick_ms": round(tick, 4),
-                    "min_stream_hz": round(min(fps), 2),
-                    "runner_load": health["runner_load"],
-                }
-                steps.append(step)
+                trial = await fleet.measure(args.seconds)
+                trial["held"] = (
+                    trial["p99_lateness_ms"] <= args.threshold and trial["min_rtf"] >= args.min_rtf
+                )
+                trials.append(trial)
                 if not args.json:
-                    print(
-                        f"{step['sessions']:3d} sessions: p99 lateness {step['p99_lateness_ms']:7.3f} ms, "
-                        f"p50 {step['p50_lateness_ms']:7.3f} ms, min rtf {step['min_rtf']:.3f}, "
-                        f"slipped {slipped:5d}, tick {tick:.3f} ms, streams >= {min(fps):5.1f} Hz",
-                        flush=True,
-                    )
-                if step["p99_lateness_ms"] > args.threshold:
+                    print(f"  viewer={viewer} {json.dumps(trial)}", flush=True)
+                if trial["held"]:
+                    good = n
+                    n = min(2 * n, args.max) if bad > args.max else (good + bad) // 2
+                else:
+                    bad = n
+                    n = (good + bad) // 2
+                if n in (good, bad):
                     break
+            await fleet.resize(0, args.hz)
     finally:
-        for v in viewers:
-            if v.task is not None:
-                v.task.cancel()
-        await asyncio.gather(*(v.task for v in viewers if v.task is not None), return_exceptions=True)
-        proc.terminate()
-        try:
-            proc.wait(15)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
-    held = [s for s in steps if s["p99_lateness_ms"] <= args.threshold]
-    best = held[-1] if held else None
+        stop_server(proc)
+    return {"sessions": good, "engine": fleet.engine, "trials": trials}
+
+
+async def rest_step(args: argparse.Namespace) -> dict[str, Any]:
+    """Sim seconds per wall second of POST /step on a manual session, default session live."""
+    port = free_port()
+    proc = start_server(port, default_session="true", rate_limit="0")
+    try:
+        async with httpx.AsyncClient(base_url=f"http://{HOST}:{port}", timeout=600) as client:
+            await wait_up(client, proc)
+            extra = await engine_options(client)
+            r = await client.post("/api/sessions", json={"clock": "manual", **extra})
+            r.raise_for_status()
+            sid = r.json()["id"]
+            await client.post(f"/api/sessions/{sid}/step", json={"seconds": 0.1})  # warm up
+            t0 = (await client.get(f"/api/sessions/{sid}/state")).json()["t"]
+            w0 = time.monotonic()
+            for _ in range(args.steps):
+                (
+                    await client.post(f"/api/sessions/{sid}/step", json={"seconds": args.step_seconds})
+                ).raise_for_status()
+            wall = time.monotonic() - w0
+            state = (await client.get(f"/api/sessions/{sid}/state")).json()
+            default = (await client.get("/api/sessions/default/state")).json()["runner"]
+    finally:
+        stop_server(proc)
     return {
-        "sessions": best["sessions"] if best else 0,
-        "p99_lateness_ms": best["p99_lateness_ms"]
-        if best
-        else (steps[0]["p99_lateness_ms"] if steps else None),
-        "threshold_ms": args.threshold,
-        "stream_hz": args.hz,
-        "runner": args.runner,
-        "viser": args.viser,
-        "cpus": os.cpu_count(),
-        "loadavg_before": LOAD_BEFORE,
-        "steps": steps,
+        "rest_step_rtf": round((state["t"] - t0) / wall, 3),
+        "simulated_s": round(state["t"] - t0, 3),
+        "wall_s": round(wall, 3),
+        "engine": state.get("engine", "python"),
+        "default_session_rtf": default["rtf"],
     }
-
-
-LOAD_BEFORE = [round(x, 2) for x in os.getloadavg()]
 
 
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--runner", choices=["shared", "per_session"], default="shared")
-    p.add_argument("--viser", action="store_true", help="also run a viser viewer per session")
-    p.add_argument("--hz", type=float, default=30.0, help="stream rate of each viewer [Hz]")
+    p.add_argument("--hz", type=float, default=30.0, help="stream rate of each session's client [Hz]")
     p.add_argument("--threshold", type=float, default=2.0, help="p99 lateness limit [ms]")
-    p.add_argument("--max", type=int, default=16, help="most sessions to try")
-    p.add_argument("--warmup", type=float, default=1.5, help="settling time per step [s]")
-    p.add_argument("--seconds", type=float, default=3.0, help="measurement per step [s]")
-    p.add_argument("--timeout", type=float, default=300.0, help="stop the sweep after [s]")
+    p.add_argument("--min-rtf", type=float, default=0.99, help="real-time factor every session must hold")
+    p.add_argument("--max", type=int, default=64, help="most sessions to try")
+    p.add_argument("--warmup", type=float, default=3.0, help="settling time per trial [s]")
+    p.add_argument("--seconds", type=float, default=30.0, help="measurement per trial [s]")
+    p.add_argument("--timeout", type=float, default=900.0, help="stop a sweep after [s]")
+    p.add_argument("--steps", type=int, default=3, help="POST /step requests for rest_step_rtf")
+    p.add_argument("--step-seconds", type=float, default=10.0, help="simulated seconds per POST /step")
+    p.add_argument("--only", choices=["sessions", "viewer", "rest"], help="measure one figure only")
+    p.add_argument("--quick", action="store_true", help="short run: 3 s trials, 1 s warm-up, <= 16 sessions")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     args = p.parse_args()
-    result = asyncio.run(sweep(args))
+    if args.quick:
+        args.seconds, args.warmup, args.max = 3.0, 1.0, min(args.max, 16)
+        args.steps, args.step_seconds = 1, 3.0
+    load_before = [round(x, 2) for x in os.getloadavg()]
+    result: dict[str, Any] = {"cpus": os.cpu_count(), "loadavg_before": load_before}
+    if args.only in (None, "sessions"):
+        r = asyncio.run(sweep(args, viewer=False))
+        result.update(sessions=r["sessions"], engine=r["engine"], sessions_trials=r["trials"])
+    if args.only in (None, "viewer"):
+        r = asyncio.run(sweep(args, viewer=True))
+        result.update(sessions_with_viewer=r["sessions"], engine=r["engine"], viewer_trials=r["trials"])
+    if args.only in (None, "rest"):
+        result.update(asyncio.run(rest_step(args)))
+    result.update(
+        threshold_ms=args.threshold,
+        min_rtf=args.min_rtf,
+        seconds=args.seconds,
+        stream_hz=args.hz,
+        quick=args.quick,
+    )
     if args.json:
         print(json.dumps(result))
     else:
-        print(
-            f"=> {result['sessions']} realtime session(s) at 1 kHz with a {args.hz:g} Hz stream each "
-            f"within p99 lateness {args.threshold:g} ms (runner {args.runner}, viser {args.viser}, "
-            f"{result['cpus']} CPUs, load before {result['loadavg_before']})"
-        )
+        for key in ("sessions", "sessions_with_viewer", "rest_step_rtf", "engine"):
+            if key in result:
+                print(f"{key}: {result[key]}")
     return 0
 
 

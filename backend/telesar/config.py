@@ -93,6 +93,13 @@ class Settings(BaseSettings):
         description="scheduling priority each stepping thread asks for: real-time SCHED_FIFO / "
         "SCHED_RR (falls back to nice when not permitted), nice -10, or normal",
     )
+    server_nice: int = Field(
+        default=-10,
+        ge=-20,
+        le=19,
+        description="nice value the server asks for at start-up, inherited by the threads it starts "
+        "(a GIL holder preempted by other processes delays the runner); 0: leave it",
+    )
     batch_ticks: int = Field(default=4, ge=1, le=100, description="most ticks a session catches up per pass")
     max_lag_s: float = Field(
         default=0.1, gt=0, le=10, description="lag [s] beyond which a realtime session drops ticks"

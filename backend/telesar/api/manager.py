@@ -22,6 +22,7 @@ from telesar.api.schemas import SessionCreate
 from telesar.arms.rotation import mat_to_quat
 from telesar.config import Settings
 from telesar.errors import StateError
+from telesar.sim.priority import raise_priority
 from telesar.sim.runner import Runner, RunnerPool, SessionRunner
 from telesar.sim.session import Environment, Session, SessionConfig, Snapshot
 
@@ -116,6 +117,9 @@ class SessionManager:
     def start(self) -> None:
         """Start the runner, read the recordings index and (inside an event loop) the task
         that expires idle control leases."""
+        if self.settings.server_nice:  # before the runner threads start: they inherit it
+            granted = raise_priority("nice", nice=self.settings.server_nice)
+            log.info("server threads: %s", granted)
         if self.settings.runner == "shared":
             self.shared.start()
         try:
