@@ -7,9 +7,12 @@ session's runner stats once per second for `--seconds` s (default 30). Stops the
 and the server at the end.
 
 - `rtf`: simulated time / wall time over the whole measurement (the session's `t`);
-- `lateness_p99_ms`: the worst 1 s window's p99 tick lateness (each sample is the
-  runner's last 1000 ticks; conservative: a single bad second counts);
-  `lateness_p99_median_ms`: the median window; `lateness_max_ms`: the worst tick;
+- `lateness_p99_ms`: p99 tick lateness over the whole measurement, as the smallest step
+  of the runner's lateness ladder (0, 0.25, 0.5, 1, 1.5, 2, 3, 5, 10, ... ms) that at most
+  1 % of the ticks exceeded (an upper bound, exact to the step; from the runner's
+  cumulative `late_ticks`); `late_share`: the share of ticks beyond each step;
+- `window_p99_ms`: the median and worst of the runner's 1 s windows' p99 (sampled once
+  per second); `lateness_max_ms`: the worst tick;
 - `slipped_ticks`, `overruns`: during the measurement; `priority`: what the stepping
   thread was granted (e.g. "SCHED_FIFO 10" or "normal (not permitted)");
 - `engine`: the default session's engine.
@@ -32,7 +35,7 @@ from typing import Any
 
 import httpx
 
-from serving import HOST, free_port, start_server, stop_server, wait_up
+from serving import HOST, free_port, late_share, p99_bound, start_server, stop_server, wait_up
 
 HOG = "while True: pass"
 
@@ -72,10 +75,12 @@ async def run(args: argparse.Namespace) -> dict[str, Any]:
             h.wait()
         stop_server(proc)
     r0, r1 = s0["runner"], s1["runner"]
+    share = late_share(r0["late_ticks"], r1["late_ticks"], r1["ticks"] - r0["ticks"])
     return {
         "rtf": round((s1["t"] - s0["t"]) / (w1 - w0), 4),
-        "lateness_p99_ms": round(max(p99), 3),
-        "lateness_p99_median_ms": round(statistics.median(p99), 3),
+        "lateness_p99_ms": p99_bound(share),
+        "late_share": {k: round(v, 5) for k, v in share.items()},
+        "window_p99_ms": {"median": round(statistics.median(p99), 3), "max": round(max(p99), 3)},
         "lateness_max_ms": round(max(worst), 3),
         "slipped_ticks": r1["slipped_ticks"] - r0["slipped_ticks"],
         "overruns": r1["overruns"] - r0["overruns"],
@@ -115,8 +120,8 @@ def main() -> int:
         print(json.dumps(r))
     else:
         print(
-            f"rtf {r['rtf']}, lateness p99 {r['lateness_p99_ms']} ms (median window "
-            f"{r['lateness_p99_median_ms']} ms, worst tick {r['lateness_max_ms']} ms), slipped "
+            f"rtf {r['rtf']}, lateness p99 <= {r['lateness_p99_ms']} ms (1 s windows' p99 "
+            f"{r['window_p99_ms']} ms, worst tick {r['lateness_max_ms']} ms), slipped "
             f"{r['slipped_ticks']}, priority {r['priority']}, engine {r['engine']}, {r['hogs']} hog(s)"
         )
     return 0

@@ -71,3 +71,18 @@ async def engine_options(client: httpx.AsyncClient, engine: str = "compiled") ->
         if "const" in alt:
             allowed.add(alt["const"])
     return {"engine": engine} if not allowed or engine in allowed else {}
+
+
+def late_share(before: dict[str, int], after: dict[str, int], ticks: int) -> dict[str, float]:
+    """Share of `ticks` that finished more than X ms late between two `late_ticks` readings
+    of the runner (keys: X)."""
+    return {k: (after[k] - before[k]) / max(ticks, 1) for k in after}
+
+
+def p99_bound(share: dict[str, float]) -> float:
+    """The smallest lateness X [ms] of the runner's ladder with at most 1 % of ticks more
+    than X late: an upper bound of the p99 lateness, exact to the ladder's step."""
+    for key in sorted(share, key=float):
+        if share[key] <= 0.01:
+            return float(key)
+    return float("inf")

@@ -9,9 +9,12 @@ fails or `--max` is reached, then bisect. Sessions are added and deleted on the 
 server between trials; each trial waits `--warmup` s before measuring.
 
 Per trial and session: RTF = simulated time / wall time over the whole measurement (from
-the session's `t`), and p99 lateness = the worst of its runner's 1 s windows, sampled
-once per second (conservative: a single bad second counts). The trial's figures are
-the worst session's.
+the session's `t`); p99 lateness over the measurement = the smallest step of the
+runner's lateness ladder (0, 0.25, 0.5, 1, 1.5, 2, 3, 5, ... ms) that at most 1 % of its
+ticks exceeded (exact to the step, from the runner's cumulative `late_ticks`); a session
+holds when at most 1 % of its ticks were more than `--threshold` ms late. The trial's
+figures are the worst session's; `window_p99_ms` gives the worst session's median and
+worst 1 s window p99 (sampled once per second) beside them.
 
 Figures (`--json` prints one JSON object):
 - `sessions`: the most sessions that held (server without viewers);
@@ -39,7 +42,8 @@ from typing import Any
 import httpx
 from websockets.asyncio.client import connect
 
-from serving import HOST, engine_options, free_port, start_server, stop_server, wait_up
+from serving import HOST, engine_options, free_port, late_share, p99_bound, start_server, stop_server, wait_up
+from telesar.sim.runner import LATE_LADDER_MS
 from telesar.viz.wire import SUBPROTOCOL, camera_message, encode
 
 
@@ -67,8 +71,11 @@ class Counter:
 class Fleet:
     """Realtime sessions on one server, each with its clients."""
 
-    def __init__(self, client: httpx.AsyncClient, port: int, viewer: bool, extra: dict[str, Any]) -> None:
+    def __init__(
+        self, client: httpx.AsyncClient, port: int, viewer: bool, extra: dict[str, Any], threshold: float
+    ) -> None:
         self.client, self.port, self.viewer, self.extra = client, port, viewer, extra
+        self.threshold = threshold  # [ms], a step of the runner's lateness ladder
         self.ids: list[str] = []
         self.clients: dict[str, list[Counter]] = {}
         self.engine: str | None = None
@@ -113,10 +120,23 @@ class Fleet:
             for sid, cs in self.clients.items()
         ]
         health = (await self.client.get("/api/health")).json()
+        shares = [
+            late_share(
+                a["runner"]["late_ticks"],
+                b["runner"]["late_ticks"],
+                b["runner"]["ticks"] - a["runner"]["ticks"],
+            )
+            for a, b in zip(s0, s1, strict=True)
+        ]
+        key = f"{self.threshold:g}"
         out: dict[str, Any] = {
             "sessions": len(self.ids),
-            "p99_lateness_ms": round(max(max(p) for p in p99), 3),
-            "p99_lateness_median_ms": round(max(statistics.median(p) for p in p99), 3),
+            "p99_lateness_ms": max(p99_bound(sh) for sh in shares),
+            f"max_share_late_{key}ms": round(max(sh[key] for sh in shares), 5),
+            "window_p99_ms": {
+                "median": round(max(statistics.median(p) for p in p99), 3),
+                "max": round(max(max(p) for p in p99), 3),
+            },
             "min_rtf": round(min(rtf), 4),
             "slipped_ticks": sum(
                 b["runner"]["slipped_ticks"] - a["runner"]["slipped_ticks"]
@@ -146,19 +166,20 @@ async def sweep(args: argparse.Namespace, viewer: bool) -> dict[str, Any]:
     try:
         async with httpx.AsyncClient(base_url=f"http://{HOST}:{port}", timeout=120) as client:
             await wait_up(client, proc)
-            fleet = Fleet(client, port, viewer, await engine_options(client))
+            fleet = Fleet(client, port, viewer, await engine_options(client), args.threshold)
             good, bad, n = 0, args.max + 1, 1
             started = time.monotonic()
             while bad - good > 1 and time.monotonic() - started < args.timeout:
                 await fleet.resize(n, args.hz)
                 await asyncio.sleep(args.warmup)
                 trial = await fleet.measure(args.seconds)
-                trial["held"] = (
-                    trial["p99_lateness_ms"] <= args.threshold and trial["min_rtf"] >= args.min_rtf
-                )
+                late = trial[f"max_share_late_{args.threshold:g}ms"]
+                trial["held"] = late <= 0.01 and trial["min_rtf"] >= args.min_rtf
                 trials.append(trial)
                 if not args.json:
                     print(f"  viewer={viewer} {json.dumps(trial)}", flush=True)
+                else:
+                    print(f"  viewer={viewer} {json.dumps(trial)}", file=sys.stderr, flush=True)
                 if trial["held"]:
                     good = n
                     n = min(2 * n, args.max) if bad > args.max else (good + bad) // 2
@@ -208,7 +229,9 @@ async def rest_step(args: argparse.Namespace) -> dict[str, Any]:
 def main() -> int:
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--hz", type=float, default=30.0, help="stream rate of each session's client [Hz]")
-    p.add_argument("--threshold", type=float, default=2.0, help="p99 lateness limit [ms]")
+    p.add_argument(
+        "--threshold", type=float, default=2.0, help="p99 lateness limit [ms], a step of the runner's ladder"
+    )
     p.add_argument("--min-rtf", type=float, default=0.99, help="real-time factor every session must hold")
     p.add_argument("--max", type=int, default=64, help="most sessions to try")
     p.add_argument("--warmup", type=float, default=3.0, help="settling time per trial [s]")
@@ -220,6 +243,8 @@ def main() -> int:
     p.add_argument("--quick", action="store_true", help="short run: 3 s trials, 1 s warm-up, <= 16 sessions")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     args = p.parse_args()
+    if args.threshold not in LATE_LADDER_MS:
+        p.error(f"--threshold: {args.threshold:g} ms is not a step of the runner's ladder {LATE_LADDER_MS}")
     if args.quick:
         args.seconds, args.warmup, args.max = 3.0, 1.0, min(args.max, 16)
         args.steps, args.step_seconds = 1, 3.0

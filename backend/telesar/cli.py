@@ -9,11 +9,10 @@ import sys
 
 def _experiment(args: argparse.Namespace) -> int:
     from telesar.experiments import registry
+    from telesar.experiments.parallel import run_many
 
     names = registry.names() if args.name == "all" else [args.name]
-    for name in names:
-        registry.get(name)  # raises with the valid names
-    results = {name: registry.run(name) for name in names}
+    results = run_many(names)  # raises with the valid names; one process per core
     if args.json:
         out = results[names[0]] if args.name != "all" else results
         print(json.dumps(out, allow_nan=False))

@@ -131,6 +131,8 @@ def test_a_stall_is_caught_up_in_bounded_bursts(runner: Runner, clock: FakeClock
     st = h.stats()
     assert st["slipped_ticks"] == 0 and st["overruns"] == 20  # 20 were due by then; none dropped
     assert st["lateness_ms"]["max"] == pytest.approx(19.5)
+    late = st["late_ticks"]  # lateness 19.5, 18.5, ..., 0.5 ms, then -0.5 ms
+    assert late["0"] == 20 and late["10"] == 10 and late["1"] == 19 and late["20"] == 0
     clock.advance(0.300)  # beyond max_lag: the backlog beyond one burst is dropped
     runner.run_pass()
     assert h.stats()["slipped_ticks"] == 300 - 4 and s.tick == k + 21 + 4

@@ -243,6 +243,12 @@ class RunnerStats(_Response):
         description='scheduling priority of the stepping thread, e.g. "SCHED_FIFO 10", "nice -10" '
         'or "normal (not permitted)"; null before it first ran or for a manual session',
     )
+    late_ticks: dict[str, int] | None = Field(
+        default=None,
+        description="realtime: ticks that finished more than X ms late since creation, for X in "
+        "0, 0.25, 0.5, 1, 1.5, 2, 3, 5, 10, 20, 50, 100 (keys); differences over a span give the "
+        "exact share of its ticks within each bound",
+    )
 
 
 class SessionState(_Response):

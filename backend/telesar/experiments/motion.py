@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from telesar.arms.rotation import cross3
+
 Array = np.ndarray
 
 
@@ -70,6 +72,6 @@ def rotate_about_z(
         Rz = np.array([[cs, -sn, 0.0], [sn, cs, 0.0], [0.0, 0.0, 1.0]])
         r = Rz @ (p0 - c)
         w = np.array([0.0, 0.0, thd])
-        return HandSample(c + r, Rz @ R0, np.cross(w, r), w)
+        return HandSample(c + r, Rz @ R0, cross3(w, r), w)
 
     return sample

@@ -46,7 +46,9 @@ priority`: SCHED_FIFO by default, else nice, else normal) and reports what it go
 
 from __future__ import annotations
 
+import bisect
 import contextlib
+import itertools
 import logging
 import os
 import threading
@@ -76,6 +78,11 @@ STATS_MAX_AGE = 0.02
 MANUAL_CHUNK = 50
 #: Longest sleep [s] of an idle worker (it also wakes on add / resume).
 IDLE_WAIT = 0.2
+#: Lateness thresholds [ms] of the cumulative counts `stats()["late_ticks"]`: ticks that
+#: finished more than each one late since creation, so that a client can tell exactly
+#: what share of any span of ticks was within a bound (e.g. p99 <= 2 ms over 30 s).
+LATE_LADDER_MS: tuple[float, ...] = (0.0, 0.25, 0.5, 1.0, 1.5, 2.0, 3.0, 5.0, 10.0, 20.0, 50.0, 100.0)
+_LADDER_S = [x / 1e3 for x in LATE_LADDER_MS]
 
 
 def _ms(x: float) -> float:
@@ -112,6 +119,7 @@ class SessionRunner:
         self.ticks = 0  # ticks stepped through this handle
         self.overruns = 0
         self.slipped = 0
+        self._late_hist = [0] * (len(_LADDER_S) + 1)  # ticks per lateness bracket of the ladder
         self._rtf: deque[tuple[float, float]] = deque(maxlen=40)  # (time [s], ticks)
         self._snap: tuple[float, int, int, Any] | None = None  # (time, tick, gen, snap)
         self._snap_lock = threading.Lock()
@@ -242,6 +250,7 @@ class SessionRunner:
             self._late[i] = late
             self._cost[i] = cost
             self._count += 1
+            self._late_hist[bisect.bisect_left(_LADDER_S, late)] += 1
             if late > 0:
                 self.overruns += 1
         self.ticks += k
@@ -295,11 +304,14 @@ class SessionRunner:
             "error": self.error,
             "worker": self.worker,
             "priority": self.priority,
+            "late_ticks": None,
         }
         if n:
             cost = np.sort(self._cost[:n])
             out["tick_ms"] = {"mean": _ms(cost.mean()), "p99": _ms(_quantile(cost, 0.99))}
         if self.clock == "realtime":
+            beyond = list(itertools.accumulate(reversed(self._late_hist[1:])))[::-1]
+            out["late_ticks"] = {f"{t:g}": n for t, n in zip(LATE_LADDER_MS, beyond, strict=True)}
             samples = list(self._rtf)
             if len(samples) >= 2 and samples[-1][0] > samples[0][0] and not self._paused:
                 (w0, k0), (w1, k1) = samples[0], samples[-1]
