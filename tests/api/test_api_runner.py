@@ -45,7 +45,7 @@ class FakeSession:
             self.resets += 1
 
     def snapshot(self) -> object:
-        return types.SimpleNamespace(tick=self.tick)
+        return types.SimpleNamespace(tick=self.tick, taken_by=threading.current_thread().name)
 
     def require_manual(self) -> None:
         pass
@@ -239,3 +239,20 @@ def test_priority_is_reported_and_checked() -> None:
     t.start()
     t.join()
     assert got == ["nice 5"]  # raising niceness (lowering priority) is always permitted
+
+
+def test_a_realtime_snapshot_is_taken_by_the_worker(clock: FakeClock) -> None:
+    """Readers never compute a running session's snapshot under its lock themselves."""
+    r = Runner(name="worker", clock=clock, priority="normal")
+    s = FakeSession(clock)
+    h = r.add(s)
+    assert h.snapshot().taken_by == threading.current_thread().name  # no worker yet
+    r.start()
+    try:
+        deadline = time.monotonic() + 30  # a bound on waiting, not a speed requirement
+        while s.tick < 10 and time.monotonic() < deadline:
+            time.sleep(0.001)
+        snap = h.snapshot(max_age=10.0, min_tick=s.tick + 1)
+        assert snap.taken_by == "worker" and snap.tick > 10
+    finally:
+        r.stop()

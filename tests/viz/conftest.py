@@ -9,7 +9,7 @@ from typing import Any
 
 import pytest
 
-from telesar.sim.session import Session, SessionConfig
+from telesar.sim.session import Session, SessionConfig, Snapshot
 from telesar.viz.hub import ViewerHub
 from telesar.viz.viewer import SessionViewer
 from telesar.viz.wire import ViserClient
@@ -42,6 +42,9 @@ class FakeControls:
 
     def stats(self) -> dict[str, Any]:
         return {"rtf": 1.0, "overruns": 3, "lateness_ms": {"p50": 0.1, "p99": 0.4, "max": 0.9}}
+
+    def snapshot(self, max_age: float = 0.005, min_tick: int | None = None) -> Snapshot:
+        return self.session.snapshot()
 
     def _done(self, name: str) -> None:
         self.calls.append(name)

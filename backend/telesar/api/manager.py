@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import gc
 import logging
 import threading
 import time
@@ -40,6 +41,7 @@ class Controls(Protocol):
     def resume(self) -> None: ...
     def reset(self) -> None: ...
     def stats(self) -> dict[str, Any]: ...
+    def snapshot(self, max_age: float = 0.005, min_tick: int | None = None) -> Snapshot: ...
 
 
 class Hub(Protocol):
@@ -96,6 +98,15 @@ class ManagedSession:
             }
 
 
+def _freeze_heap() -> None:
+    """Move every object alive now (modules, the app, models: ~100k objects) out of the
+    garbage collector's scans (`gc.freeze`). A full collection of them holds the GIL for
+    ~100-200 ms, long enough to stall the runner past its lag limit; sessions made later
+    stay collectable (a few hundred tracked objects each)."""
+    gc.collect()
+    gc.freeze()
+
+
 class SessionManager:
     """All sessions of the process."""
 
@@ -113,10 +124,12 @@ class SessionManager:
         self.recordings = RecordingStore(settings.recordings_dir)
         self._lock = asyncio.Lock()
         self._sweeper: asyncio.Task[None] | None = None
+        self._frozen = False  # heap frozen after the first session
 
     def start(self) -> None:
         """Start the runner, read the recordings index and (inside an event loop) the task
         that expires idle control leases."""
+        _freeze_heap()
         if self.settings.server_nice:  # before the runner threads start: they inherit it
             granted = raise_priority("nice", nice=self.settings.server_nice)
             log.info("server threads: %s", granted)
@@ -188,6 +201,9 @@ class SessionManager:
             session = await anyio.to_thread.run_sync(build)
             entry = self._attach(sid, session, req, default)
             self.sessions[sid] = entry
+            if not self._frozen:  # the first session imported the models and the viewer
+                _freeze_heap()
+                self._frozen = True
         if self.hub is not None:
             try:
                 await anyio.to_thread.run_sync(self.hub.open, sid, session, entry.handle)

@@ -53,7 +53,7 @@ import logging
 import os
 import threading
 from collections import deque
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any, Literal
 
 import numpy as np
@@ -78,6 +78,8 @@ STATS_MAX_AGE = 0.02
 MANUAL_CHUNK = 50
 #: Longest sleep [s] of an idle worker (it also wakes on add / resume).
 IDLE_WAIT = 0.2
+#: Longest wait [s] of a snapshot reader for the worker to take it (then it takes it).
+PUBLISH_WAIT = 0.01
 #: Lateness thresholds [ms] of the cumulative counts `stats()["late_ticks"]`: ticks that
 #: finished more than each one late since creation, so that a client can tell exactly
 #: what share of any span of ticks was within a bound (e.g. p99 <= 2 ms over 30 s).
@@ -123,6 +125,9 @@ class SessionRunner:
         self._rtf: deque[tuple[float, float]] = deque(maxlen=40)  # (time [s], ticks)
         self._snap: tuple[float, int, int, Any] | None = None  # (time, tick, gen, snap)
         self._snap_lock = threading.Lock()
+        self._published = threading.Condition(self._snap_lock)
+        self._wanted = False  # a reader waits for the worker to take a snapshot
+        self._publisher: Callable[[], bool] | None = None  # is a worker thread taking them?
         self._gen = 0  # bumped by every session event: a cached snapshot older is stale
         session.listeners.append(self._on_event)
         self._manual_speed: float | None = None  # sim time / wall time of the last step_ticks
@@ -257,20 +262,59 @@ class SessionRunner:
         self._due -= k
 
     # -- outputs ---------------------------------------------------------------------------
-    def snapshot(self, max_age: float = 0.005) -> Any:
+    def snapshot(self, max_age: float = 0.005, min_tick: int | None = None) -> Any:
         """The session's snapshot, shared by all readers while the session has neither
-        ticked nor changed (an input, a pause) or for `max_age` [s] of a realtime run."""
+        ticked nor changed (an input, a pause) or for `max_age` [s] of a realtime run, and
+        not older than tick `min_tick`.
+
+        A realtime session's snapshot is taken by its worker thread right after a step
+        (`_publish`), never by the reader: a reader that held the session lock while
+        computing one (~0.2 ms) and was then preempted by another process would hold up
+        the tick. The reader waits up to `PUBLISH_WAIT` for it, then takes it itself."""
         with self._snap_lock:
-            now = self.timebase.monotonic()
-            gen = self._gen
-            cached = self._snap
-            if cached is not None and cached[2] == gen:
-                young = self.clock == "realtime" and now - cached[0] <= max_age
-                if young or cached[1] == self.session.tick:
-                    return cached[3]
-            snap = self.session.snapshot()
-            self._snap = (now, snap.tick, gen, snap)
-            return snap
+            cached = self._fresh(max_age, min_tick)
+            if cached is not None:
+                return cached
+            publisher = self._publisher
+            if self._live and publisher is not None and publisher():
+                self._wanted = True
+                self._published.wait_for(lambda: self._fresh(max_age, min_tick) is not None, PUBLISH_WAIT)
+                cached = self._fresh(max_age, min_tick)
+                if cached is not None:
+                    return cached
+            return self._take()
+
+    def _fresh(self, max_age: float, min_tick: int | None) -> Any:
+        """The cached snapshot if still valid, else None (with `_snap_lock` held)."""
+        cached = self._snap
+        if cached is None or cached[2] != self._gen:
+            return None
+        if min_tick is not None and cached[1] < min_tick:
+            return None
+        young = self.clock == "realtime" and self.timebase.monotonic() - cached[0] <= max_age
+        if young or cached[1] == self.session.tick:
+            return cached[3]
+        return None
+
+    def _take(self) -> Any:
+        """Take and cache a snapshot now (with `_snap_lock` held)."""
+        now, gen = self.timebase.monotonic(), self._gen
+        snap = self.session.snapshot()
+        self._snap = (now, snap.tick, gen, snap)
+        self._wanted = False
+        self._published.notify_all()
+        return snap
+
+    def _publish(self) -> None:
+        """Worker thread, after a step: take the snapshot a reader waits for (unless a
+        reader is taking one right now: the worker never waits for a reader)."""
+        if not self._snap_lock.acquire(blocking=False):
+            return
+        try:
+            if self._wanted:
+                self._take()
+        finally:
+            self._snap_lock.release()
 
     def invalidate(self) -> None:
         """Make the next `snapshot()` a fresh one (state changed outside a tick)."""
@@ -377,6 +421,7 @@ class Runner:
         """Hold `session`; a realtime one starts advancing at once."""
         handle = SessionRunner(session, clock, self.mode, self.clock)
         handle._wake = self._wake
+        handle._publisher = self.alive
         handle.worker = self.index
         handle.priority = self.priority
         with self._lock:
@@ -460,6 +505,11 @@ class Runner:
         while due:
             k = min(h._due for h in due)
             due = self._call(due, k)
+        for h in handles:
+            if h._wanted:
+                h._publish()  # after the tick, in this (high-priority) thread
+            if clock.monotonic() >= next_release:
+                break  # the rest next pass: snapshots never hold up a tick by more than one
         self.busy += clock.monotonic() - start
         return next_release
 

@@ -65,6 +65,10 @@ class Controls(Protocol):
     @property
     def paused(self) -> bool: ...
     def stats(self) -> dict[str, Any]: ...
+    def snapshot(self, max_age: float = 0.005, min_tick: int | None = None) -> Snapshot:
+        """The session's shared snapshot, not older than tick `min_tick`; the runner takes
+        it, so a viewer never holds the session lock (`SessionRunner.snapshot`)."""
+        ...
 
 
 @dataclass(frozen=True)
@@ -304,7 +308,7 @@ class SessionViewer:
                     time.sleep(0.0002)
             start = time.perf_counter()
             try:
-                self.frame()
+                self.frame(respond)
             except Exception:
                 log.exception("viewer frame failed")
             last = time.perf_counter()
@@ -314,10 +318,11 @@ class SessionViewer:
         with self.session.lock:
             return [v.model.geom_rgba[:, 3].copy() for v in self.views]
 
-    def frame(self) -> None:
-        """Take a snapshot and send one frame (the frame thread calls this at `fps`)."""
+    def frame(self, min_tick: int | None = None) -> None:
+        """Send one frame of the shared snapshot, taken at tick `min_tick` or later (the
+        frame thread calls this at `fps`)."""
         t0 = time.perf_counter()
-        snap = self.session.snapshot()
+        snap = self.controls.snapshot(min_tick=min_tick)
         with self._lock:
             reset, self._reset_seen = self._reset_seen, False
         now = time.monotonic()
