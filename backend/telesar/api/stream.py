@@ -41,6 +41,7 @@ from telesar.api.sessions import set_goal
 from telesar.api.state import state_dict
 from telesar.config import Settings
 from telesar.errors import TelesarError
+from telesar.sim.runner import PREFETCH
 
 router = APIRouter(tags=["stream"])
 log = logging.getLogger("telesar.api")
@@ -128,6 +129,8 @@ class _Stream:
             if self.manager.get(self.entry.id) is not self.entry:
                 await self.ws.close(4410, "session deleted")
                 return
+            self.entry.handle.prefetch()  # the worker takes the snapshot: no wait below
+            await asyncio.sleep(PREFETCH)
             await self.send(_frame(self.entry))
             next_at += 1.0 / self.hz
             now = loop.time()

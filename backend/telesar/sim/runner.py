@@ -80,6 +80,9 @@ MANUAL_CHUNK = 50
 IDLE_WAIT = 0.2
 #: Longest wait [s] of a snapshot reader for the worker to take it (then it takes it).
 PUBLISH_WAIT = 0.01
+#: How long [s] before it reads a snapshot an event loop asks for it (`prefetch`): a
+#: worker takes it within a tick, so the read finds it ready.
+PREFETCH = 0.002
 #: Lateness thresholds [ms] of the cumulative counts `stats()["late_ticks"]`: ticks that
 #: finished more than each one late since creation, so that a client can tell exactly
 #: what share of any span of ticks was within a bound (e.g. p99 <= 2 ms over 30 s).
@@ -283,6 +286,11 @@ class SessionRunner:
                 if cached is not None:
                     return cached
             return self._take()
+
+    def prefetch(self) -> None:
+        """Ask the worker for a snapshot after its next tick, without waiting: an event
+        loop calls this, sleeps `PREFETCH` s, then reads `snapshot()` without blocking."""
+        self._wanted = True
 
     def _fresh(self, max_age: float, min_tick: int | None) -> Any:
         """The cached snapshot if still valid, else None (with `_snap_lock` held)."""
