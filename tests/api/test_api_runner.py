@@ -241,18 +241,24 @@ def test_priority_is_reported_and_checked() -> None:
     assert got == ["nice 5"]  # raising niceness (lowering priority) is always permitted
 
 
-def test_a_realtime_snapshot_is_taken_by_the_worker(clock: FakeClock) -> None:
-    """Readers never compute a running session's snapshot under its lock themselves."""
-    r = Runner(name="worker", clock=clock, priority="normal")
+def test_a_realtime_snapshot_is_taken_by_the_worker(runner: Runner, clock: FakeClock) -> None:
+    """Readers never compute a running session's snapshot under its lock themselves: the
+    worker takes it after its next step (here the test thread plays the worker)."""
     s = FakeSession(clock)
-    h = r.add(s)
-    assert h.snapshot().taken_by == threading.current_thread().name  # no worker yet
-    r.start()
-    try:
-        deadline = time.monotonic() + 30  # a bound on waiting, not a speed requirement
-        while s.tick < 10 and time.monotonic() < deadline:
-            time.sleep(0.001)
-        snap = h.snapshot(max_age=10.0, min_tick=s.tick + 1)
-        assert snap.taken_by == "worker" and snap.tick > 10
-    finally:
-        r.stop()
+    h = runner.add(s)
+    assert h.snapshot().taken_by == threading.current_thread().name  # no worker running
+    h._publisher = lambda: True  # as if the worker thread ran
+    h.publish_wait = 60.0  # a bound on waiting, not a speed requirement
+    got: list[Any] = []
+    reader = threading.Thread(target=lambda: got.append(h.snapshot(max_age=10.0, min_tick=1)), name="reader")
+    reader.start()
+    deadline = time.monotonic() + 30
+    while not h._wanted and time.monotonic() < deadline:
+        time.sleep(0.001)
+    assert h._wanted and not got  # the reader waits for the worker
+    runner.cycle()
+    reader.join(30)
+    assert got and got[0].taken_by == threading.current_thread().name and got[0].tick == 1
+    h.prefetch()
+    runner.cycle()  # a prefetched snapshot is taken after the step, read without waiting
+    assert h.snapshot(max_age=10.0, min_tick=2).tick == 2

@@ -131,6 +131,7 @@ class SessionRunner:
         self._published = threading.Condition(self._snap_lock)
         self._wanted = False  # a reader waits for the worker to take a snapshot
         self._publisher: Callable[[], bool] | None = None  # is a worker thread taking them?
+        self.publish_wait = PUBLISH_WAIT  # [s]
         self._gen = 0  # bumped by every session event: a cached snapshot older is stale
         session.listeners.append(self._on_event)
         self._manual_speed: float | None = None  # sim time / wall time of the last step_ticks
@@ -273,7 +274,7 @@ class SessionRunner:
         A realtime session's snapshot is taken by its worker thread right after a step
         (`_publish`), never by the reader: a reader that held the session lock while
         computing one (~0.2 ms) and was then preempted by another process would hold up
-        the tick. The reader waits up to `PUBLISH_WAIT` for it, then takes it itself."""
+        the tick. The reader waits up to `publish_wait` [s] for it, then takes it itself."""
         with self._snap_lock:
             cached = self._fresh(max_age, min_tick)
             if cached is not None:
@@ -281,7 +282,9 @@ class SessionRunner:
             publisher = self._publisher
             if self._live and publisher is not None and publisher():
                 self._wanted = True
-                self._published.wait_for(lambda: self._fresh(max_age, min_tick) is not None, PUBLISH_WAIT)
+                self._published.wait_for(
+                    lambda: self._fresh(max_age, min_tick) is not None, self.publish_wait
+                )
                 cached = self._fresh(max_age, min_tick)
                 if cached is not None:
                     return cached
