@@ -47,7 +47,12 @@ def start_hogs(n: int) -> list[subprocess.Popen[bytes]]:
 
 async def run(args: argparse.Namespace) -> dict[str, Any]:
     port = free_port()
-    proc = start_server(port, viewer=str(args.viewer).lower(), runner_priority=args.runner_priority)
+    proc = start_server(
+        port,
+        viewer=str(args.viewer).lower(),
+        runner_priority=args.runner_priority,
+        server_priority=args.server_priority,
+    )
     hogs: list[subprocess.Popen[bytes]] = []
     try:
         async with httpx.AsyncClient(base_url=f"http://{HOST}:{port}", timeout=60) as client:
@@ -86,6 +91,7 @@ async def run(args: argparse.Namespace) -> dict[str, Any]:
         "overruns": r1["overruns"] - r0["overruns"],
         "tick_ms": r1["tick_ms"]["mean"] if r1["tick_ms"] else None,
         "priority": r1.get("priority"),
+        "server_priority": args.server_priority,
         "engine": s1.get("engine", "python"),
         "hogs": len(hogs),
         "viewer": args.viewer,
@@ -110,6 +116,9 @@ def main() -> int:
         choices=["fifo", "rr", "nice", "normal"],
         default="fifo",
         help="TELESAR_RUNNER_PRIORITY",
+    )
+    p.add_argument(
+        "--server-priority", choices=["nice", "rr", "normal"], default="nice", help="TELESAR_SERVER_PRIORITY"
     )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     args = p.parse_args()

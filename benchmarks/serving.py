@@ -29,8 +29,6 @@ def start_server(port: int, **settings: str) -> subprocess.Popen[bytes]:
     env["TELESAR_LOG_LEVEL"] = "warning"
     env.update({f"TELESAR_{k.upper()}": v for k, v in settings.items()})
     cmd = [sys.executable, "-m", "telesar", "serve", "--host", HOST, "--port", str(port)]
-    if os.environ.get("BENCH_NICE"):
-        cmd = ["nice", "-n", os.environ["BENCH_NICE"], *cmd]
     return subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
 
 

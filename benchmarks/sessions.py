@@ -161,6 +161,7 @@ async def sweep(args: argparse.Namespace, viewer: bool) -> dict[str, Any]:
         viewer=str(viewer).lower(),
         max_sessions=str(args.max + 1),
         rate_limit="0",
+        server_priority=args.server_priority,
     )
     trials: list[dict[str, Any]] = []
     try:
@@ -197,7 +198,7 @@ async def sweep(args: argparse.Namespace, viewer: bool) -> dict[str, Any]:
 async def rest_step(args: argparse.Namespace) -> dict[str, Any]:
     """Sim seconds per wall second of POST /step on a manual session, default session live."""
     port = free_port()
-    proc = start_server(port, default_session="true", rate_limit="0")
+    proc = start_server(port, default_session="true", rate_limit="0", server_priority=args.server_priority)
     try:
         async with httpx.AsyncClient(base_url=f"http://{HOST}:{port}", timeout=600) as client:
             await wait_up(client, proc)
@@ -239,6 +240,9 @@ def main() -> int:
     p.add_argument("--timeout", type=float, default=900.0, help="stop a sweep after [s]")
     p.add_argument("--steps", type=int, default=3, help="POST /step requests for rest_step_rtf")
     p.add_argument("--step-seconds", type=float, default=10.0, help="simulated seconds per POST /step")
+    p.add_argument(
+        "--server-priority", choices=["nice", "rr", "normal"], default="nice", help="TELESAR_SERVER_PRIORITY"
+    )
     p.add_argument("--only", choices=["sessions", "viewer", "rest"], help="measure one figure only")
     p.add_argument("--quick", action="store_true", help="short run: 3 s trials, 1 s warm-up, <= 16 sessions")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -260,6 +264,7 @@ def main() -> int:
         result.update(asyncio.run(rest_step(args)))
     result.update(
         threshold_ms=args.threshold,
+        server_priority=args.server_priority,
         min_rtf=args.min_rtf,
         seconds=args.seconds,
         stream_hz=args.hz,

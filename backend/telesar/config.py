@@ -93,12 +93,18 @@ class Settings(BaseSettings):
         description="scheduling priority each stepping thread asks for: real-time SCHED_FIFO / "
         "SCHED_RR (falls back to nice when not permitted), nice -10, or normal",
     )
+    server_priority: Literal["rr", "nice", "normal"] = Field(
+        default="nice",
+        description="priority the server's threads ask for at start-up (a thread holding the GIL "
+        "that other processes preempt delays the runner): nice (server_nice), rr (real-time "
+        "SCHED_RR 5, below the stepping threads: holds real time on a busy machine, but a "
+        "CPU-bound request then takes a core from normal processes), or normal",
+    )
     server_nice: int = Field(
         default=-10,
         ge=-20,
         le=19,
-        description="nice value the server asks for at start-up, inherited by the threads it starts "
-        "(a GIL holder preempted by other processes delays the runner); 0: leave it",
+        description='nice value of server_priority "nice" (and the fallback of "rr")',
     )
     batch_ticks: int = Field(default=4, ge=1, le=100, description="most ticks a session catches up per pass")
     max_lag_s: float = Field(

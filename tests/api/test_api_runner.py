@@ -12,7 +12,7 @@ import pytest
 
 from telesar.errors import StateError
 from telesar.sim.clock import FakeClock
-from telesar.sim.priority import raise_priority
+from telesar.sim.priority import raise_priority, raise_server_priority
 from telesar.sim.runner import Runner, RunnerPool, SessionRunner
 from telesar.sim.steppable import Steppable, step_all
 
@@ -239,6 +239,11 @@ def test_priority_is_reported_and_checked() -> None:
     t.start()
     t.join()
     assert got == ["nice 5"]  # raising niceness (lowering priority) is always permitted
+    assert raise_server_priority("normal") == "normal (not requested)"
+    t = threading.Thread(target=lambda: got.append(raise_server_priority("nice", nice=6)))
+    t.start()
+    t.join()
+    assert got[-1] == "nice 6"
 
 
 def test_a_realtime_snapshot_is_taken_by_the_worker(runner: Runner, clock: FakeClock) -> None:

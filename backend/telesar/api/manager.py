@@ -23,7 +23,7 @@ from telesar.api.schemas import SessionCreate
 from telesar.arms.rotation import mat_to_quat
 from telesar.config import Settings
 from telesar.errors import StateError
-from telesar.sim.priority import raise_priority
+from telesar.sim.priority import raise_server_priority
 from telesar.sim.runner import Runner, RunnerPool, SessionRunner
 from telesar.sim.session import Environment, Session, SessionConfig, Snapshot
 
@@ -125,14 +125,15 @@ class SessionManager:
         self._lock = asyncio.Lock()
         self._sweeper: asyncio.Task[None] | None = None
         self._frozen = False  # heap frozen after the first session
+        self.priority: str | None = None  # granted to the server's threads at start
 
     def start(self) -> None:
         """Start the runner, read the recordings index and (inside an event loop) the task
         that expires idle control leases."""
         _freeze_heap()
-        if self.settings.server_nice:  # before the runner threads start: they inherit it
-            granted = raise_priority("nice", nice=self.settings.server_nice)
-            log.info("server threads: %s", granted)
+        # Before the runner threads start: the threads started from here inherit it.
+        self.priority = raise_server_priority(self.settings.server_priority, self.settings.server_nice)
+        log.info("server threads: %s", self.priority)
         if self.settings.runner == "shared":
             self.shared.start()
         try:

@@ -14,6 +14,7 @@ import threading
 from typing import Literal
 
 Policy = Literal["fifo", "rr", "nice", "normal"]
+ServerPolicy = Literal["rr", "nice", "normal"]
 POLICIES: tuple[str, ...] = ("fifo", "rr", "nice", "normal")
 
 #: Real-time priority (1-99) asked for with "fifo" / "rr": above the default 0 of normal
@@ -21,6 +22,9 @@ POLICIES: tuple[str, ...] = ("fifo", "rr", "nice", "normal")
 RT_PRIORITY = 10
 #: Nice value asked for with "nice", or as the fallback when real time is not permitted.
 NICE = -10
+#: Real-time priority of the server's other threads with `raise_server_priority("rr")`:
+#: below the stepping threads, above every normal process.
+SERVER_RT_PRIORITY = 5
 
 
 def raise_priority(policy: Policy = "fifo", rt_priority: int = RT_PRIORITY, nice: int = NICE) -> str:
@@ -35,6 +39,7 @@ def raise_priority(policy: Policy = "fifo", rt_priority: int = RT_PRIORITY, nice
         return "normal (not requested)"
     if policy in ("fifo", "rr") and hasattr(os, "sched_setscheduler"):
         name, value = ("SCHED_FIFO", os.SCHED_FIFO) if policy == "fifo" else ("SCHED_RR", os.SCHED_RR)
+        value |= getattr(os, "SCHED_RESET_ON_FORK", 0)  # a forked child starts normal
         try:
             os.sched_setscheduler(0, value, os.sched_param(rt_priority))
             return f"{name} {rt_priority}"
@@ -47,3 +52,24 @@ def raise_priority(policy: Policy = "fifo", rt_priority: int = RT_PRIORITY, nice
         except (OSError, ValueError):
             pass
     return "normal (not permitted)"
+
+
+def raise_server_priority(policy: ServerPolicy = "nice", nice: int = NICE) -> str:
+    """Raise the calling thread's priority before the server starts its other threads
+    (they inherit it), so that a thread holding the GIL is not preempted by other
+    processes while a stepping thread waits for it; returns what was granted.
+
+    "rr": SCHED_RR at `SERVER_RT_PRIORITY`, with SCHED_RESET_ON_FORK so that child
+    processes start normal (falls back to the nice value); it also means a CPU-bound
+    request (a long manual step) takes a core from normal processes, up to the kernel's
+    real-time throttling (95 %). "nice": the nice value only. "normal": leave it."""
+    if policy == "normal":
+        return "normal (not requested)"
+    if policy == "rr" and hasattr(os, "sched_setscheduler"):
+        flags = getattr(os, "SCHED_RESET_ON_FORK", 0)
+        try:
+            os.sched_setscheduler(0, os.SCHED_RR | flags, os.sched_param(SERVER_RT_PRIORITY))
+            return f"SCHED_RR {SERVER_RT_PRIORITY}"
+        except (OSError, ValueError):
+            pass
+    return raise_priority("nice", nice=nice)
