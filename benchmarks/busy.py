@@ -35,7 +35,7 @@ from typing import Any
 
 import httpx
 
-from serving import HOST, free_port, late_share, p99_bound, start_server, stop_server, wait_up
+from _server import HOST, Server, free_port, late_share, p99_bound, telesar_env
 
 HOG = "while True: pass"
 
@@ -47,16 +47,18 @@ def start_hogs(n: int) -> list[subprocess.Popen[bytes]]:
 
 async def run(args: argparse.Namespace) -> dict[str, Any]:
     port = free_port()
-    proc = start_server(
+    server = Server(
         port,
-        viewer=str(args.viewer).lower(),
-        runner_priority=args.runner_priority,
-        server_priority=args.server_priority,
+        telesar_env(
+            viewer=str(args.viewer).lower(),
+            runner_priority=args.runner_priority,
+            server_priority=args.server_priority,
+        ),
     )
     hogs: list[subprocess.Popen[bytes]] = []
     try:
         async with httpx.AsyncClient(base_url=f"http://{HOST}:{port}", timeout=60) as client:
-            await wait_up(client, proc)
+            await server.wait_up(client)
             if args.hog:
                 hogs = start_hogs(os.cpu_count() or 1)
             await asyncio.sleep(args.warmup)
@@ -78,7 +80,7 @@ async def run(args: argparse.Namespace) -> dict[str, Any]:
             h.kill()
         for h in hogs:
             h.wait()
-        stop_server(proc)
+        server.stop()
     r0, r1 = s0["runner"], s1["runner"]
     share = late_share(r0["late_ticks"], r1["late_ticks"], r1["ticks"] - r0["ticks"])
     return {

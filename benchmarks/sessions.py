@@ -37,14 +37,17 @@ import os
 import statistics
 import sys
 import time
+from pathlib import Path
 from typing import Any
 
 import httpx
 from websockets.asyncio.client import connect
 
-from serving import HOST, engine_options, free_port, late_share, p99_bound, start_server, stop_server, wait_up
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "support"))
+from viser_wire import SUBPROTOCOL, camera_message, encode
+
+from _server import HOST, Server, engine_options, free_port, late_share, p99_bound, telesar_env
 from telesar.sim.runner import LATE_LADDER_MS
-from telesar.viz.wire import SUBPROTOCOL, camera_message, encode
 
 
 class Counter:
@@ -155,18 +158,20 @@ class Fleet:
 async def sweep(args: argparse.Namespace, viewer: bool) -> dict[str, Any]:
     """The most sessions that hold, by doubling then bisection."""
     port = free_port()
-    proc = start_server(
+    server = Server(
         port,
-        default_session="false",
-        viewer=str(viewer).lower(),
-        max_sessions=str(args.max + 1),
-        rate_limit="0",
-        server_priority=args.server_priority,
+        telesar_env(
+            default_session="false",
+            viewer=str(viewer).lower(),
+            max_sessions=str(args.max + 1),
+            rate_limit="0",
+            server_priority=args.server_priority,
+        ),
     )
     trials: list[dict[str, Any]] = []
     try:
         async with httpx.AsyncClient(base_url=f"http://{HOST}:{port}", timeout=120) as client:
-            await wait_up(client, proc)
+            await server.wait_up(client)
             fleet = Fleet(client, port, viewer, await engine_options(client), args.threshold)
             good, bad, n = 0, args.max + 1, 1
             started = time.monotonic()
@@ -191,17 +196,19 @@ async def sweep(args: argparse.Namespace, viewer: bool) -> dict[str, Any]:
                     break
             await fleet.resize(0, args.hz)
     finally:
-        stop_server(proc)
+        server.stop()
     return {"sessions": good, "engine": fleet.engine, "trials": trials}
 
 
 async def rest_step(args: argparse.Namespace) -> dict[str, Any]:
     """Sim seconds per wall second of POST /step on a manual session, default session live."""
     port = free_port()
-    proc = start_server(port, default_session="true", rate_limit="0", server_priority=args.server_priority)
+    server = Server(
+        port, telesar_env(default_session="true", rate_limit="0", server_priority=args.server_priority)
+    )
     try:
         async with httpx.AsyncClient(base_url=f"http://{HOST}:{port}", timeout=600) as client:
-            await wait_up(client, proc)
+            await server.wait_up(client)
             extra = await engine_options(client)
             r = await client.post("/api/sessions", json={"clock": "manual", **extra})
             r.raise_for_status()
@@ -217,7 +224,7 @@ async def rest_step(args: argparse.Namespace) -> dict[str, Any]:
             state = (await client.get(f"/api/sessions/{sid}/state")).json()
             default = (await client.get("/api/sessions/default/state")).json()["runner"]
     finally:
-        stop_server(proc)
+        server.stop()
     return {
         "rest_step_rtf": round((state["t"] - t0) / wall, 3),
         "simulated_s": round(state["t"] - t0, 3),

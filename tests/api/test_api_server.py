@@ -15,13 +15,13 @@ import numpy as np
 import pytest
 import viser
 import zstandard
+from viser_wire import camera_message
 from websockets.exceptions import ConnectionClosed, InvalidStatus
 from websockets.frames import Close
 from websockets.sync.client import connect
 from websockets.typing import Subprotocol
 
 from telesar.api.schemas import SessionState
-from telesar.viz.wire import camera_message
 
 PROTOCOL = Subprotocol(f"viser-v{viser.__version__}")
 Live = tuple[Any, Any]  # (LiveServer, FakeHub) of conftest
@@ -43,8 +43,10 @@ def test_default_session_exists_and_runs_in_real_time(live: Live, http: httpx.Cl
     # and reports falling behind when it does.
     assert stats["clock"] == "realtime" and stats["ticks"] > 0 and rate > 0
     assert set(stats["lateness_ms"]) == {"p50", "p99", "max"}
-    assert rate < 1.05, rate  # paced: never faster than the wall clock
-    assert stats["rtf"] is not None and stats["rtf"] < 1.05
+    # Paced: never ahead of the wall clock; a catch-up after a stall (the runner lags at
+    # most max_lag = 0.1 s, then drops ticks) is the only way to gain on it.
+    assert s1["t"] - s0["t"] <= (w1 - w0) + 0.1 + 0.01, rate
+    assert stats["rtf"] is not None and stats["rtf"] < 1.1
     assert rate > 0.85 or stats["overruns"] > 0, (rate, stats)
     SessionState.model_validate(s1)
 

@@ -1,6 +1,6 @@
 """Request and response bodies of the REST API, with SI units on every field.
 
-Frames and signs (as `telesar.sim.session` states them):
+Frames and signs (as `telesar.sim.snapshot` states them):
 - master pose: the grip (master_wrist site) in the operator's shoulder frame; slave pose:
   the wrist (slave_wrist site) in the slave's shoulder frame; x forward, y left, z up [m].
   In the `dual_master` scenario the right master is the master and the left master the
@@ -12,6 +12,9 @@ Frames and signs (as `telesar.sim.session` states them):
   negative of what acts on the slave's hand), slave shoulder-frame axes, about the wrist
   point. Steady contact under the impedance law gives F_o = F_e (eq 5).
 - Orientations are unit quaternions (w, x, y, z).
+
+(long because every body of the API is declared here, one small model per body, as the
+FastAPI template keeps them: the routes and the OpenAPI page read one module)
 """
 
 from __future__ import annotations
@@ -411,3 +414,27 @@ class ErrorBody(BaseModel):
 class LockConflict(BaseModel):
     detail: str
     holder: str = Field(description="the client that holds the control lock")
+
+
+class ExperimentSeries(BaseModel):
+    t: list[float] = Field(description="sim time [s]")
+    units: dict[str, str] = Field(description="unit of each signal")
+    signals: dict[str, list[float | None]] = Field(description="signal name -> values at t")
+
+
+class ExperimentResult(BaseModel):
+    """One experiment's outcome (`telesar.experiments.result.ExperimentResult`)."""
+
+    experiment: str = Field(description="E1..E5")
+    title: str
+    source: str = Field(description="where the paper reports it, e.g. 'Fig. 20'")
+    laws: list[str] = Field(description="the laws `metrics` is grouped by (empty: not per law)")
+    metrics: dict[str, Any] = Field(
+        description="{law: {name: value}} or {name: value}; a value is a number or {axis: number}"
+    )
+    units: dict[str, str] = Field(description="unit of every metric name ('1': dimensionless)")
+    paper: dict[str, Any] = Field(description="the paper's values under the key paths of `metrics`")
+    paper_notes: dict[str, str] = Field(description="what the paper says about a law as a whole")
+    ranking: dict[str, str] = Field(description="best / worst law per criterion (may be empty)")
+    protocol: str = Field(description="the scripted operator motion and the metric definitions")
+    series: dict[str, ExperimentSeries] = Field(description="per law: its time series")

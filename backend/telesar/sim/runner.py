@@ -1,4 +1,5 @@
-"""Real-time pacing of sessions at 1 kHz.
+"""Real-time pacing of sessions at 1 kHz (long because the worker and its per-session
+handle share private pacing state, and the design choices below are stated here).
 
 A `Runner` is one stepping worker: a thread that paces the realtime sessions it holds with
 one `step_all` call per millisecond (`telesar.sim.steppable`). A `RunnerPool` spreads
