@@ -35,14 +35,18 @@ for ~95 % of a tick, so with it more workers add no throughput). What threads lo
 processes: no isolation, a crash in native code takes every session down (a Python
 exception only pauses its own session); no separate address space or allocator per
 worker; and the Python work of the server (event loop, JSON, viewers) still competes for
-the GIL with the part of a tick that holds it. The interface is ready for processes: the
-server only uses `add` / `remove` / `start` / `stop` / `load` / `alive` of a worker or
-pool and the `SessionRunner` handle (controls, stats, snapshot), which a process worker
-can provide by proxy.
+the GIL with the part of a tick that holds it: on a busy machine a thread holding the GIL
+that another process preempts delays the tick by its time slice (measured: the main
+limit on how many sessions hold 2 ms; `Settings.server_priority = "rr"` narrows it). A
+worker whose sessions a worker process stepped would have none of that. The interface is
+ready for processes, which are not built: the server only uses `add` / `remove` /
+`start` / `stop` / `load` / `alive` of a worker or pool and the `SessionRunner` handle
+(controls, stats, snapshot), which a process worker can provide by proxy.
 
 Each worker thread raises its own scheduling priority when permitted (`telesar.sim.
 priority`: SCHED_FIFO by default, else nice, else normal) and reports what it got in
-`stats()["priority"]`.
+`stats()["priority"]`. A realtime session's snapshot is taken by its worker after a step
+(`SessionRunner.snapshot`), so no reader holds the session lock while computing one.
 """
 
 from __future__ import annotations
