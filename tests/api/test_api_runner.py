@@ -110,11 +110,13 @@ def test_an_overloaded_session_slips_instead_of_bursting(runner: Runner, clock: 
     run_until(runner, clock, 1.0)
     st = h.stats()
     assert st["slipped_ticks"] > 0 and st["overruns"] > 0
-    assert st["rtf"] == pytest.approx(1 / 1.5, rel=0.02)
+    assert 0.9 * (1 / 1.5) < st["rtf"] < 1 / 1.5  # 1.5 ms per tick, less the yields below
     assert st["lateness_ms"]["p99"] > 50.0
     # Without the slip it would be 333 ms behind after 1 s; with it, at most max_lag
     # (100 ms) plus one pass of `batch` ticks.
     assert st["behind_ms"] <= 100.0 + 4 * 1.5 + 1.0
+    # It never sleeps on its own: every 20 ms it yields 2 ms (other threads need the GIL).
+    assert 30 <= runner.yields <= 1000 / 20
 
 
 def test_a_stall_is_caught_up_in_bounded_bursts(runner: Runner, clock: FakeClock) -> None:

@@ -45,7 +45,9 @@ class FakeControls:
     def stats(self) -> dict[str, Any]:
         return {"rtf": 1.0, "overruns": 3, "lateness_ms": {"p50": 0.1, "p99": 0.4, "max": 0.9}}
 
-    def snapshot(self, max_age: float = 0.005, min_tick: int | None = None) -> Snapshot:
+    def snapshot(
+        self, max_age: float = 0.005, min_tick: int | None = None, wait: float | None = None
+    ) -> Snapshot:
         return self.session.snapshot()
 
     def _done(self, name: str) -> None:

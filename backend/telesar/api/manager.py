@@ -86,7 +86,8 @@ class ManagedSession:
         return None if path is None else PurePath(path).stem
 
     def snapshot(self) -> Snapshot:
-        return self.handle.snapshot()
+        """The shared snapshot, without waiting for the runner (an event loop calls this)."""
+        return self.handle.snapshot(wait=0.0)
 
     def set_goal(self, body: OperatorUpdate) -> None:
         """Give the session the operator goal `body`; omitted wxyz / swivel keep the current

@@ -83,6 +83,12 @@ STATS_MAX_AGE = 0.02
 MANUAL_CHUNK = 50
 #: Longest sleep [s] of an idle worker (it also wakes on add / resume).
 IDLE_WAIT = 0.2
+#: A worker that has stepped without sleeping for `SATURATED` [s] (it cannot keep up)
+#: sleeps `YIELD` [s]: a real-time thread that never sleeps would starve the server's other
+#: threads of the GIL and its core (requests then time out), so a saturated worker gives
+#: up ~10 % of its time and its sessions slip instead.
+SATURATED = 0.02
+YIELD = 0.002
 #: Longest wait [s] of a snapshot reader for the worker to take it (then it takes it).
 PUBLISH_WAIT = 0.01
 #: How long [s] before it reads a snapshot an event loop asks for it (`prefetch`): a
@@ -271,7 +277,7 @@ class SessionRunner:
         self._due -= k
 
     # -- outputs ---------------------------------------------------------------------------
-    def snapshot(self, max_age: float = 0.005, min_tick: int | None = None) -> Any:
+    def snapshot(self, max_age: float = 0.005, min_tick: int | None = None, wait: float | None = None) -> Any:
         """The session's snapshot, shared by all readers while the session has neither
         ticked nor changed (an input, a pause) or for `max_age` [s] of a realtime run, and
         not older than tick `min_tick`.
@@ -279,17 +285,17 @@ class SessionRunner:
         A realtime session's snapshot is taken by its worker thread right after a step
         (`_publish`), never by the reader: a reader that held the session lock while
         computing one (~0.2 ms) and was then preempted by another process would hold up
-        the tick. The reader waits up to `publish_wait` [s] for it, then takes it itself."""
+        the tick. The reader waits up to `wait` [s] (default `publish_wait`; an event loop
+        passes 0 after `prefetch`) for it, then takes it itself."""
         with self._snap_lock:
             cached = self._fresh(max_age, min_tick)
             if cached is not None:
                 return cached
             publisher = self._publisher
-            if self._live and publisher is not None and publisher():
+            timeout = self.publish_wait if wait is None else wait
+            if timeout > 0 and self._live and publisher is not None and publisher():
                 self._wanted = True
-                self._published.wait_for(
-                    lambda: self._fresh(max_age, min_tick) is not None, self.publish_wait
-                )
+                self._published.wait_for(lambda: self._fresh(max_age, min_tick) is not None, timeout)
                 cached = self._fresh(max_age, min_tick)
                 if cached is not None:
                     return cached
@@ -431,6 +437,8 @@ class Runner:
         self._thread: threading.Thread | None = None
         self.busy = 0.0  # time spent stepping [s]
         self.calls = 0  # step_all calls made
+        self.yields = 0  # sleeps of a saturated worker
+        self._awake_since = clock.monotonic()  # end of the last sleep [s]
         self._started = clock.monotonic()
 
     def add(self, session: Steppable, clock: ClockKind = "realtime") -> SessionRunner:
@@ -496,12 +504,18 @@ class Runner:
 
     def cycle(self) -> float:
         """One pass (`run_pass`), then sleep until the next release (or a wake-up: an
-        add or a resume). Returns the time of that release [s]."""
+        add or a resume), or for `YIELD` if saturated. Returns that release's time [s]."""
         self._wake.clear()
         next_release = self.run_pass()
-        now = self.clock.monotonic()
+        clock = self.clock
+        now = clock.monotonic()
         if next_release > now:
-            self.clock.sleep_until(min(next_release, now + IDLE_WAIT), self._wake)
+            clock.sleep_until(min(next_release, now + IDLE_WAIT), self._wake)
+            self._awake_since = clock.monotonic()
+        elif now - self._awake_since > SATURATED:
+            self.yields += 1
+            clock.sleep_until(now + YIELD)
+            self._awake_since = clock.monotonic()
         return next_release
 
     def run_pass(self) -> float:
@@ -521,11 +535,12 @@ class Runner:
         while due:
             k = min(h._due for h in due)
             due = self._call(due, k)
-        for h in handles:
+        first = self.calls % max(len(handles), 1)  # rotate: each waiting reader gets its turn
+        for h in handles[first:] + handles[:first]:
             if h._wanted:
                 h._publish()  # after the tick, in this (high-priority) thread
-            if clock.monotonic() >= next_release:
-                break  # the rest next pass: snapshots never hold up a tick by more than one
+                if clock.monotonic() >= next_release:
+                    break  # the rest next pass: snapshots never hold up a tick by more than one
         self.busy += clock.monotonic() - start
         return next_release
 
