@@ -12,7 +12,7 @@ import threading
 import time
 import uuid
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import PurePath
 from typing import Protocol
 
@@ -184,6 +184,8 @@ class SessionManager:
             axes=req.axes,
             environment=env,
         )
+        if req.engine is not None:
+            config = replace(config, engine=req.engine)
         return await self.adopt(lambda: Session(config), req, session_id, default)
 
     async def adopt(

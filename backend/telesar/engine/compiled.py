@@ -1,0 +1,542 @@
+"""The compiled engine of one session: its C state, built from the Session's objects
+(long because it mirrors every piece of a Session's tick state into the C struct and back).
+
+The Python objects of a Session (operator, sensors, safety layers, channel, aligner,
+controllers, telemetry) stay the state that every reader and every input sees. Before each
+C batch `sync_in` copies them into the C struct; after it `sync_out` writes the C state
+back, so `snapshot()`, telemetry, recordings and inputs work unchanged, and a session can
+switch engines between two ticks. The plant worlds are the Session's own MjData objects
+(C gets their pointers); the controllers use their own nominal MjModel/MjData per arm,
+built from the arm's MJCF (the file Pinocchio reads), never the plant's.
+
+What stays in Python, at batch boundaries and exactly as `Session._tick` does it: inputs
+scheduled for a tick (playback), the operator watchdog (freeze / damp transitions), writing
+recorded states every `record_every` ticks, and formatting and reporting a fault. A batch
+ends where one of these is due; a tick that trips a fault ends it too. A batch runs the
+Python tick instead when the C tick would not compute what Python would: a controller
+class it does not know (a future law) or a torque overridden on a controller object, or
+safety limits changed in sim/safety.py (the C kernel has them as constants).
+
+Copying all of it each batch costs ~15 us, so `sync_in` skips it when nothing but flags
+changed since `sync_out` (the objects an input or a Python tick rebinds are the marks).
+
+Noise: Python draws each batch's F/T and accelerometer noise from the session's rng, in the
+order the Python tick draws it (master F/T 6, slave F/T 6, accelerometer 1, per tick), into
+a buffer the C tick consumes; a batch that ends early rewinds the rng to what it used.
+
+Channel: a ring of frames with one send index per tick; by default each side receives the
+frame sent `delay_ticks` earlier (the first frame until the line has filled), as
+sim/channel.py does. The ring can instead take, per tick and direction, the send index to
+deliver from a buffer Python fills per batch (`CompiledEngine.set_delivery`: a jitter/loss
+model), the index clamped to the frames still in the ring.
+"""
+
+from __future__ import annotations
+
+import ctypes
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from telesar.control.base import DT, ChannelFrame
+from telesar.control.force_feedback import ForceFeedbackMaster
+from telesar.control.impedance import ImpedanceSide
+from telesar.control.position import PositionServoSlave
+from telesar.control.symmetric import SymmetricMaster
+from telesar.control.task import ArcTask, TaskPose, WristTask
+from telesar.engine import layout
+from telesar.engine.library import load
+from telesar.engine.nominal import NominalArm, set_payload
+from telesar.kinematics import swivel as swivel_ik
+from telesar.sim import safety as safety_mod
+
+if TYPE_CHECKING:
+    from telesar.sim.rig import Side
+    from telesar.sim.session import Session
+
+Array = np.ndarray
+#: A channel model: (first send index, ticks) -> (ticks, 2) send indices to deliver.
+Delivery = Callable[[int, int], Array]
+
+
+def _np(field: Any) -> Array:
+    """A numpy view of a ctypes array field (shares its memory)."""
+    return np.ctypeslib.as_array(field)
+
+
+def _views(struct: ctypes.Structure) -> dict[str, Array]:
+    """numpy views of every numeric array field of a ctypes struct (made once: making a
+    view costs microseconds, using one nanoseconds)."""
+    out = {}
+    fields: list[tuple[str, Any]] = list(struct._fields_)  # type: ignore[arg-type]
+    for name, typ in fields:
+        if issubclass(typ, ctypes.Array) and typ._type_ in (ctypes.c_double, ctypes.c_int64):
+            out[name] = _np(getattr(struct, name))
+    return out
+
+
+class CompiledEngine:
+    """The C state of one Session and its synchronisation with the Session's objects."""
+
+    def __init__(self, session: Session, hold_damping: float, blend_time: float) -> None:
+        """`hold_damping` [s/rad] and `blend_time` [s]: the session's HOLD_DAMPING and
+        BLEND_TIME (passed in: this module does not import the session's)."""
+        self.lib = load()
+        self.session = session
+        rig = session.rig
+        self.state = st = layout.SessionState()
+        self.ptr = ctypes.cast(ctypes.pointer(st), ctypes.c_void_p)
+        self.nominal = [NominalArm(rig.master.model), NominalArm(rig.slave.model)]
+        self.sv = _views(st)
+        self.arms = (st.arm[0], st.arm[1])  # indexing st.arm makes a new wrapper each time
+        self.av = [_views(st.arm[0]), _views(st.arm[1])]
+        self._ctrl_src: tuple[Any, ...] | None = None
+        self._blend_src: tuple[Any, ...] | None = None
+        self._marks_out: tuple[Any, ...] | None = None  # `_marks` as sync_out left them
+        for i, (side, layer) in enumerate(zip((rig.master, rig.slave), session.safety, strict=True)):
+            self._fill_arm(st.arm[i], side, layer, self.nominal[i])
+        st.nworlds = len(rig.worlds)
+        if st.nworlds > 2:
+            raise ValueError("the compiled engine steps at most two worlds")
+        for w, world in enumerate(rig.worlds):
+            if world.model.nq > layout.NQ or world.model.nv > layout.NQ:
+                raise ValueError(f"{world.scene}: nq/nv above the engine's {layout.NQ}")
+            st.wm[w], st.wd[w] = world.model._address, world.data._address
+        op = session.operator
+        st.op_omega, st.op_dt = op.omega, op.dt
+        st.op_K, st.op_B, st.op_Kr, st.op_Br = op.hand.K, op.hand.B, op.hand.K_rot, op.hand.B_rot
+        st.telesar = int(rig.scenario == "telesar")
+        if st.telesar:
+            g = swivel_ik.ArmGeometry.from_mjcf()
+            sg = st.swivel
+            sg.L1, sg.L2 = g.L1, g.L2
+            _np(sg.Q0)[:] = g.Q0.ravel()
+            _np(sg.q_min)[:], _np(sg.q_max)[:], _np(sg.q_home)[:] = g.q_min, g.q_max, g.q_home
+        st.dt = DT
+        st.hold_damping = hold_damping
+        st.safe_damping = safety_mod.SAFE_DAMPING
+        st.unstable_speed = safety_mod.UNSTABLE_SPEED
+        st.blend_ticks = round(blend_time / DT)
+        # channel ring: the delay line plus the frame of this tick
+        st.delay = session.channel.delay_ticks
+        st.ring_cap = st.delay + 2
+        self.ring = np.zeros((2, st.ring_cap, layout.FRAME))
+        st.ring = self.ring.ctypes.data
+        self._deque_tail: tuple[Any, Any] | None = None  # the last frames sync_out appended
+        self._deque_span = (0, 0)  # send indices [first, end) the Python channel holds
+        self.delivery: Delivery | None = None
+        self._deliver = np.zeros((0, 2), dtype=np.int64)
+        self._bind_telemetry()
+        # Views of the struct used every batch, sliced once.
+        sv, av = self.sv, self.av
+        self._good_views = [  # StateGuard's last finite state per world
+            (
+                sv["good_q"][w * layout.NQ : w * layout.NQ + world.model.nq],
+                sv["good_v"][w * layout.NQ : w * layout.NQ + world.model.nv],
+            )
+            for w, world in enumerate(rig.worlds)
+        ]
+        self._tau_views = [av[i]["tau"][: st.arm[i].nv] for i in range(2)]
+        self._pinned_views = [av[i]["pinned"][: st.arm[i].nv] for i in range(2)]
+        self._op_R33 = sv["op_R"].reshape(3, 3)
+        self._sides = (rig.master, rig.slave)
+        self._one = (ctypes.c_void_p * 1)(self.ptr.value)  # ts_run's argument for this session alone
+        self.noise = np.zeros(0)
+        self.per_tick_noise = 0
+
+    # -- construction ----------------------------------------------------------------------
+    def _bind_telemetry(self) -> None:
+        """C writes telemetry rows straight into the ring buffer's array."""
+        buf = self.session.telemetry._buf
+        if not (buf.flags.c_contiguous and buf.dtype == np.float64):
+            raise ValueError("telemetry buffer must be a C-contiguous float64 array")
+        if self._row_width() != buf.shape[1]:
+            raise ValueError(f"telemetry width {buf.shape[1]} != the engine's row {self._row_width()}")
+        self._tel_buf = buf  # kept alive while C holds its address
+        st = self.state
+        st.tel_buf, st.tel_capacity, st.tel_width = buf.ctypes.data, buf.shape[0], buf.shape[1]
+
+    def _fill_arm(self, a: layout.Arm, side: Side, layer: safety_mod.SafetyLayer, nom: NominalArm) -> None:
+        nom.fill(a)
+        task, n = side.task, side.model.nv
+        if isinstance(task, WristTask):
+            a.task_kind, a.dim = 0, 6
+            a.nact = len(task.active)
+            _np(a.active)[: a.nact] = task.active
+            a.all_active = int(task._all_active)
+            a.has_offset = int(task._offset)
+            _np(a.offset)[:] = task.offset
+        elif isinstance(task, ArcTask):
+            a.task_kind, a.dim, a.nact, a.all_active = 1, 1, 1, 1
+            a.active[0] = task.joint
+            a.arc_joint, a.arc_gain = task.joint, task.gain
+        else:
+            raise ValueError(f"the compiled engine has no task {type(task).__name__}")
+        ctx = side.ctx
+        a.has_wire = int(ctx.wire_force is not None)
+        if ctx.wire_force is not None:
+            _np(a.wire_force)[:] = ctx.wire_force
+        a.pd_joint = -1 if ctx.pd_joint is None else ctx.pd_joint
+        b = side.binding
+        a.pm, a.pd = b.world.model._address, b.world.data._address
+        _np(a.qpos_adr)[:n] = b.qpos_adr
+        _np(a.dof_adr)[:n] = b.dof_adr
+        _np(a.act_id)[:n] = b.act_ids
+        a.ft_force_adr, a.ft_torque_adr = int(b.ft_force_adr), int(b.ft_torque_adr)
+        a.ft_site, a.wrist_site, a.ft_body = int(b.ft_site), int(b.wrist_site), int(b.ft_body)
+        a.wire_body = int(np.asarray(b.wire_body).reshape(-1)[0])
+        a.calib_mass = b.calibration.mass
+        _np(a.calib_com)[:] = b.calibration.com_local
+        _np(a.gravity)[:] = b.gravity
+        if side.wire is not None:
+            _np(a.wire_wrench)[:] = side.wire
+        _np(a.enc_res)[:n] = side.encoders.resolution
+        a.ft_alpha = side.ft.filter.alpha
+        lim = layer.limits
+        _np(a.s_lo)[:n] = lim.q_min + safety_mod.WALL_MARGIN
+        _np(a.s_hi)[:n] = lim.q_max - safety_mod.WALL_MARGIN
+        _np(a.s_vmax)[:n] = lim.speed
+        _np(a.s_k)[:n] = layer.k_wall
+        _np(a.s_d)[:n] = layer.d_wall
+        _np(a.s_dv)[:n] = layer.d_speed
+        _np(a.tau_max)[:n] = lim.tau
+
+    def _row_width(self) -> int:
+        a, b = self.state.arm[0], self.state.arm[1]
+        x_task = (1 if a.dim == 1 else 3) + (1 if b.dim == 1 else 3)
+        return 1 + 3 * a.nv + 3 * b.nv + 12 + 24 + a.dim + b.dim + x_task + a.dim + 6 + 3
+
+    # -- Python objects -> C -----------------------------------------------------------------
+    def supported(self) -> str | None:
+        """Why the next batch cannot run compiled (then Python ticks it), or None."""
+        if (safety_mod.SATURATION_TIME, safety_mod.ENERGY_LIMIT) != _KERNEL_SAFETY:
+            return "sim/safety.py's limits differ from the C kernel's (ts_safety.h)"
+        for c in self.session.controllers + (self.session._blend_from or ()):
+            if type(c) not in _CONTROLLERS:
+                return f"the compiled engine has no controller {type(c).__name__}"
+            if "torque" in vars(c):  # a torque replaced on the object (a test's fault injection)
+                return "a controller's torque is overridden in Python"
+        return None
+
+    def _marks(self) -> tuple[Any, ...]:
+        """Objects that every change of the Session's tick state outside `sync_out` rebinds:
+        an input (goal, target, freeze: the operator's arrays; control: the controllers and
+        the aligner's start; environment; reset: the watchdog's arrays) or a Python tick
+        (the torques, the F/T readings)."""
+        s = self.session
+        op, m, sl = s.operator, s.rig.master.ft, s.rig.slave.ft
+        return (  # the operator's first (_OPERATOR_MARKS), the rest after
+            op.goal_p,
+            op.p,
+            op.v,
+            op.w,
+            op.R,
+            s.controllers,
+            s._blend_from,
+            s.env,
+            s.guard._watch,
+            s.aligner._x0,
+            s.tau_m,
+            m.last_true,
+            sl.last_true,
+            m._noise,
+            sl._noise,
+        )
+
+    def sync_in(self, full: bool = False) -> None:
+        """Copy the Session's state into the C struct: all of it unless nothing but the
+        flags below changed since `sync_out` wrote it (see `_marks`)."""
+        s, st = self.session, self.state
+        st.estopped, st.faulted = int(s.estopped), int(s.fault is not None)
+        st.damped = int(s.operator_state == "damped")
+        st.op_engaged = int(s.operator.engaged)
+        if s.telemetry._buf is not self._tel_buf:
+            self._bind_telemetry()
+        marks = self._marks_out
+        if not full and marks is not None and s.total_ticks == st.total_ticks and s.tick == st.tick:
+            now = self._marks()
+            if all(a is b for a, b in zip(now[_OPERATOR_MARKS:], marks[_OPERATOR_MARKS:], strict=True)):
+                if not all(a is b for a, b in zip(now, marks, strict=True)):
+                    self._operator_in()  # only the operator changed (a goal or scripted target)
+                    self._marks_out = self._marks()
+                return
+        self._marks_out = None
+        rig = s.rig
+        st.tick, st.total_ticks = s.tick, s.total_ticks
+        for i, side in enumerate((rig.master, rig.slave)):
+            a, av, ft, layer = self.arms[i], self.av[i], side.ft, s.safety[i]
+            av["ft_y"][:] = ft.filter.y
+            a.ft_primed = int(ft.filter.primed)
+            av["ft_last_true"][:] = ft.last_true
+            av["ft_noise"][:] = ft.noise
+            a.ft_noisy = int(ft._noisy)
+            self._pinned_views[i][:] = layer.pinned
+            a.saturated, a.s_tick = int(layer.saturated), layer._tick
+        mass = rig.weight_mass if (s.env.forearm_weight and rig.weight_body >= 0) else 0.0
+        if self.arms[1].payload_mass != mass:
+            set_payload(self.arms[1], mass)
+        if s.controllers is not self._ctrl_src:
+            self._ctrl(st.ctrl, s.controllers)
+            self._ctrl_src = s.controllers
+        st.blending = int(s._blend_from is not None)
+        if s._blend_from is not None and s._blend_from is not self._blend_src:
+            self._ctrl(st.blend_from, s._blend_from)
+            self._blend_src = s._blend_from
+        st.blend_left = s._blend_left
+        for (*_, gq, gv), (vq, vv) in zip(s.guard._watch, self._good_views, strict=True):
+            vq[:] = gq
+            vv[:] = gv
+        self._operator_in()
+        acc = s.accelerometer
+        st.acc_g, st.acc_bias, st.acc_noise = acc.g, acc.bias, acc.noise_std
+        st.has_theta3 = int(s.theta3 is not None)
+        st.theta3 = s.theta3 if s.theta3 is not None else 0.0
+        st.has_theta3_prev = int(s._theta3_prev is not None)
+        st.theta3_prev = s._theta3_prev if s._theta3_prev is not None else 0.0
+        st.theta3d, st.phi_measured = s.theta3d, s.phi_measured
+        st.has_operator_q = int(s._operator_q is not None)
+        if s._operator_q is not None:
+            self.sv["operator_q"][:] = s._operator_q
+        al = s.aligner
+        st.align_active, st.align_duration, st.align_elapsed = int(al.active), al.duration, al.elapsed
+        if al._x0 is not None:
+            self.sv["align_x0"][: len(al._x0)] = al._x0
+        st.align_has_R0 = int(al._R0 is not None)
+        if al._R0 is not None:
+            self.sv["align_R0"][:] = al._R0.ravel()
+        st.tel_count = s.telemetry.count
+        self._channel_in()
+        st.saturated = int(s.saturated)
+
+    def _operator_in(self) -> None:
+        op, st, sv = self.session.operator, self.state, self.sv
+        sv["op_goal_p"][:] = op.goal_p
+        sv["op_goal_R"][:] = op.goal_R.ravel()
+        st.op_goal_swivel = op.goal_swivel
+        sv["op_p"][:], sv["op_R"][:] = op.p, op.R.ravel()
+        sv["op_v"][:], sv["op_w"][:] = op.v, op.w
+        st.op_swivel, st.op_swivel_rate = op.swivel, op.swivel_rate
+        sv["op_wrench"][:] = op.wrench
+        st.op_scripted, st.op_engaged = int(op.scripted), int(op.engaged)
+
+    def _ctrl(self, out: Any, controllers: tuple[Any, Any]) -> None:
+        for i, c in enumerate(controllers):
+            o = out[i]
+            o.law = _CONTROLLERS[type(c)]
+            for name in ("M", "B", "K", "Kp", "Kv"):
+                if name in c.params:
+                    v = c.selected(name)
+                    _np(getattr(o, name))[: len(v)] = v
+            o.Kf = float(c.params["Kf"][0]) if "Kf" in c.params else 0.0
+            kp3, kd3 = c._roll_gains if c._roll_gains is not None else (0.0, 0.0)
+            o.Kp3, o.Kd3 = kp3, kd3
+
+    def _channel_in(self) -> None:
+        """Take the Python channel's frames unless they are the ones sync_out left there."""
+        st, ch = self.state, self.session.channel
+        dq_s, dq_m = ch._to_slave, ch._to_master
+        tail = (dq_s[-1], dq_m[-1]) if dq_s and dq_m else None
+        if self._deque_tail is not None and tail is not None and tail[0] is self._deque_tail[0]:
+            return
+        if self._deque_tail is None and tail is None and st.sent == 0:
+            return
+        # Foreign frames (a reset, another engine): the line as Python holds it.
+        st.sent = len(dq_s)
+        for i, (fs, fm) in enumerate(zip(dq_s, dq_m, strict=True)):
+            self._frame_in(self.ring[0, i % st.ring_cap], fs)
+            self._frame_in(self.ring[1, i % st.ring_cap], fm)
+        self._deque_tail = tail
+        self._deque_span = (0, st.sent)
+
+    @staticmethod
+    def _frame_in(f: Array, frame: ChannelFrame) -> None:
+        L = layout
+        f[:] = 0.0
+        x = np.asarray(frame.pose.x)
+        f[L.F_X : L.F_X + len(x)] = x
+        if frame.pose.R is not None:
+            f[L.F_R : L.F_R + 9] = np.asarray(frame.pose.R).ravel()
+            f[L.F_HAS_R] = 1.0
+        f[L.F_XD : L.F_XD + len(frame.xd)] = frame.xd
+        f[L.F_FORCE : L.F_FORCE + len(frame.force)] = frame.force
+        if frame.theta3 is not None:
+            f[L.F_TH3], f[L.F_HAS_TH3] = frame.theta3, 1.0
+        f[L.F_TH3D] = frame.theta3d or 0.0
+
+    # -- C -> Python objects -----------------------------------------------------------------
+    def sync_out(self) -> None:
+        s, st = self.session, self.state
+        s.tick, s.total_ticks = st.tick, st.total_ticks
+        for i, side in enumerate(self._sides):
+            a, av, ft, layer = self.arms[i], self.av[i], side.ft, s.safety[i]
+            ft.filter.y[:] = av["ft_y"]
+            ft.filter.primed = bool(a.ft_primed)
+            ft.last_true = av["ft_last_true"].copy()
+            layer.pinned[:] = self._pinned_views[i]
+            layer.saturated, layer._tick = bool(a.saturated), a.s_tick
+        s.tau_m = self._tau_views[0].copy()
+        s.tau_s = self._tau_views[1].copy()
+        s.saturated = bool(st.saturated)
+        s._blend_left = st.blend_left
+        if not st.blending:
+            s._blend_from = None
+        for (*_, gq, gv), (vq, vv) in zip(s.guard._watch, self._good_views, strict=True):
+            gq[:] = vq
+            gv[:] = vv
+        op, sv = s.operator, self.sv
+        op.p, op.R = sv["op_p"].copy(), self._op_R33.copy()
+        op.v, op.w = sv["op_v"].copy(), sv["op_w"].copy()
+        op.swivel, op.swivel_rate = st.op_swivel, st.op_swivel_rate
+        op.wrench = sv["op_wrench"].copy()
+        s.theta3 = st.theta3 if st.has_theta3 else None
+        s._theta3_prev = st.theta3_prev if st.has_theta3_prev else None
+        s.theta3d, s.phi_measured = st.theta3d, st.phi_measured
+        if st.has_operator_q:
+            q = sv["operator_q"].copy()
+            s._operator_q = tuple(q.tolist())
+            s.operator_q = q
+        al = s.aligner
+        al.active, al.elapsed = bool(st.align_active), st.align_elapsed
+        tel = s.telemetry
+        tel.count = count = st.tel_count
+        if count:
+            tel._row[:] = tel._buf[(count - 1) % tel.capacity]
+        self._channel_out()
+        self._marks_out = self._marks()
+
+    def _channel_out(self) -> None:
+        """Mirror the C line into the Python channel (what Channel would hold now): the
+        frames of send index [sent - min(sent, delay), sent), updated in place."""
+        st, ch = self.state, self.session.channel
+        dq_s, dq_m = ch._to_slave, ch._to_master
+        if st.delay == 0:  # Channel holds nothing between two ticks
+            dq_s.clear()
+            dq_m.clear()
+            self._deque_tail = None
+            return
+        first, end = st.sent - min(st.sent, st.delay), st.sent
+        lo, hi = self._deque_span
+        ours = self._deque_tail is not None and bool(dq_s) and dq_s[-1] is self._deque_tail[0]
+        if not ours or first >= hi or first < lo:  # nothing to keep: the line anew
+            dq_s.clear()
+            dq_m.clear()
+            lo = hi = first
+        while lo < first:
+            dq_s.popleft()
+            dq_m.popleft()
+            lo += 1
+        ring, cap = self.ring, st.ring_cap
+        for k in range(hi, end):
+            dq_s.append(self._frame_out(ring[0, k % cap], self.arms[0]))
+            dq_m.append(self._frame_out(ring[1, k % cap], self.arms[1]))
+        self._deque_span = (first, end)
+        self._deque_tail = (dq_s[-1], dq_m[-1]) if dq_s else None
+
+    @staticmethod
+    def _frame_out(f: Array, a: layout.Arm) -> ChannelFrame:
+        L = layout
+        nx = 1 if a.task_kind == 1 else 3
+        R = f[L.F_R : L.F_R + 9].reshape(3, 3).copy() if f[L.F_HAS_R] else None
+        th3 = float(f[L.F_TH3]) if f[L.F_HAS_TH3] else None
+        return ChannelFrame(
+            TaskPose(f[L.F_X : L.F_X + nx].copy(), R),
+            f[L.F_XD : L.F_XD + a.dim].copy(),
+            f[L.F_FORCE : L.F_FORCE + a.dim].copy(),
+            th3,
+            float(f[L.F_TH3D]),
+        )
+
+    # -- channel delivery ------------------------------------------------------------------
+    def set_delivery(self, delivery: Delivery | None, max_delay: int) -> None:
+        """Deliver, instead of the fixed delay, the frames a model chooses (jitter, loss):
+        `delivery(first, n)` returns an int64 array (n, 2) of send indices, per tick from
+        the tick with send index `first` (send index = the session's `tick` when the frame
+        was sent), to the slave then to the master; an index is clamped to the frames sent
+        and to the last `max_delay + 1` of them. None restores the fixed delay. The Python
+        channel's mirror of the line keeps the fixed delay's frames."""
+        st = self.state
+        cap = max(st.delay, max_delay) + 2
+        if cap > st.ring_cap:  # keep the frames in flight at their send indices
+            ring = np.zeros((2, cap, layout.FRAME))
+            for k in range(max(0, st.sent - st.ring_cap), st.sent):
+                ring[:, k % cap] = self.ring[:, k % st.ring_cap]
+            self.ring, st.ring, st.ring_cap = ring, ring.ctypes.data, cap
+        self.delivery = delivery
+        if delivery is None:
+            st.deliver = None
+
+    def _fill_delivery(self, n: int) -> None:
+        if self.delivery is None:
+            return
+        st = self.state
+        d = np.ascontiguousarray(self.delivery(st.sent, n), dtype=np.int64).reshape(n, 2)
+        self._deliver = d
+        st.deliver = d.ctypes.data
+
+    # -- noise ----------------------------------------------------------------------------
+    def draw_noise(self, n: int) -> None:
+        st = self.state
+        per = (
+            6 * self.arms[0].ft_noisy
+            + 6 * self.arms[1].ft_noisy
+            + int(bool(st.telesar) and st.acc_noise > 0.0)
+        )
+        self.per_tick_noise = per
+        self._rng_before = None
+        st.noise_pos, st.noise_len = 0, per * n
+        if per == 0:
+            return
+        rng = self.session.rng
+        self._rng_before = rng.bit_generator.state
+        self.noise = rng.standard_normal(per * n)
+        st.noise = self.noise.ctypes.data
+
+    def rewind_noise(self, done: int) -> None:
+        """The batch ran `done` ticks of those drawn for: leave the rng where they left it."""
+        if self._rng_before is None or done * self.per_tick_noise == self.state.noise_len:
+            return
+        rng = self.session.rng
+        rng.bit_generator.state = self._rng_before
+        if done:
+            rng.standard_normal(done * self.per_tick_noise)
+
+    # -- faults -----------------------------------------------------------------------------
+    def trip_reason(self) -> str | None:
+        st, s = self.state, self.session
+        code = st.trip
+        if code == layout.TRIP_NONE:
+            return None
+        sides = (s.rig.master, s.rig.slave)
+        if code == layout.TRIP_TORQUE:
+            return "non-finite torque command"
+        if code == layout.TRIP_NONFINITE:
+            return f"{s.rig.worlds[st.trip_arm].scene}: simulation became non-finite; restored the last finite state"
+        if code == layout.TRIP_SPEED:
+            side = sides[st.trip_arm]
+            j = side.model.joint_names[st.trip_joint]
+            return (
+                f"{side.spec.name} {j}: joint speed {st.trip_value:.1f} rad/s > {st.unstable_speed:g} rad/s"
+            )
+        layer = s.safety[st.trip_arm]
+        if code == layout.TRIP_PINNED:
+            name = layer.arm.joint_names[st.trip_joint]
+            return (
+                f"{layer.arm.spec.name} {name}: torque pinned at its {layer.limits.tau[st.trip_joint]:g} "
+                f"N m limit for > {safety_mod.SATURATION_TIME:g} s"
+            )
+        return f"{layer.arm.spec.name}: kinetic energy {st.trip_value:.1f} J > {safety_mod.ENERGY_LIMIT:g} J"
+
+
+#: How many of `CompiledEngine._marks` are the operator's.
+_OPERATOR_MARKS = 5
+
+#: SATURATION_TIME [s] and ENERGY_LIMIT [J] as the C safety kernel has them (ts_safety.h).
+_KERNEL_SAFETY = (1.0, 30.0)
+
+_CONTROLLERS: dict[type, int] = {
+    ImpedanceSide: layout.LAW_IDS["impedance"],
+    SymmetricMaster: layout.LAW_IDS["symmetric"],
+    PositionServoSlave: layout.LAW_IDS["symmetric"],  # the servo slave of both classical laws
+    ForceFeedbackMaster: layout.LAW_IDS["force_feedback"],
+}
