@@ -269,3 +269,23 @@ def test_a_realtime_snapshot_is_taken_by_the_worker(runner: Runner, clock: FakeC
     h.prefetch()
     runner.cycle()  # a prefetched snapshot is taken after the step, read without waiting
     assert h.snapshot(max_age=10.0, min_tick=2).tick == 2
+
+
+def test_step_all_steps_compiled_sessions_like_step() -> None:
+    """The runner's batch call gives each compiled session the state `step(n)` gives it."""
+    from telesar import engine
+    from telesar.sim.config import SessionConfig
+    from telesar.sim.session import Session
+
+    if not engine.available():
+        pytest.skip(f"compiled engine not built: {engine.unavailable_reason()}")
+    batch = [Session(SessionConfig(engine="compiled", seed=i)) for i in range(3)]
+    alone = [Session(SessionConfig(engine="compiled", seed=i)) for i in range(3)]
+    for _ in range(5):
+        assert step_all(batch, 7) == [None, None, None]
+        for s in alone:
+            s.step(7)
+    for a, b in zip(batch, alone, strict=True):
+        sa, sb = a.snapshot(), b.snapshot()
+        assert sa.tick == sb.tick == 35
+        assert sa.master.q.tolist() == sb.master.q.tolist() and sa.slave.tau.tolist() == sb.slave.tau.tolist()

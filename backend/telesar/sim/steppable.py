@@ -2,8 +2,8 @@
 
 `Steppable` is the runner's whole view of a session (`telesar.sim.session.Session`
 satisfies it; tests use small stand-ins). `step_all(sessions, n)` advances every session of
-a batch by n ticks of 1 ms and is the single place where an engine that steps several
-sessions in one call (e.g. a compiled tick that releases the GIL) plugs in.
+a batch by n ticks of 1 ms and is the single place where the compiled engine, which steps
+several sessions in one call with the GIL released, plugs in.
 """
 
 from __future__ import annotations
@@ -57,10 +57,13 @@ def step_all(sessions: Sequence[Steppable], n: int = 1) -> list[BaseException | 
     exception session i raised (its remaining ticks of this call are skipped) or None.
     A failing session never keeps the others from stepping.
 
-    SWAP POINT: this is the one function to route sessions of a batch that share an
-    engine able to step several sessions in one GIL-free call (e.g.
-    `telesar.engine.step_compiled(sessions, n)`) to that call; the loop below is the
-    reference that every engine must match tick for tick."""
+    Sessions on the compiled engine go to `telesar.engine.step_compiled`, which steps all
+    of them in one GIL-free C call per round (and the others by `step(n)`); without any,
+    the loop below (the reference every engine matches tick for tick)."""
+    if any(getattr(s, "_engine", None) is not None for s in sessions):
+        from telesar.engine import step_compiled  # only then: the engine imports sessions
+
+        return step_compiled(sessions, n)  # type: ignore[arg-type]
     errors: list[BaseException | None] = [None] * len(sessions)
     for i, s in enumerate(sessions):
         try:
