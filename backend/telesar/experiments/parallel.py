@@ -19,6 +19,12 @@ def _workers() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+def _run(name: str) -> registry.Result:
+    """In a worker process: `registry.run` as this process has it (a forked worker sees
+    what the parent's module holds)."""
+    return registry.run(name)
+
+
 def run_many(names: Sequence[str], workers: int = 0) -> dict[str, registry.Result]:
     """Results of `names` (validated first: UnknownNameError names the valid ones), keyed
     in the order given; `workers` processes (0: one per core; 1: in this process)."""
@@ -32,4 +38,4 @@ def run_many(names: Sequence[str], workers: int = 0) -> dict[str, registry.Resul
         "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
     )
     with ProcessPoolExecutor(max_workers=count, mp_context=ctx) as pool:
-        return dict(zip(names, pool.map(registry.run, names), strict=True))
+        return dict(zip(names, pool.map(_run, names), strict=True))
