@@ -41,6 +41,9 @@ NULLABLE = {
     "error",
     "driver",
     "recording",
+    "worker",  # the runner's, for realtime sessions of a pool only
+    "priority",
+    "late_ticks",
 }
 
 
