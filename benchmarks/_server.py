@@ -14,7 +14,7 @@ import sys
 import time
 from collections.abc import Mapping
 from pathlib import Path
-from typing import IO
+from typing import IO, Any
 
 import httpx
 
@@ -25,6 +25,11 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind((HOST, 0))
         return int(s.getsockname()[1])
+
+
+def telesar_env(**settings: str) -> dict[str, str]:
+    """`TELESAR_<NAME>: value` for each keyword (e.g. viewer="false"), log level warning."""
+    return {"TELESAR_LOG_LEVEL": "warning", **{f"TELESAR_{k.upper()}": v for k, v in settings.items()}}
 
 
 class Server:
@@ -72,3 +77,34 @@ class Server:
         if self._log is not None:
             self._log.close()
         return int(proc.returncode)
+
+
+async def engine_options(client: httpx.AsyncClient, engine: str = "compiled") -> dict[str, Any]:
+    """`{"engine": engine}` for POST /api/sessions if the server's SessionCreate accepts
+    that engine, else `{}` (the server's default engine)."""
+    spec = (await client.get("/openapi.json")).json()
+    prop = spec.get("components", {}).get("schemas", {}).get("SessionCreate", {}).get("properties", {})
+    field = prop.get("engine")
+    if field is None:
+        return {}
+    allowed = set(field.get("enum", ()))
+    for alt in field.get("anyOf", ()):
+        allowed.update(alt.get("enum", ()))
+        if "const" in alt:
+            allowed.add(alt["const"])
+    return {"engine": engine} if not allowed or engine in allowed else {}
+
+
+def late_share(before: dict[str, int], after: dict[str, int], ticks: int) -> dict[str, float]:
+    """Share of `ticks` that finished more than X ms late between two `late_ticks` readings
+    of the runner (keys: X)."""
+    return {k: (after[k] - before[k]) / max(ticks, 1) for k in after}
+
+
+def p99_bound(share: dict[str, float]) -> float:
+    """The smallest lateness X [ms] of the runner's ladder with at most 1 % of ticks more
+    than X late: an upper bound of the p99 lateness, exact to the ladder's step."""
+    for key in sorted(share, key=float):
+        if share[key] <= 0.01:
+            return float(key)
+    return float("inf")

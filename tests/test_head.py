@@ -87,6 +87,13 @@ def _session() -> Session:
     return s
 
 
+def _run(s: Session, ticks: int, per_call: int = 1) -> None:
+    """Step as the realtime runner does: `per_call` ticks per call (the head's rate is
+    commanded once per call)."""
+    for _ in range(ticks // per_call):
+        s.step(per_call)
+
+
 def test_head_follows_yaw_pitch_within_speed_and_range() -> None:
     s = _session()
     s.set_head(yaw=0.6, pitch=0.4)
@@ -116,7 +123,7 @@ def test_quaternion_input_drops_roll_and_eyes_follow() -> None:
     s = _session()
     yaw, pitch, roll = 0.3, 0.5, 0.4
     s.set_head(wxyz=head_mod.wxyz_from_yaw_pitch(yaw, pitch, roll).tolist())
-    s.step(800)
+    _run(s, 800)
     h = s.snapshot().head
     np.testing.assert_allclose(h.q, [yaw, pitch], atol=1e-4)
     # The eyes look along the head's direction; their x axes stay horizontal (no roll).
@@ -137,13 +144,13 @@ def test_quaternion_input_drops_roll_and_eyes_follow() -> None:
 def test_head_stays_still_under_estop_and_refuses_inputs() -> None:
     s = _session()
     s.set_head(yaw=1.0, pitch=0.5)
-    s.step(120)  # moving fast
+    _run(s, 120)  # moving fast
     s.estop()
-    s.step(200)  # braking to a stop
+    _run(s, 200)  # braking to a stop
     q0 = s.snapshot().head.q
     with pytest.raises(StateError):
         s.set_head(yaw=-1.0, pitch=0.0)
-    s.step(1000)
+    _run(s, 1000)
     h = s.snapshot().head
     assert h.holding
     np.testing.assert_allclose(h.q, q0, atol=math.radians(0.01))
@@ -195,9 +202,9 @@ def test_head_inputs_are_recorded_and_replay_exactly(tmp_path) -> None:
     s = _session()
     rec = start_recording(s, tmp_path / "head.mcap")
     s.set_head(yaw=0.3, pitch=0.2, seq=1)
-    s.step(300)
+    _run(s, 300)  # one tick per call, as the runner and the replay step
     s.set_head(wxyz=head_mod.wxyz_from_yaw_pitch(-0.2, 0.5, 0.3).tolist(), baseline=0.07)
-    s.step(300)
+    _run(s, 300)
     s.stop_recording()
     data = reader.read(rec.path)
     assert [m["kind"] for m in data.inputs].count("head") == 2

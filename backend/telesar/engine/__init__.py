@@ -55,7 +55,11 @@ def step_compiled(sessions: Sequence[Session], n: int) -> list[BaseException | N
         for i in compiled:  # as Session.step: inputs wait for the tick boundary
             locks.enter_context(sessions[i].lock)
         sub: list[BaseException | None] = [None] * len(compiled)
+        for i in compiled:  # issue 9: the head's servo rate, as Session.step sets it
+            sessions[i].command_head(n)
         step_many([sessions[i] for i in compiled], n, sub)
+        for i in compiled:
+            sessions[i].check_head()
         for i, err in zip(compiled, sub, strict=True):
             errors[i] = err
     done = set(compiled)

@@ -69,9 +69,8 @@ MASTER_TIP_SPEED = 2.0
 #: watchdog has frozen the target and the inputs still do not come back.
 HOLD_DAMPING = 0.02
 STATUSES = ("running", "aligning", "paused", "faulted", "estopped")
-#: Ticks [1 ms] between two rate commands of the head's servo (issue 9): 250 Hz; an
-#: e-stop freezes the head's set-point within this time.
-HEAD_TICKS = 4
+#: Longest run of ticks [1 ms] under one rate command of the head's servo (issue 9).
+HEAD_CHUNK = 10
 
 _PI = math.pi
 _TWO_PI = 2.0 * math.pi
@@ -447,23 +446,27 @@ class Session:
     def step(self, n: int = 1) -> None:
         """Advance n ticks of 1 ms."""
         with self.lock:
-            # -- the head (issue 9): its servo is in the MJCF, stepped by either engine; its
-            # rate command is set at every HEAD_TICKS-th tick (of total_ticks), whatever the
-            # calls' sizes, so both engines, a replay and a run agree bit for bit.
-            head = self.head
             left = n
-            while left > 0:
-                k = left
-                if head is not None:
-                    phase = self.total_ticks % HEAD_TICKS
-                    if phase == 0:
-                        head.command(HEAD_TICKS, self.estopped or self.fault is not None, DT)
-                    k = min(left, HEAD_TICKS - phase)
+            while left > 0:  # a long step in chunks: the head's rate is set per chunk
+                k = left if self.head is None else min(left, HEAD_CHUNK)
+                self.command_head(k)
                 self._advance(k)
+                self.check_head()
                 left -= k
-                reason = None if head is None or self.fault is not None else head.check()
-                if reason:
-                    self._trip(reason)
+
+    # -- the head (issue 9): its servo is in the MJCF, so either engine steps it; its rate
+    # command is set once per stepping call (`step`, and the runner's batches through
+    # `telesar.engine.step_compiled`), for that call's ticks.
+    def command_head(self, n: int) -> None:
+        """Set the head servo's rate for the next n ticks (call with the lock held)."""
+        if self.head is not None:
+            self.head.command(n, self.estopped or self.fault is not None, DT)
+
+    def check_head(self) -> None:
+        """Fault the session if the head runs away (after a stepping call)."""
+        reason = None if self.head is None or self.fault is not None else self.head.check()
+        if reason:
+            self._trip(reason)
 
     def _advance(self, n: int) -> None:
         # -- engine dispatch (issue 7): the compiled engine runs the same tick in C.

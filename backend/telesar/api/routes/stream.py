@@ -48,6 +48,7 @@ from telesar.api.security import TokenBucket
 from telesar.api.state import state_dict
 from telesar.config import Settings
 from telesar.errors import StateError, TelesarError
+from telesar.sim.runner import PREFETCH
 
 router = APIRouter(tags=["stream"])
 log = logging.getLogger("telesar.api")
@@ -139,6 +140,8 @@ class _Stream:
             if self.manager.get(self.entry.id) is not self.entry:
                 await self.ws.close(4410, "session deleted")
                 return
+            self.entry.handle.prefetch()  # the worker takes the snapshot: no wait below
+            await asyncio.sleep(PREFETCH)
             if self.head_mode != "only":
                 await self.send(_frame(self.entry))
             if self.head_mode != "off":
