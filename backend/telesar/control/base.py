@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from functools import cache
 from typing import Any
@@ -127,13 +127,17 @@ class Measurement:
 class ChannelFrame:
     """What one side sends the other each tick: its task pose and velocity, its measured
     external task force, and (master to slave) the operator's shoulder roll theta3 [rad]
-    and its rate [rad/s] from the swivel-angle IK."""
+    and its rate [rad/s] from the swivel-angle IK. With a passivity tool on
+    (`telesar.control.passivity`), also the sender's energy [J] put into the network so
+    far (TDPA) and its wave variable [sqrt(W)] (wave transform)."""
 
     pose: TaskPose
     xd: Array
     force: Array
     theta3: float | None = None
     theta3d: float | None = None
+    energy: float | None = None
+    wave: Array | None = None
 
     def __init__(
         self,
@@ -142,9 +146,12 @@ class ChannelFrame:
         force: Array,
         theta3: float | None = None,
         theta3d: float | None = None,
+        energy: float | None = None,
+        wave: Array | None = None,
     ) -> None:  # see Measurement.__init__
         d = self.__dict__
         d["pose"], d["xd"], d["force"], d["theta3"], d["theta3d"] = pose, xd, force, theta3, theta3d
+        d["energy"], d["wave"] = energy, wave
 
 
 @dataclass
@@ -159,6 +166,11 @@ class SideContext:
 
 class SideController(ABC):
     """One side of a law. Parameters are validated by the law before they get here."""
+
+    #: A passivity port (`telesar.control.passivity`): called with the measurement and the
+    #: task force [N, N m] the coupling to the other arm applies to this arm; returns the
+    #: force to apply. None: no tool, the law's own arithmetic unchanged.
+    port: Callable[[Measurement, Array], Array] | None = None
 
     def __init__(self, arm: ArmModel, task: Task, params: Mapping[str, Array], ctx: SideContext) -> None:
         self.arm = arm

@@ -52,7 +52,10 @@ class ImpedanceSide(SideController):
         M, B, K = self.selected("M"), self.selected("B"), self.selected("K")
         e = task.error(s, remote.pose)
         ed = s.xd - remote.xd
-        xdd = (m.f_ext - B * ed - K * e) / M  # eq 7, diagonal target impedance
+        if self.port is None:
+            xdd = (m.f_ext - B * ed - K * e) / M  # eq 7, diagonal target impedance
+        else:  # the coupling to the other arm through a passivity port
+            xdd = (m.f_ext + self.port(m, -B * ed - K * e)) / M
         active = task.active
         if len(active) == arm.nv:
             qdd = solve_task(s.J, xdd - s.jdot_qdot)  # eq 10

@@ -27,6 +27,9 @@ class PositionServoSlave(SideController):
 
     def torque(self, m: Measurement, remote: ChannelFrame) -> Array:
         tau = self.gravity_compensation(m.q, m.task)
-        tau += self.task.actuate(m.task, self.servo_force(m, remote))
+        f = self.servo_force(m, remote)
+        if self.port is not None:
+            f = self.port(m, f)
+        tau += self.task.actuate(m.task, f)
         self.pd_roll(m, remote, tau)
         return tau

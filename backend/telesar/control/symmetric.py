@@ -29,6 +29,8 @@ class SymmetricMaster(PositionServoSlave):
         # The servo force seen from the master: Kp (X_m - X_s) + Kv (Xd_m - Xd_s).
         task, s = self.task, m.task
         f_tm = self.selected("Kp") * task.error(s, remote.pose) + self.selected("Kv") * (s.xd - remote.xd)
+        if self.port is not None:  # the force on the master is -F_tm
+            return self.gravity_compensation(m.q, s) + task.actuate(s, self.port(m, -f_tm))
         return self.gravity_compensation(m.q, s) - task.actuate(s, f_tm)
 
 

@@ -330,3 +330,12 @@ def e4() -> Result:
             hz=25,
         ),
     }
+
+
+# -- E7 (issue 10): the stability map under delay -------------------------------------------------
+@experiment("E7")
+def e7() -> Result:
+    """Laws x passivity tools x round-trip delay x wall stiffness (telesar.experiments.stability)."""
+    from telesar.experiments.stability import e7 as run_e7
+
+    return run_e7()

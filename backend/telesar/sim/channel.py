@@ -1,39 +1,131 @@
 """The communication channel between the operator site and the remote site.
 
-The paper's arms share memory: zero delay (the default). It is one object so that delay
-can be added: `delay_ticks` frames in each direction (1 tick = 1 ms).
+The paper's arms share memory: zero delay (the default). It is one object so that a
+network can be put in between (`telesar.sim.network`): per direction, a `Link` decides
+which sent frame is the newest delivered at each tick, and the channel hands that frame
+out of a ring buffer of the frames sent (`network.RING` of them). `delay_ticks` is a fixed
+delay in both directions (1 tick = 1 ms), kept for the callers that only need that.
 """
 
 from __future__ import annotations
 
-from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
 
 from telesar.control.base import ChannelFrame
+from telesar.sim.network import RING, Link, LinkSettings, NetworkSettings
+
+#: Ticks of schedule computed at a time.
+BATCH = 128
+
+
+@dataclass
+class LinkStats:
+    """What a direction did so far (since the last reset): packets offered by the sender's
+    rate, lost in the network, and the age [ticks] of the frame delivered this tick."""
+
+    sent: int = 0
+    lost: int = 0
+    age: int = 0
+
+    def as_dict(self) -> dict[str, float]:
+        return {
+            "delay_ms": float(self.age),
+            "sent": self.sent,
+            "lost": self.lost,
+            "loss_rate": self.lost / self.sent if self.sent else 0.0,
+        }
+
+
+class _Direction:
+    """One direction: its link, the ring of sent frames and the schedule being consumed."""
+
+    def __init__(self, link: Link) -> None:
+        self.link = link
+        self.ring: list[ChannelFrame | None] = [None] * RING
+        self.stats = LinkStats()
+        self._start = 0
+        self._sched = np.zeros(0, dtype=np.int64)
+        self._sent: list[bool] = []
+        self._lost: list[bool] = []
+
+    def invalidate(self, tick: int) -> None:
+        self._start, self._sched = tick, np.zeros(0, dtype=np.int64)
+
+    def deliver(self, tick: int, frame: ChannelFrame) -> ChannelFrame:
+        self.ring[tick % RING] = frame
+        i = tick - self._start
+        if i >= len(self._sched) or i < 0:
+            self._start, i = tick, 0
+            self._sched = self.link.schedule(tick, BATCH)
+            if self.link.ideal:  # every frame delivered in its own tick
+                self._sent, self._lost = [True] * BATCH, [False] * BATCH
+            else:
+                sent, lost, _ = self.link.packets(tick, tick + BATCH)
+                self._sent, self._lost = sent.tolist(), (sent & lost).tolist()
+        k = int(self._sched[i])
+        st = self.stats
+        st.sent += self._sent[i]
+        st.lost += self._lost[i]
+        st.age = tick - k
+        out = self.ring[k % RING]
+        if out is None:  # pragma: no cover - the schedule only names frames sent
+            raise AssertionError(f"frame of tick {k} not in the ring at tick {tick}")
+        return out
+
+    def reset(self) -> None:
+        self.ring = [None] * RING
+        self.stats = LinkStats()
+        self.link.reset()
+        self.invalidate(0)
 
 
 class Channel:
-    """Carries one `ChannelFrame` each way per tick, `delay_ticks` late."""
+    """Carries one `ChannelFrame` each way per tick through a network (ideal by default)."""
 
-    def __init__(self, delay_ticks: int = 0) -> None:
+    def __init__(self, delay_ticks: int = 0, seed: int = 0, network: NetworkSettings | None = None) -> None:
         if delay_ticks < 0:
             raise ValueError("delay_ticks must be >= 0")
         self.delay_ticks = delay_ticks
-        self._to_slave: deque[ChannelFrame] = deque()
-        self._to_master: deque[ChannelFrame] = deque()
+        if network is None:
+            fixed = LinkSettings(delay_ms=float(delay_ticks))
+            network = NetworkSettings(fixed, fixed)
+        self.network = network
+        self.tick = 0
+        self._dirs = (
+            _Direction(Link(seed, 0, network.to_slave)),
+            _Direction(Link(seed, 1, network.to_master)),
+        )
 
     def exchange(
         self, from_master: ChannelFrame, from_slave: ChannelFrame
     ) -> tuple[ChannelFrame, ChannelFrame]:
         """Send both frames; return (frame delivered to the master, frame delivered to the slave)."""
-        self._to_slave.append(from_master)
-        self._to_master.append(from_slave)
-        # Until the line has filled, deliver the oldest frame (the first one sent).
-        to_slave = self._to_slave.popleft() if len(self._to_slave) > self.delay_ticks else self._to_slave[0]
-        to_master = (
-            self._to_master.popleft() if len(self._to_master) > self.delay_ticks else self._to_master[0]
-        )
+        t = self.tick
+        to_slave = self._dirs[0].deliver(t, from_master)
+        to_master = self._dirs[1].deliver(t, from_slave)
+        self.tick = t + 1
         return to_master, to_slave
 
+    def set_network(self, network: NetworkSettings) -> None:
+        """New settings for the frames sent from the next exchange on."""
+        self.network = network
+        for d, s in zip(self._dirs, (network.to_slave, network.to_master), strict=True):
+            d.link.set(s, self.tick)
+            d.invalidate(self.tick)
+
+    def stats(self) -> dict[str, dict[str, float]]:
+        """Per direction: the delay applied this tick [ms], packets sent and lost."""
+        return {"to_slave": self._dirs[0].stats.as_dict(), "to_master": self._dirs[1].stats.as_dict()}
+
+    def schedule(self, direction: int, start: int, n: int) -> np.ndarray:
+        """The send ticks of the frames delivered at ticks start..start+n-1 in `direction`
+        (0: master -> slave, 1: slave -> master): the index buffer a ring-buffer channel
+        consumes (`frame = ring[k % network.RING]`)."""
+        return self._dirs[direction].link.schedule(start, n)
+
     def reset(self) -> None:
-        self._to_slave.clear()
-        self._to_master.clear()
+        self.tick = 0
+        for d in self._dirs:
+            d.reset()

@@ -34,6 +34,7 @@ import numpy as np
 import pinocchio as pin
 
 from telesar.arms.rotation import mat_to_quat, quat_to_mat
+from telesar.control import passivity as passivity_tools
 from telesar.control import registry
 from telesar.control.base import DT, ChannelFrame, ControlLaw, Measurement, SideController
 from telesar.control.task import TaskPose, TaskState
@@ -42,6 +43,7 @@ from telesar.kinematics import swivel as swivel_ik
 from telesar.kinematics.accelerometer import ElbowAccelerometer
 from telesar.sim.align import Aligner
 from telesar.sim.channel import Channel
+from telesar.sim.network import NetworkSettings, update_settings
 from telesar.sim.operator import HandImpedance, Operator
 from telesar.sim.rig import Rig, Side, build_rig
 from telesar.sim.safety import SafetyLayer, limits_for, tip_speed_limits
@@ -110,6 +112,9 @@ class SessionConfig:
     telemetry_seconds: float = 10.0
     operator_timeout: float = 1.0  # [s] without operator input before the master holds
     record_every: int = 10  # ticks between recorded states (10 = 100 Hz)
+    # -- network and passivity (telesar.sim.network, telesar.control.passivity) --
+    network: dict[str, Any] | None = None  # None: channel_delay_ticks each way, else settings
+    passivity: dict[str, Any] | None = None  # {"tool": ..., "wave_b": ...}; None: no tool
 
 
 @dataclass(frozen=True)
@@ -151,6 +156,8 @@ class Snapshot:
     goal_position: Array | None = None  # the operator's intended hand position [m]
     goal_wxyz: Array | None = None
     goal_swivel: float = 0.0  # [rad]
+    network: dict[str, Any] | None = None  # settings and, per direction, delay applied, packets lost
+    passivity: dict[str, Any] | None = None  # tool, settings and energy meters [J]
 
 
 def _telemetry_fields(rig: Rig) -> dict[str, int]:
@@ -204,7 +211,17 @@ class Session:
         self.accelerometer = ElbowAccelerometer(
             rng=self.rng, noise_std=config.accel_noise, bias=config.accel_bias
         )
-        self.channel = Channel(config.channel_delay_ticks)
+        # -- network and passivity --
+        self.channel = Channel(
+            config.channel_delay_ticks,
+            config.seed,
+            None if config.network is None else NetworkSettings.from_dict(config.network),
+        )
+        self.passivity = passivity_tools.Passivity(
+            self.law.name, passivity_tools.validate(self.law.name, config.passivity or {})
+        )
+        self.energy_telemetry = Telemetry(ENERGY_FIELDS, int(config.telemetry_seconds / DT))
+        # --
         self.telemetry = Telemetry(_telemetry_fields(self.rig), int(config.telemetry_seconds / DT))
         # `_record` writes "t", then q_m..target as one block, then the three scalars.
         names = list(self.telemetry.fields)
@@ -255,6 +272,9 @@ class Session:
             layer.reset()
         self.telemetry.clear()
         self.controllers = self._make_controllers(self.law, self.params)
+        self.passivity.reset()
+        self.passivity.attach(self.controllers)
+        self.energy_telemetry.clear()
         self._blend_from: tuple[SideController, SideController] | None = None
         self._blend_left = 0
         self.tau_m = np.zeros(self.rig.master.model.nv)
@@ -386,13 +406,19 @@ class Session:
         new_law = registry.load(law) if law is not None and law != self.law.name else self.law
         base = self.params if new_law is self.law else None
         new_params = new_law.validate(params, base)
+        tool = passivity_tools.validate(new_law.name, {}, self.passivity.settings)  # wave needs P-F
         out = {"law": new_law.name, "params": {k: v.tolist() for k, v in new_params.items()}}
         with self.lock:
             switched = new_law is not self.law
             self._blend_from = self.controllers
+            for c in self.controllers:
+                c.port = None  # the blended-out pair is not metered
             self._blend_left = round(BLEND_TIME / DT)
             self.law, self.params = new_law, new_params
             self.controllers = self._make_controllers(new_law, new_params)
+            if switched:
+                self.passivity.configure(new_law.name, tool)
+            self.passivity.attach(self.controllers)
             if switched:
                 self._start_alignment()
             self._log("control", out)
@@ -508,6 +534,10 @@ class Session:
             self.set_environment(**data)
         elif kind == "estop":
             self.estop(data.get("source", "replay"))
+        elif kind == "network":
+            self.set_network(data)
+        elif kind == "passivity":
+            self.set_passivity(data)
         elif kind == "reset":
             self.reset()
         elif kind == "freeze":
@@ -522,7 +552,7 @@ class Session:
             raise ParameterError(
                 "kind",
                 f"unknown input kind {kind!r}",
-                "goal, target, control, environment, estop, reset, freeze, damp",
+                "goal, target, control, environment, estop, reset, freeze, damp, network, passivity",
             )
 
     def _apply_environment(self) -> None:
@@ -620,7 +650,10 @@ class Session:
         mt, st = mm.task, sm.task
         from_master = ChannelFrame(TaskPose(mt.x, mt.R), mt.xd, mm.f_ext, self.theta3, self.theta3d)
         from_slave = ChannelFrame(TaskPose(st.x, st.R), st.xd, sm.f_ext)
+        from_master, from_slave = self.passivity.outgoing(from_master, from_slave)
         to_master, to_slave = self.channel.exchange(from_master, from_slave)
+        engaged = not (self.aligner.active or self.estopped or self.fault is not None)
+        to_master, to_slave = self.passivity.incoming(mm, sm, to_master, to_slave, engaged)
         if self.aligner.active:
             # Align before tracking: the slave walks to the master; the master is decoupled
             # (it sees itself, with no force), so the operator is not pulled.
@@ -668,6 +701,8 @@ class Session:
         self.tick += 1
         self.total_ticks += 1
         self._record(mm, sm)
+        self.passivity.close_tick()
+        self._record_energy()
         rec = self.recorder
         if rec is not None and self.total_ticks % self.config.record_every == 0:
             rec.write("/telesar/state", self.total_ticks, self.record_state())
@@ -845,7 +880,79 @@ class Session:
                 goal_position=self.operator.goal_p.copy(),
                 goal_wxyz=mat_to_quat(self.operator.goal_R),
                 goal_swivel=float(self.operator.goal_swivel),
+                network=self.network_state(),
+                passivity=self.passivity_state(),
             )
+
+    # -- network and passivity (inputs, state, telemetry) ------------------------------------------
+    def set_network(self, data: Mapping[str, Any]) -> dict[str, Any]:
+        """Change the network (`telesar.sim.network.update_settings`: top-level fields for
+        both directions, `to_slave` / `to_master` for one); applied to the frames sent from
+        the next tick. ParameterError naming the field: nothing changes."""
+        new = update_settings(self.channel.network, dict(data))
+        out = new.as_dict()
+        with self.lock:
+            self.channel.set_network(new)
+            self._log("network", out)
+        self._emit("network", out)
+        return out
+
+    def set_passivity(self, data: Mapping[str, Any]) -> dict[str, Any]:
+        """Select the passivity tool ("none", "meter", "tdpa", "wave") and the wave
+        impedance; the meters restart from zero."""
+        new = passivity_tools.validate(self.law.name, dict(data), self.passivity.settings)
+        out = new.as_dict()
+        with self.lock:
+            self.passivity.configure(self.law.name, new)
+            self.passivity.attach(self.controllers)
+            self._log("passivity", out)
+        self._emit("passivity", out)
+        return out
+
+    def network_state(self) -> dict[str, Any]:
+        """Settings, and per direction the delay applied this tick [ms], packets sent, lost."""
+        return {"settings": self.channel.network.as_dict(), **self.channel.stats()}
+
+    def passivity_state(self) -> dict[str, Any]:
+        return {**self.passivity.settings.as_dict(), **self.passivity.meter.as_dict()}
+
+    def _record_energy(self) -> None:
+        tl, mt, st = self.energy_telemetry, self.passivity.meter, self.channel.stats()
+        row = tl.row
+        row[:] = (
+            self.tick * DT,
+            mt.e_in,
+            mt.e_out,
+            mt.generated,
+            mt.w_m,
+            mt.w_s,
+            st["to_slave"]["delay_ms"],
+            st["to_master"]["delay_ms"],
+            st["to_slave"]["lost"],
+            st["to_master"]["lost"],
+        )
+        tl.commit()
+
+
+#: Telemetry of the network and the energy meters (one column each): t [s]; energy in at the
+#: master port, out at the slave port, generated by the network [J]; the passivity
+#: observers at master and slave [J]; the delay applied [ms] and the packets lost so far,
+#: per direction.
+ENERGY_FIELDS = dict.fromkeys(
+    (
+        "t_energy",
+        "E_in_m",
+        "E_out_s",
+        "E_generated",
+        "W_m",
+        "W_s",
+        "delay_to_slave_ms",
+        "delay_to_master_ms",
+        "lost_to_slave",
+        "lost_to_master",
+    ),
+    1,
+)
 
 
 def _task_error(side: Side, a: TaskState, b: TaskState) -> Array:
