@@ -31,7 +31,7 @@ def _finite(d: dict[str, Any]) -> None:
 
 
 def test_names() -> None:
-    assert registry.names() == ["E1", "E2", "E3", "E4", "E5"]
+    assert registry.names() == ["E1", "E2", "E3", "E4", "E5", "E7"]
 
 
 def test_e1_table6_orderings() -> None:

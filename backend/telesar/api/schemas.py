@@ -277,6 +277,14 @@ class SessionState(_Response):
     )
     total_ticks: int = Field(description="ticks of 1 ms since creation (not reset)")
     runner: RunnerStats = Field(description="pacing figures of the session's runner")
+    network: dict[str, Any] | None = Field(
+        default=None,
+        description="network settings, and per direction (to_slave, to_master) the delay applied "
+        "this tick [ms], packets sent and lost (GET .../network)",
+    )
+    passivity: dict[str, Any] | None = Field(
+        default=None, description="passivity tool and energy meters [J] (GET .../passivity)"
+    )
 
 
 class SessionInfo(_Response):

@@ -224,17 +224,18 @@ def _telemetry(entry: ManagedSession, seconds: float, hz: float, fields: str | N
         raise ParameterError(
             "seconds", f"{seconds:g} s is longer than the buffer", f"0 < seconds <= {limit:g} s"
         )
-    names = list(tl.fields)
+    known = {**tl.fields, **entry.session.energy_telemetry.fields}
+    names = list(known)
     if fields is not None:
         wanted = [f.strip() for f in fields.split(",") if f.strip()]
-        unknown = [f for f in wanted if f not in tl.fields]
+        unknown = [f for f in wanted if f not in known]
         if unknown or not wanted:
             raise ParameterError("fields", f"unknown signal(s) {unknown or fields!r}", ", ".join(names))
         names = wanted
     stride = max(1, round(1.0 / (hz * DT)))
     rows = round(seconds / DT)
     out_rows = -(-min(rows, tl.count, tl.capacity) // stride)
-    values = out_rows * sum(tl.fields[n] for n in names)
+    values = out_rows * sum(known[n] for n in names)
     if values > MAX_TELEMETRY_VALUES:
         raise ParameterError(
             "seconds",
@@ -243,6 +244,8 @@ def _telemetry(entry: ManagedSession, seconds: float, hz: float, fields: str | N
         )
     with entry.session.lock:
         window = tl.window(rows)
+        # The network and energy-meter signals (telesar.sim.session.ENERGY_FIELDS), same rows.
+        window.update(entry.session.energy_telemetry.window(rows))
     data: dict[str, Any] = {}
     for name in names:
         a = window[name]
@@ -252,6 +255,6 @@ def _telemetry(entry: ManagedSession, seconds: float, hz: float, fields: str | N
     return {
         "hz": 1.0 / (stride * DT),
         "rows": -(-n // stride) if n else 0,
-        "fields": {name: tl.fields[name] for name in names},
+        "fields": {name: known[name] for name in names},
         "data": data,
     }

@@ -72,6 +72,9 @@ def state_dict(entry: ManagedSession, snap: Snapshot | None = None) -> dict[str,
         "recording": _recording(entry, s),
         "total_ticks": int(getattr(s, "total_ticks", s.tick)),
         "runner": sanitize(entry.handle.stats()),
+        # network and passivity (issue 10): settings, delay applied, packets lost; energy meters
+        "network": sanitize(getattr(s, "network", None)),
+        "passivity": sanitize(getattr(s, "passivity", None)),
     }
 
 

@@ -35,6 +35,7 @@ from websockets.exceptions import ConnectionClosed
 from telesar.api.driving import CLIENT_PATTERN, Lease, LockHeldError
 from telesar.api.jsonutil import dumps, loads_strict
 from telesar.api.manager import ManagedSession, SessionManager
+from telesar.api.network import NetworkUpdate, network_update
 from telesar.api.schemas import OperatorUpdate
 from telesar.api.security import TokenBucket
 from telesar.api.sessions import set_goal
@@ -51,10 +52,10 @@ _GONE = (WebSocketDisconnect, ConnectionError, RuntimeError, ConnectionClosed)
 MAX_HZ = 60.0
 DEFAULT_HZ = 30.0
 _CLIENT = re.compile(CLIENT_PATTERN)
-_KEYS = {"hz", "operator", "takeover", "release"}
+_KEYS = {"hz", "operator", "takeover", "release", "network"}
 USAGE = (
     'expected a JSON object: {"hz": N}, {"operator": {"position": [x, y, z], "wxyz": [4], '
-    '"swivel": s}, "takeover": false} and/or {"release": true}'
+    '"swivel": s}, "takeover": false}, {"network": {network settings}} and/or {"release": true}'
 )
 
 
@@ -189,6 +190,9 @@ class _Stream:
             raise BadMessageError(
                 422, 'takeover goes with an operator goal: {"operator": {...}, "takeover": true}'
             )
+        if "network" in msg:  # network settings (telesar.api.network), under the control lock
+            self.entry.driving.check(self.client, self.lease.token if self.lease is not None else None)
+            self.entry.session.set_network(network_update(NetworkUpdate.model_validate(msg["network"])))
         if release and self.lease is not None:
             self.entry.driving.release(self.lease)
             self.lease = None

@@ -3,7 +3,8 @@
 The paper's arms share memory: zero delay (the default). It is one object so that a
 network can be put in between (`telesar.sim.network`): per direction, a `Link` decides
 which sent frame is the newest delivered at each tick, and the channel hands that frame
-out of a ring buffer of the frames sent (`network.RING` of them). `delay_ticks` is a fixed
+out of a ring buffer of the frames sent (`network.RING` of them; a frame held longer than
+that, under heavy loss, is kept aside as the last one delivered). `delay_ticks` is a fixed
 delay in both directions (1 tick = 1 ms), kept for the callers that only need that.
 """
 
@@ -49,6 +50,8 @@ class _Direction:
         self._sched = np.zeros(0, dtype=np.int64)
         self._sent: list[bool] = []
         self._lost: list[bool] = []
+        self._held_tick = -1  # send tick of the frame delivered last, and that frame
+        self._held: ChannelFrame | None = None
 
     def invalidate(self, tick: int) -> None:
         self._start, self._sched = tick, np.zeros(0, dtype=np.int64)
@@ -69,9 +72,12 @@ class _Direction:
         st.sent += self._sent[i]
         st.lost += self._lost[i]
         st.age = tick - k
+        if k == self._held_tick and self._held is not None:
+            return self._held  # held (it may be older than the ring by now: heavy loss)
         out = self.ring[k % RING]
         if out is None:  # pragma: no cover - the schedule only names frames sent
             raise AssertionError(f"frame of tick {k} not in the ring at tick {tick}")
+        self._held_tick, self._held = k, out
         return out
 
     def reset(self) -> None:
@@ -79,6 +85,7 @@ class _Direction:
         self.stats = LinkStats()
         self.link.reset()
         self.invalidate(0)
+        self._held_tick, self._held = -1, None
 
 
 class Channel:

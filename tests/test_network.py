@@ -1,0 +1,134 @@
+"""The network model: delay and jitter distribution, loss rates, send rate, batching, the
+channel consuming the schedule, and a jittery lossy run replaying bit for bit."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from telesar.control.base import ChannelFrame
+from telesar.control.task import TaskPose
+from telesar.errors import ParameterError
+from telesar.recording.replay import replay
+from telesar.sim.channel import Channel
+from telesar.sim.network import Link, LinkSettings, NetworkSettings, update_settings
+from telesar.sim.session import Session, SessionConfig
+
+N = 10_000
+
+
+def test_delay_distribution_matches_settings() -> None:
+    """Per delivered packet: latency = delay + Exp(mean jitter), rounded to the 1 ms tick.
+    Tolerances over 10k packets: mean within 0.2 ms (the standard error is 0.05 ms), standard
+    deviation within 5 % (+ the 1/12 ms^2 of rounding)."""
+    delay, jitter = 40.0, 6.0
+    link = Link(seed=7, direction=0, settings=LinkSettings(delay_ms=delay, jitter_ms=jitter, loss=0.05))
+    sent, lost, arrival = link.packets(0, N + 1)
+    k = np.arange(N + 1)
+    ok = sent & ~lost & (k > 0)
+    lat = (arrival - k)[ok]
+    assert abs(lat.mean() - (delay + jitter)) < 0.2
+    assert abs(lat.std() - np.sqrt(jitter**2 + 1 / 12)) < 0.05 * jitter
+    assert lat.min() >= delay
+
+
+def test_delay_the_slave_sees() -> None:
+    """Through a Channel: the age of the frame the slave gets each tick is never below the
+    fixed delay; without jitter it is exactly the delay."""
+    ch = Channel(network=NetworkSettings(LinkSettings(delay_ms=25.0), LinkSettings(delay_ms=5.0)))
+    ages = []
+    for t in range(300):
+        to_master, to_slave = ch.exchange(_frame(t), _frame(1000 + t))
+        ages.append(ch.stats()["to_slave"]["delay_ms"])
+        if t >= 25:
+            assert to_slave.xd[0] == t - 25 and to_master.xd[0] == 1000 + t - 5
+    assert ages[-1] == 25.0
+
+
+@pytest.mark.parametrize("loss", [0.02, 0.2, 0.5])
+def test_independent_loss_rate(loss: float) -> None:
+    """Bernoulli loss over 10k packets within 4 standard errors."""
+    link = Link(3, 1, LinkSettings(loss=loss))
+    _, lost, _ = link.packets(1, N + 1)
+    assert abs(lost.mean() - loss) < 4 * np.sqrt(loss * (1 - loss) / N)
+
+
+def test_gilbert_elliott_bursts() -> None:
+    """Long-run loss = (1 - pi_B) loss + pi_B burst_loss, pi_B = enter / (enter + exit);
+    lost packets come in runs (mean run length far above the independent case's)."""
+    s = LinkSettings(loss=0.01, burst_enter=0.002, burst_exit=0.05, burst_loss=0.9)
+    link = Link(11, 0, s)
+    _, lost, _ = link.packets(1, 400_001)
+    assert abs(lost.mean() - s.mean_loss()) < 0.15 * s.mean_loss()
+    runs = np.diff(np.flatnonzero(np.diff(np.r_[0, lost.astype(int), 0]) != 0))[::2]
+    assert runs.mean() > 2.0  # independent loss at this rate (~5 %): 1.05
+
+
+def test_send_rate_holds_the_last_sample() -> None:
+    link = Link(0, 0, LinkSettings(rate_hz=100.0))
+    idx = link.schedule(0, 100)
+    assert np.array_equal(idx, np.repeat(np.arange(0, 100, 10), 10))
+
+
+def test_schedule_is_batch_invariant_and_non_decreasing() -> None:
+    s = LinkSettings(delay_ms=30, jitter_ms=8, loss=0.1, rate_hz=500, burst_enter=0.01, burst_exit=0.2)
+    a = Link(5, 0, s).schedule(0, 6000)
+    link = Link(5, 0, s)
+    b = np.concatenate([link.schedule(i, 97) for i in range(0, 6000, 97)])[:6000]
+    assert np.array_equal(a, b)
+    assert np.all(np.diff(a) >= 0) and np.all(a <= np.arange(6000))
+
+
+def test_channel_uses_the_schedule() -> None:
+    """What a ring-buffer channel gets from `schedule` is what the Python channel delivers."""
+    net = NetworkSettings(
+        LinkSettings(delay_ms=12, jitter_ms=4, loss=0.3), LinkSettings(delay_ms=3, loss=0.1)
+    )
+    ch = Channel(seed=9, network=net)
+    got = [ch.exchange(_frame(t), _frame(t))[1].xd[0] for t in range(2000)]
+    assert np.array_equal(np.array(got), ch.schedule(0, 0, 2000))
+
+
+def test_full_loss_holds_the_last_frame() -> None:
+    ch = Channel(network=NetworkSettings(LinkSettings(delay_ms=2), LinkSettings()))
+    for t in range(10):
+        ch.exchange(_frame(t), _frame(t))
+    ch.set_network(update_settings(ch.network, {"to_slave": {"loss": 1.0}}))
+    out = [ch.exchange(_frame(t), _frame(t))[1].xd[0] for t in range(10, 5000)]
+    assert out[-1] == 9  # the last frame sent before the loss, delivered 2 ticks later
+
+
+def test_settings_are_validated_with_field_and_range() -> None:
+    with pytest.raises(ParameterError, match=r"to_master\.loss.*0 <= loss <= 1"):
+        update_settings(NetworkSettings(), {"to_master": {"loss": 1.5}})
+    with pytest.raises(ParameterError, match="delay_ms"):
+        update_settings(NetworkSettings(), {"delay_ms": -1})
+    with pytest.raises(ParameterError, match="rate_hz"):
+        update_settings(NetworkSettings(), {"rate_hz": 2000})
+    with pytest.raises(ParameterError, match="burst_exit"):
+        update_settings(NetworkSettings(), {"burst_exit": 0})
+    both = update_settings(NetworkSettings(), {"delay_ms": 10, "to_slave": {"delay_ms": 20}})
+    assert both.to_slave.delay_ms == 20 and both.to_master.delay_ms == 10
+
+
+def test_jittery_lossy_run_replays_bit_for_bit(tmp_path: Path) -> None:
+    net = {"delay_ms": 20, "jitter_ms": 5, "loss": 0.1, "rate_hz": 500}
+    s = Session(SessionConfig(scenario="dual_master", seed=4, network=net, passivity={"tool": "tdpa"}))
+    rec = s.start_recording(str(tmp_path / "net.mcap"))
+    home = s.snapshot().target_position
+    s.set_operator_goal(home + [0.04, 0.02, 0.0], [1, 0, 0, 0], 0.0)
+    s.step(400)
+    s.set_network({"to_master": {"delay_ms": 60, "burst_enter": 0.01, "burst_exit": 0.1}})
+    s.set_control("symmetric")
+    s.step(500)
+    state = s.network_state()
+    assert state["to_slave"]["lost"] > 0 and state["to_master"]["delay_ms"] >= 60
+    s.stop_recording()
+    report = replay(rec.path)
+    assert report.max_deviation == 0.0, report.deviation
+
+
+def _frame(tag: int) -> ChannelFrame:
+    return ChannelFrame(TaskPose(np.zeros(1), None), np.array([float(tag)]), np.zeros(1))
