@@ -1,4 +1,5 @@
-"""Command line: `telesar experiment NAME [--json]`, `telesar serve`, `telesar replay FILE`."""
+"""Command line: `telesar experiment NAME [--json]`, `telesar serve`, `telesar replay FILE`,
+`telesar sweep SPEC`."""
 
 from __future__ import annotations
 
@@ -50,11 +51,36 @@ def _replay(args: argparse.Namespace) -> int:
     return 0 if report.max_deviation <= args.tolerance else 1
 
 
+def _sweep(args: argparse.Namespace) -> int:
+    """`telesar sweep SPEC` (issue 10): a grid of contact runs -> table + plots."""
+    from pathlib import Path
+
+    from telesar.experiments import sweep
+
+    runs = sweep.grid(sweep.load_spec(args.spec))
+    rows = sweep.run(runs, args.backend, args.address, args.workers, sweep.print_progress)
+    out = Path(args.out)
+    table = sweep.write_table(rows, out / f"sweep.{args.format}")
+    plots = sweep.write_plots(rows, out)
+    summary = {
+        "runs": len(rows),
+        "stable": sum(bool(r["stable"]) for r in rows),
+        "table": str(table),
+        "plots": [str(p) for p in plots],
+    }
+    print(
+        json.dumps(summary)
+        if args.json
+        else f"{summary['runs']} runs ({summary['stable']} stable) -> {table}"
+    )
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="telesar", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("experiment", help="run one of the paper's experiments headless (E1..E5, all)")
-    p.add_argument("name", help="E1, E2, E3, E4, E5 or all")
+    p = sub.add_parser("experiment", help="run one of the experiments headless (E1..E5, E7, all)")
+    p.add_argument("name", help="E1, E2, E3, E4, E5, E7 or all")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_experiment)
     p = sub.add_parser("serve", help="start the console server")
@@ -71,6 +97,19 @@ def main(argv: list[str] | None = None) -> int:
         help="largest deviation accepted, in each signal's unit (exit 1 beyond it)",
     )
     p.set_defaults(func=_replay)
+    p = sub.add_parser("sweep", help="run a grid of contact runs under delay: table and plots")
+    p.add_argument("spec", help="a .json/.toml sweep spec or inline JSON (telesar.experiments.sweep)")
+    p.add_argument(
+        "--out", default="sweep-out", help="output directory (table, stability.png, force_vs_delay.png)"
+    )
+    p.add_argument("--format", choices=("parquet", "csv"), default="parquet", help="table format")
+    p.add_argument("--backend", default="local", help="local (processes) or dask")
+    p.add_argument("--address", default=None, help="dask scheduler address (default: a local cluster)")
+    p.add_argument(
+        "--workers", type=int, default=None, help="processes (local) or workers (local dask cluster)"
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=_sweep)
     args = parser.parse_args(argv)
     from telesar.errors import TelesarError
 
