@@ -181,6 +181,7 @@ function onFrame(raw) {
   }
   const frame = msg; // shaped like GET .../state
   lastFrame = frame;
+  document.dispatchEvent(new CustomEvent("telesar:frame", { detail: frame })); // network.js
   const t = Number(frame.t);
   if (!Number.isFinite(t)) return;
 

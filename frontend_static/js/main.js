@@ -3,6 +3,7 @@
 import { get } from "./api.js";
 import { initExperiments } from "./experiments.js";
 import { initLive } from "./live.js";
+import { initNetwork } from "./network.js";
 import { initSessions, refresh } from "./sessions.js";
 import { sessionId, store } from "./store.js";
 import { $, showError } from "./ui.js";
@@ -27,6 +28,7 @@ async function health() {
 async function main() {
   initSessions();
   initLive();
+  initNetwork();
   initExperiments();
   health();
   setInterval(health, HEALTH_MS);

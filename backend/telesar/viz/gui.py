@@ -177,6 +177,10 @@ class ControlPanel:
             ("partner", self.partner),
         ):
             handle.on_update(self._env_callback(key))
+        # The network folder (issue 10): telesar.viz.network_panel.
+        from telesar.viz.network_panel import NetworkPanel
+
+        self.network = NetworkPanel(server, session, actions.rejected)
 
     # -- pushing state (frame thread) ---------------------------------------------------------
     def show_control(self, law: str, params: Mapping[str, Sequence[float]]) -> None:

@@ -367,6 +367,7 @@ class SessionViewer:
             if environment is not None:
                 self.panel.show_environment(environment)
             self.panel.show_run_state(paused, snap.status == "estopped")
+            self.panel.network.show(snap)  # network readout (issue 10)
             if plots:
                 self.plots.push()
 
