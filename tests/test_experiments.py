@@ -118,7 +118,7 @@ def test_cli_all_is_keyed_by_name(
     )
     assert cli.main(["experiment", "all", "--json"]) == 0
     obj = json.loads(capsys.readouterr().out)
-    assert sorted(obj) == ["E1", "E2", "E3", "E4", "E5"]
+    assert sorted(obj) == ["E1", "E2", "E3", "E4", "E5", "E7"]
     assert obj["E2"]["experiment"] == "E2"
 
 
@@ -140,3 +140,26 @@ def test_cli_table_and_unknown_name(
     assert cli.main(["experiment", "E9"]) == 2
     err = capsys.readouterr().err
     assert "E9" in err and "E1" in err and "all" in err
+
+
+def test_e7_contract(monkeypatch: pytest.MonkeyPatch) -> None:
+    """E7's map is keyed metrics[law][tool][delay_ms][wall] with stable, peak_force_N,
+    energy_generated_J (runs cut to 50 ms here: the physics is in test_passivity.py)."""
+    from dataclasses import replace
+
+    from telesar.experiments import stability
+
+    monkeypatch.setattr(
+        stability, "run_many", lambda specs: [stability.contact_run(replace(s, duration=0.05)) for s in specs]
+    )
+    m = registry.run("E7")["metrics"]
+    assert set(m) == {"symmetric", "force_feedback", "impedance", "symmetric_high_gain"}
+    assert set(m["force_feedback"]) == {"none", "tdpa", "wave"} and set(m["impedance"]) == {"none", "tdpa"}
+    for tools in m.values():
+        for by_delay in tools.values():
+            assert list(by_delay) == ["0", "10", "50", "100", "200", "400"]
+            for by_wall in by_delay.values():
+                assert set(by_wall) == {"soft", "paper", "stiff"}
+                for cell in by_wall.values():
+                    assert isinstance(cell["stable"], bool)
+                    assert math.isfinite(cell["peak_force_N"]) and cell["energy_generated_J"] >= 0

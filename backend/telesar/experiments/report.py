@@ -28,6 +28,10 @@ def _rows(metrics: dict[str, Any], paper: dict[str, Any], prefix: str = "") -> l
 def format_table(result: dict[str, Any]) -> str:
     """Our metrics beside the paper's numbers (or its qualitative statement)."""
     name = result.get("experiment", "?")
+    if name == "E7":  # a map, not a list of metrics (telesar.experiments.stability)
+        from telesar.experiments.stability import format_map
+
+        return format_map(result)
     paper = dict(result.get("paper", {}))
     if "table_6" in paper:  # E1: the paper's classification per law
         paper = {law: {k: paper["table_6"][law] for k in ("following",)} for law in paper["table_6"]} | paper
