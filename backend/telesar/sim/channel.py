@@ -52,11 +52,17 @@ class _Direction:
         self._lost: list[bool] = []
         self._held_tick = -1  # send tick of the frame delivered last, and that frame
         self._held: ChannelFrame | None = None
+        self.ideal = link.ideal
 
     def invalidate(self, tick: int) -> None:
         self._start, self._sched = tick, np.zeros(0, dtype=np.int64)
+        self.ideal = self.link.ideal
 
     def deliver(self, tick: int, frame: ChannelFrame) -> ChannelFrame:
+        if self.ideal:  # shared memory (the default): this tick's frame, nothing to look up
+            self.stats.sent += 1
+            self._held_tick, self._held = tick, frame
+            return frame
         self.ring[tick % RING] = frame
         i = tick - self._start
         if i >= len(self._sched) or i < 0:
@@ -125,6 +131,10 @@ class Channel:
     def stats(self) -> dict[str, dict[str, float]]:
         """Per direction: the delay applied this tick [ms], packets sent and lost."""
         return {"to_slave": self._dirs[0].stats.as_dict(), "to_master": self._dirs[1].stats.as_dict()}
+
+    def link_stats(self) -> tuple[LinkStats, LinkStats]:
+        """The live counters (to_slave, to_master): read only."""
+        return self._dirs[0].stats, self._dirs[1].stats
 
     def schedule(self, direction: int, start: int, n: int) -> np.ndarray:
         """The send ticks of the frames delivered at ticks start..start+n-1 in `direction`

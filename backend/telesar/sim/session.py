@@ -917,19 +917,20 @@ class Session:
         return {**self.passivity.settings.as_dict(), **self.passivity.meter.as_dict()}
 
     def _record_energy(self) -> None:
-        tl, mt, st = self.energy_telemetry, self.passivity.meter, self.channel.stats()
-        row = tl.row
-        row[:] = (
+        mt = self.passivity.meter
+        ts, tm = self.channel.link_stats()
+        tl = self.energy_telemetry
+        tl.row[:] = (
             self.tick * DT,
             mt.e_in,
             mt.e_out,
             mt.generated,
             mt.w_m,
             mt.w_s,
-            st["to_slave"]["delay_ms"],
-            st["to_master"]["delay_ms"],
-            st["to_slave"]["lost"],
-            st["to_master"]["lost"],
+            ts.age,
+            tm.age,
+            ts.lost,
+            tm.lost,
         )
         tl.commit()
 
