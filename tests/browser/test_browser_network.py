@@ -11,6 +11,10 @@ from browser_support import CHROMIUM, SKIP_REASON, wait_until
 pytestmark = [pytest.mark.browser, pytest.mark.skipif(not CHROMIUM.exists(), reason=SKIP_REASON)]
 
 
+def plot_length(page: Any, name: str) -> int:
+    return int(page.evaluate("(n) => window.__telesar.seriesLength(n)", name))
+
+
 def test_network_form(server: Any, new_page: Any) -> None:
     page = new_page
     page.goto(server.url + "/")
@@ -32,6 +36,7 @@ def test_network_form(server: Any, new_page: Any) -> None:
     wait_until(lambda: "applied" in page.inner_text("#net-status"), 10, "the form applied")
     assert server.get("/api/sessions/default/passivity")["tool"] == "meter", page.inner_text("body")[-800:]
     wait_until(lambda: "delay applied 25" in page.inner_text("#net-readout"), 10, "the readout")
+    wait_until(lambda: plot_length(page, "live:energy") > 5, 10, "the energy plot filling")
     server.request("PUT", "/api/sessions/default/network", {"delay_ms": 0, "loss": 0})
     server.request("PUT", "/api/sessions/default/passivity", {"tool": "none"})
     assert page.js_errors == []
