@@ -82,3 +82,56 @@ def test_tool_validation_names_the_field() -> None:
     with pytest.raises(ParameterError, match="tool"):
         validate("impedance", {"tool": "magic"})
     assert validate("force_feedback", {"tool": "wave", "wave_b": 50}).wave_b == 50.0
+
+
+@pytest.mark.parametrize(
+    ("law", "tool"), [("force_feedback", "wave"), ("force_feedback", "tdpa"), ("impedance", "tdpa")]
+)
+def test_tools_on_the_six_axis_task(law: str, tool: str) -> None:
+    """The 6-D wrist task (E2's rig, poses with rotations): the hand pushes the virtual slave
+    into the wall through a 100 ms round trip (constant for the waves; with 3 ms jitter for
+    TDPA: wave variables are passive only for a constant delay, a jittery one makes them
+    generate energy); the wave channel and the TDPA ports stay passive (rotation parts
+    included: wave impedance b x 0.01 m^2 on rotations)."""
+    from telesar.sim.session import Environment, Session, SessionConfig
+
+    s = Session(
+        SessionConfig(
+            scenario="dual_master",
+            law=law,
+            environment=Environment(wall=True, wall_x=0.30),
+            network={"delay_ms": 50, "jitter_ms": 0.0 if tool == "wave" else 3.0},
+            passivity={"tool": tool},
+        )
+    )
+    home = s.snapshot().target_position
+    s.set_operator_goal(home + [0.12, 0.02, 0.0], [0.9962, 0.0, 0.0, 0.0872], 0.0)
+    worst = 0.0
+    for _ in range(15):
+        s.step(100)
+        st = s.passivity_state()
+        worst = min(worst, st["observer_master_J"], st["observer_slave_J"])
+        assert st["energy_generated_J"] <= EPS, st
+    assert s.status == "running", s.fault
+    assert worst >= -EPS
+    assert s.passivity_state()["energy_in_master_J"] != 0.0  # the meters saw the motion
+
+
+def test_wave_variables_under_jitter_are_not_passive() -> None:
+    """Why TDPA exists: with a time-varying delay (3 ms jitter) the held and skipped wave
+    samples make the wave channel generate energy on the same 6-D push."""
+    from telesar.sim.session import Environment, Session, SessionConfig
+
+    s = Session(
+        SessionConfig(
+            scenario="dual_master",
+            law="force_feedback",
+            environment=Environment(wall=True, wall_x=0.30),
+            network={"delay_ms": 50, "jitter_ms": 3.0},
+            passivity={"tool": "wave"},
+        )
+    )
+    home = s.snapshot().target_position
+    s.set_operator_goal(home + [0.12, 0.02, 0.0], [0.9962, 0.0, 0.0, 0.0872], 0.0)
+    s.step(1500)
+    assert s.passivity_state()["energy_generated_J"] > 1e-3
