@@ -12,6 +12,7 @@ from telesar.control.base import ChannelFrame
 from telesar.control.task import TaskPose
 from telesar.errors import ParameterError
 from telesar.recording.replay import replay
+from telesar.recording.writer import start_recording
 from telesar.sim.channel import Channel
 from telesar.sim.network import Link, LinkSettings, NetworkSettings, update_settings
 from telesar.sim.session import Session, SessionConfig
@@ -116,7 +117,7 @@ def test_settings_are_validated_with_field_and_range() -> None:
 def test_jittery_lossy_run_replays_bit_for_bit(tmp_path: Path) -> None:
     net = {"delay_ms": 20, "jitter_ms": 5, "loss": 0.1, "rate_hz": 500}
     s = Session(SessionConfig(scenario="dual_master", seed=4, network=net, passivity={"tool": "tdpa"}))
-    rec = s.start_recording(str(tmp_path / "net.mcap"))
+    rec = start_recording(s, str(tmp_path / "net.mcap"))
     home = s.snapshot().target_position
     s.set_operator_goal(home + [0.04, 0.02, 0.0], [1, 0, 0, 0], 0.0)
     s.step(400)

@@ -1,6 +1,6 @@
 """Request and response bodies of the REST API, with SI units on every field.
 
-Frames and signs (as `telesar.sim.session` states them):
+Frames and signs (as `telesar.sim.snapshot` states them):
 - master pose: the grip (master_wrist site) in the operator's shoulder frame; slave pose:
   the wrist (slave_wrist site) in the slave's shoulder frame; x forward, y left, z up [m].
   In the `dual_master` scenario the right master is the master and the left master the
@@ -12,6 +12,9 @@ Frames and signs (as `telesar.sim.session` states them):
   negative of what acts on the slave's hand), slave shoulder-frame axes, about the wrist
   point. Steady contact under the impedance law gives F_o = F_e (eq 5).
 - Orientations are unit quaternions (w, x, y, z).
+
+(long because every body of the API is declared here, one small model per body, as the
+FastAPI template keeps them: the routes and the OpenAPI page read one module)
 """
 
 from __future__ import annotations
@@ -407,3 +410,58 @@ class ErrorBody(BaseModel):
 class LockConflict(BaseModel):
     detail: str
     holder: str = Field(description="the client that holds the control lock")
+
+
+class ExperimentSeries(BaseModel):
+    t: list[float] = Field(description="sim time [s]")
+    units: dict[str, str] = Field(description="unit of each signal")
+    signals: dict[str, list[float | None]] = Field(description="signal name -> values at t")
+
+
+class ExperimentResult(BaseModel):
+    """One experiment's outcome (`telesar.experiments.result.ExperimentResult`)."""
+
+    experiment: str = Field(description="E1..E5")
+    title: str
+    source: str = Field(description="where the paper reports it, e.g. 'Fig. 20'")
+    laws: list[str] = Field(description="the laws `metrics` is grouped by (empty: not per law)")
+    metrics: dict[str, Any] = Field(
+        description="{law: {name: value}} or {name: value}; a value is a number or {axis: number}"
+    )
+    units: dict[str, str] = Field(description="unit of every metric name ('1': dimensionless)")
+    paper: dict[str, Any] = Field(description="the paper's values under the key paths of `metrics`")
+    paper_notes: dict[str, str] = Field(description="what the paper says about a law as a whole")
+    ranking: dict[str, str] = Field(description="best / worst law per criterion (may be empty)")
+    protocol: str = Field(description="the scripted operator motion and the metric definitions")
+    series: dict[str, ExperimentSeries] = Field(description="per law: its time series")
+
+
+# -- network and passivity (issue 10; routes in telesar.api.routes.network) --------------------
+class LinkUpdate(_Request):
+    """One direction's settings; omitted fields keep their value."""
+
+    delay_ms: float | None = Field(default=None, description="fixed one-way delay, 0..1000 ms")
+    jitter_ms: float | None = Field(
+        default=None, description="mean (= standard deviation) of the exponential extra delay, 0..100 ms"
+    )
+    loss: float | None = Field(default=None, description="packet loss probability (good state), 0..1")
+    rate_hz: float | None = Field(default=None, description="send rate, 1..1000 Hz (hold-last-sample)")
+    burst_enter: float | None = Field(default=None, description="P(good -> bad) per tick, 0..1")
+    burst_exit: float | None = Field(default=None, description="P(bad -> good) per tick, 0 < p <= 1")
+    burst_loss: float | None = Field(
+        default=None, description="packet loss probability in the bad state, 0..1"
+    )
+
+
+class NetworkUpdate(LinkUpdate):
+    """Top-level fields: both directions; `to_slave` / `to_master`: one (applied after)."""
+
+    to_slave: LinkUpdate | None = Field(default=None, description="master -> slave only")
+    to_master: LinkUpdate | None = Field(default=None, description="slave -> master only")
+
+
+class PassivityUpdate(_Request):
+    tool: str | None = Field(
+        default=None, description="none, meter, tdpa or wave (wave: force_feedback only)"
+    )
+    wave_b: float | None = Field(default=None, description="wave impedance b, 0.1..2000 N s/m")

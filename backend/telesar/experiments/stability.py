@@ -31,6 +31,7 @@ import numpy as np
 from telesar.control.base import DT
 from telesar.control.task import ArcTask
 from telesar.experiments.motion import min_jerk, rotate_about_z
+from telesar.experiments.result import ExperimentResult
 from telesar.sim.session import Environment, Session, SessionConfig
 
 Array = np.ndarray
@@ -199,7 +200,9 @@ def e7_specs() -> list[tuple[str, RunSpec]]:
         for tool in tools_for(law):
             for d in DELAYS_MS:
                 for wall in WALLS:
-                    out.append((name, RunSpec(law=law, tool=tool, delay_ms=float(d), wall=wall, params=params)))
+                    out.append(
+                        (name, RunSpec(law=law, tool=tool, delay_ms=float(d), wall=wall, params=params))
+                    )
     return out
 
 
@@ -215,7 +218,7 @@ def run_many(specs: list[RunSpec], workers: int | None = None) -> list[dict[str,
         return list(ex.map(contact_run, specs, chunksize=max(1, len(specs) // (4 * n))))
 
 
-def e7() -> dict[str, Any]:
+def e7() -> ExperimentResult:
     """The stability map: laws x tools x round-trip delay x wall on the one-axis rig."""
     labelled = e7_specs()
     results = run_many([s for _, s in labelled])
@@ -229,45 +232,40 @@ def e7() -> dict[str, Any]:
             "tracking_rms_m": round(r["tracking_rms_m"], 5),
             "energy_generated_J": round(r["energy_generated_J"], 5),
         }
-    summary = {
-        name: {
-            tool: {
-                "largest_stable_delay_ms": {
-                    wall: max(
-                        [int(d) for d, row in by_delay.items() if all(row[w]["stable"] for w in [wall])],
-                        default=None,
-                    )
-                    for wall in WALLS
-                }
-            }
-            for tool, by_delay in tools.items()
-        }
-        for name, tools in metrics.items()
-    }
-    return {
-        "experiment": "E7",
-        "metrics": metrics,
-        "summary": summary,
-        "paper": {
-            "ref_18": (
-                "Tachi and Sakaki 1990, 'Impedance controlled master slave manipulation system, Part I: "
-                "basic concept and application to the system with time delay': the impedance type applied "
-                "to a master-slave system with time delay"
-            ),
+    return ExperimentResult(
+        experiment="E7",
+        title="stability map under delay: laws x passivity tools x round-trip delay x wall",
+        source="ref. [18] (the impedance type applied to a system with time delay)",
+        metrics=metrics,
+        units={
+            **{tool: "metrics[law][tool][delay_ms][wall]" for tool in ("none", "tdpa", "wave")},
+            "stable": "1",
+            "peak_force_N": "N",
+            "rms_force_N": "N",
+            "tracking_rms_m": "m",
+            "energy_generated_J": "J",
         },
-        "protocol": (
+        laws=tuple(metrics),
+        paper_notes={
+            "impedance": (
+                "ref. [18], Tachi and Sakaki 1990, 'Impedance controlled master slave manipulation system, "
+                "Part I: basic concept and application to the system with time delay': the impedance type "
+                "applied to a master-slave system with time delay"
+            )
+        },
+        protocol=(
             "one-axis rig of E1 (shoulder yaw, task = grip arc [m]); the hand turns the master 0.1 rad "
             f"(9 mm arc past the wall face) in 1 s and holds; {DURATION:g} s runs; round-trip delay split evenly "
             "between the directions; walls: MuJoCo contact time constants "
             + ", ".join(f"{k} {v * 1000:g} ms" for k, v in WALLS.items())
             + f". Stable: no watchdog trip; over the last {TAIL:g} s the network generates < {ENERGY_TOL} J and the "
             f"slave's arc velocity RMS < {OSC_TOL * 1000:g} mm/s; after the hand stops neither arm's velocity "
-            f"reverses {MAX_REVERSALS} times or more between excursions beyond {OSC_BAND * 1000:g} mm/s. symmetric_high_gain: Kp = {HIGH_GAIN['Kp'][0]:g} "
-            f"N/m, Kv = {HIGH_GAIN['Kv'][0]:g} N s/m. Forces: F_e tangential [N] (peak over the run, RMS after "
-            "1.2 s); energy_generated_J: the largest energy the network (channel + coupling) gave out beyond what "
-            "it received."
+            f"reverses {MAX_REVERSALS} times or more between excursions beyond {OSC_BAND * 1000:g} mm/s. "
+            f"symmetric_high_gain: Kp = {HIGH_GAIN['Kp'][0]:g} N/m, Kv = {HIGH_GAIN['Kv'][0]:g} N s/m. Forces: F_e "
+            "tangential [N] (peak over the run, RMS after 1.2 s); energy_generated_J: the largest energy the network "
+            "(channel + coupling) gave out beyond what it received."
         ),
-    }
+    )
 
 
 def format_map(result: dict[str, Any]) -> str:

@@ -32,13 +32,12 @@ from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 from pydantic import ValidationError
 from websockets.exceptions import ConnectionClosed
 
+from telesar.api.deps import get_manager, get_settings
 from telesar.api.driving import CLIENT_PATTERN, Lease, LockHeldError
 from telesar.api.jsonutil import dumps, loads_strict
 from telesar.api.manager import ManagedSession, SessionManager
-from telesar.api.network import NetworkUpdate, network_update
-from telesar.api.schemas import OperatorUpdate
+from telesar.api.schemas import NetworkUpdate, OperatorUpdate
 from telesar.api.security import TokenBucket
-from telesar.api.sessions import set_goal
 from telesar.api.state import state_dict
 from telesar.config import Settings
 from telesar.errors import TelesarError
@@ -190,9 +189,11 @@ class _Stream:
             raise BadMessageError(
                 422, 'takeover goes with an operator goal: {"operator": {...}, "takeover": true}'
             )
-        if "network" in msg:  # network settings (telesar.api.network), under the control lock
+        if "network" in msg:  # network settings (telesar.api.routes.network), under the control lock
             self.entry.driving.check(self.client, self.lease.token if self.lease is not None else None)
-            self.entry.session.set_network(network_update(NetworkUpdate.model_validate(msg["network"])))
+            self.entry.session.set_network(
+                NetworkUpdate.model_validate(msg["network"]).model_dump(exclude_none=True)
+            )
         if release and self.lease is not None:
             self.entry.driving.release(self.lease)
             self.lease = None
@@ -207,7 +208,7 @@ class _Stream:
         token = self.lease.token if self.lease is not None else None
         lease = driving.acquire(self.client, "stream", takeover=takeover, token=token)
         try:
-            set_goal(self.entry, goal)
+            self.entry.set_goal(goal)
         except BaseException:
             if not held:  # a refused goal does not leave us holding a lock we just took
                 driving.release(lease)
@@ -223,8 +224,8 @@ class _Stream:
 @router.websocket("/api/sessions/{session_id}/stream")
 async def stream(ws: WebSocket, session_id: str) -> None:
     """State frames of one session at `hz` frames per second."""
-    manager: SessionManager = ws.app.state.manager
-    settings: Settings = ws.app.state.settings
+    manager = get_manager(ws)
+    settings = get_settings(ws)
     await ws.accept()
     entry = manager.get(session_id)
     if entry is None:
