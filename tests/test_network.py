@@ -133,3 +133,23 @@ def test_jittery_lossy_run_replays_bit_for_bit(tmp_path: Path) -> None:
 
 def _frame(tag: int) -> ChannelFrame:
     return ChannelFrame(TaskPose(np.zeros(1), None), np.array([float(tag)]), np.zeros(1))
+
+
+def test_fixed_delay_line_hands_over_to_the_ring() -> None:
+    """A plain fixed delay runs on the deques the compiled engine mirrors; switching to a
+    jittery network mid-run delivers what a channel on the ring all along delivers."""
+    fixed = NetworkSettings(LinkSettings(delay_ms=5), LinkSettings(delay_ms=5))
+    a, b = Channel(seed=2, network=fixed), Channel(seed=2, network=fixed)
+    assert a.legacy and a.delay_ticks == 5
+    b._leave_legacy()
+    got_a, got_b = [], []
+    jitter = update_settings(fixed, {"jitter_ms": 4, "loss": 0.2})
+    for t in range(600):
+        if t == 100:
+            a.set_network(jitter)
+            b.set_network(jitter)
+        got_a.append(a.exchange(_frame(t), _frame(t))[1].xd[0])
+        got_b.append(b.exchange(_frame(t), _frame(t))[1].xd[0])
+    assert not a.legacy
+    assert got_a == got_b
+    assert got_a[:10] == [0.0] * 6 + [1.0, 2.0, 3.0, 4.0]

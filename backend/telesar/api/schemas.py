@@ -89,6 +89,10 @@ class SessionCreate(_Request):
     environment: EnvironmentSpec = Field(
         default_factory=lambda: EnvironmentSpec(), description="remote-site options"
     )
+    engine: Literal["compiled", "python"] | None = Field(
+        default=None,
+        description="the tick's engine: compiled (C, the default where it is built) or python (the reference)",
+    )
 
 
 class ControlUpdate(_Request):
@@ -288,6 +292,7 @@ class SessionState(_Response):
     passivity: dict[str, Any] | None = Field(
         default=None, description="passivity tool and energy meters [J] (GET .../passivity)"
     )
+    engine: str = Field(description="the tick's engine: compiled (C) or python (the reference)")
 
 
 class SessionInfo(_Response):
@@ -307,6 +312,7 @@ class SessionInfo(_Response):
     default: bool = Field(description="the session created at start-up")
     viewer_url: str = Field(description="the 3D viewer of this session (relative URL)")
     stream_url: str = Field(description="WebSocket of state frames (relative URL, ?hz=1..60)")
+    engine: str = Field(description="the tick's engine: compiled (C) or python (the reference)")
 
 
 class ControlState(_Response):

@@ -79,6 +79,7 @@ def state_dict(entry: ManagedSession, snap: Snapshot | None = None) -> dict[str,
         # network and passivity (issue 10): settings, delay applied, packets lost; energy meters
         "network": sanitize(s.network),
         "passivity": sanitize(s.passivity),
+        "engine": entry.session.config.engine,
     }
 
 
@@ -100,4 +101,5 @@ def info_dict(entry: ManagedSession) -> dict[str, Any]:
         "default": entry.default,
         "viewer_url": f"/viewer/{entry.id}/",
         "stream_url": f"/api/sessions/{entry.id}/stream",
+        "engine": s.config.engine,
     }

@@ -10,6 +10,7 @@ delay in both directions (1 tick = 1 ms), kept for the callers that only need th
 
 from __future__ import annotations
 
+from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -95,38 +96,78 @@ class _Direction:
 
 
 class Channel:
-    """Carries one `ChannelFrame` each way per tick through a network (ideal by default)."""
+    """Carries one `ChannelFrame` each way per tick through a network (ideal by default).
+
+    A plain fixed delay, the same both ways (the paper's shared memory at 0), runs on two
+    deques of the frames in flight (`_to_slave`, `_to_master`, `delay_ticks`), the line the
+    compiled engine mirrors; any other network (jitter, loss, rate, bursts, one direction
+    different, or a change of settings) runs on the ring and the links' schedules, and
+    stays there until a reset. `legacy` says which.
+    """
 
     def __init__(self, delay_ticks: int = 0, seed: int = 0, network: NetworkSettings | None = None) -> None:
         if delay_ticks < 0:
             raise ValueError("delay_ticks must be >= 0")
-        self.delay_ticks = delay_ticks
         if network is None:
             fixed = LinkSettings(delay_ms=float(delay_ticks))
             network = NetworkSettings(fixed, fixed)
         self.network = network
         self.tick = 0
+        self._to_slave: deque[ChannelFrame] = deque()
+        self._to_master: deque[ChannelFrame] = deque()
         self._dirs = (
             _Direction(Link(seed, 0, network.to_slave)),
             _Direction(Link(seed, 1, network.to_master)),
         )
+        self.legacy = _plain_delay(network) is not None
+        self.delay_ticks = _plain_delay(network) or 0
 
     def exchange(
         self, from_master: ChannelFrame, from_slave: ChannelFrame
     ) -> tuple[ChannelFrame, ChannelFrame]:
         """Send both frames; return (frame delivered to the master, frame delivered to the slave)."""
         t = self.tick
+        self.tick = t + 1
+        if self.legacy:
+            d = self.delay_ticks
+            self._to_slave.append(from_master)
+            self._to_master.append(from_slave)
+            # Until the line has filled, deliver the oldest frame (the first one sent).
+            to_slave = self._to_slave.popleft() if len(self._to_slave) > d else self._to_slave[0]
+            to_master = self._to_master.popleft() if len(self._to_master) > d else self._to_master[0]
+            for st in (self._dirs[0].stats, self._dirs[1].stats):
+                st.sent += 1
+                st.age = min(t, d)
+            return to_master, to_slave
         to_slave = self._dirs[0].deliver(t, from_master)
         to_master = self._dirs[1].deliver(t, from_slave)
-        self.tick = t + 1
         return to_master, to_slave
 
     def set_network(self, network: NetworkSettings) -> None:
         """New settings for the frames sent from the next exchange on."""
+        if self.legacy:
+            plain = _plain_delay(network)
+            if plain is not None and plain == self.delay_ticks:
+                self.network = network
+                return
+            self._leave_legacy()
         self.network = network
         for d, s in zip(self._dirs, (network.to_slave, network.to_master), strict=True):
             d.link.set(s, self.tick)
             d.invalidate(self.tick)
+
+    def _leave_legacy(self) -> None:
+        """Move the frames in flight on the deques into the ring, at their send ticks."""
+        for d, line in zip(self._dirs, (self._to_slave, self._to_master), strict=True):
+            first = self.tick - len(line)
+            for i, frame in enumerate(line):
+                d.ring[(first + i) % RING] = frame
+            if line:
+                d._held_tick, d._held = first, line[0]
+            d.invalidate(self.tick)
+        self._to_slave.clear()
+        self._to_master.clear()
+        self.legacy = False
 
     def stats(self) -> dict[str, dict[str, float]]:
         """Per direction: the delay applied this tick [ms], packets sent and lost."""
@@ -144,5 +185,18 @@ class Channel:
 
     def reset(self) -> None:
         self.tick = 0
+        self._to_slave.clear()
+        self._to_master.clear()
         for d in self._dirs:
             d.reset()
+        self.legacy = _plain_delay(self.network) is not None
+        self.delay_ticks = _plain_delay(self.network) or 0
+
+
+def _plain_delay(network: NetworkSettings) -> int | None:
+    """The delay [ticks] if the network is one whole-tick fixed delay both ways and nothing
+    else, else None."""
+    a, b = network.to_slave, network.to_master
+    if a != b or a.delay_ms != int(a.delay_ms):
+        return None
+    return int(a.delay_ms) if a == LinkSettings(delay_ms=a.delay_ms) else None

@@ -47,6 +47,19 @@ class SessionConfig:
     # -- network and passivity (telesar.sim.network, telesar.control.passivity) --
     network: dict[str, Any] | None = None  # None: channel_delay_ticks each way, else settings
     passivity: dict[str, Any] | None = None  # {"tool": ..., "wave_b": ...}; None: no tool
+    # "compiled" (the C tick, default where it is built) or "python" (the reference tick).
+    engine: str = field(default_factory=lambda: _default_engine())
+
+
+# -- engine selection (issue 7) ---------------------------------------------------------------
+ENGINES = ("compiled", "python")
+
+
+def _default_engine() -> str:
+    """The compiled engine where it is built and loads, else the Python one."""
+    from telesar.engine.library import available
+
+    return "compiled" if available() else "python"
 
 
 def config_to_dict(config: SessionConfig) -> dict[str, Any]:

@@ -38,7 +38,7 @@ from telesar.kinematics import swivel as swivel_ik
 from telesar.kinematics.accelerometer import ElbowAccelerometer
 from telesar.sim.align import Aligner
 from telesar.sim.channel import Channel
-from telesar.sim.config import Environment, SessionConfig, config_to_dict
+from telesar.sim.config import ENGINES, Environment, SessionConfig, config_to_dict
 from telesar.sim.inputs import environment_with, hand_position, swivel_angle, unit_quaternion
 from telesar.sim.journal import InputJournal, R, Recorder
 from telesar.sim.network import NetworkSettings, update_settings
@@ -121,6 +121,8 @@ class Session:
         self.paused = False  # set by the runner
         self.watchdog = OperatorWatchdog(config.operator_timeout, DT)
         self._reset_state()
+        # -- engine (issue 7): the compiled tick's C state, built from the objects above.
+        self._engine: Any = _make_engine(self)
 
     def _safety_layer(self, side: Side, tip_speed: float) -> SafetyLayer:
         frame = (
@@ -440,6 +442,12 @@ class Session:
     def step(self, n: int = 1) -> None:
         """Advance n ticks of 1 ms."""
         with self.lock:
+            # -- engine dispatch (issue 7): the compiled engine runs the same tick in C.
+            if self._engine is not None:
+                from telesar.engine.batch import step_many
+
+                step_many([self], n)
+                return
             for _ in range(n):
                 self._tick()
 
@@ -692,7 +700,12 @@ class Session:
         """`telemetry_window(rows)` and the same rows of the network and energy telemetry
         (ENERGY_FIELDS), read under one lock."""
         with self.lock:
-            return {**self.telemetry_window(rows), **self.energy_telemetry.window(rows)}
+            main = self.telemetry_window(rows)
+            if self.energy_telemetry.count == self.telemetry.count:
+                return {**main, **self.energy_telemetry.window(rows)}
+            # Rows the compiled engine ticked (it keeps no energy rows): NaN.
+            n = len(main["t"])
+            return {**main, **{k: np.full((n, 1), np.nan) for k in ENERGY_FIELDS}}
 
     def _record_energy(self) -> None:
         mt = self.passivity.meter
@@ -732,3 +745,28 @@ ENERGY_FIELDS = dict.fromkeys(
     ),
     1,
 )
+
+
+# -- engine selection (issue 7) ---------------------------------------------------------------
+def _make_engine(session: Session) -> Any:
+    """The compiled engine of a session (None for engine="python"); a clear error if the
+    compiled engine was asked for and cannot load here."""
+    name = session.config.engine
+    if name not in ENGINES:
+        raise ParameterError("engine", f"{name!r} is not an engine", " or ".join(ENGINES))
+    if name == "python":
+        return None
+    from telesar.engine.library import EngineUnavailableError, unavailable_reason
+
+    reason = unavailable_reason()
+    if reason is not None:
+        raise ParameterError("engine", reason, "python") from EngineUnavailableError(reason)
+    return compiled_engine(session)
+
+
+def compiled_engine(session: Session) -> Any:
+    """A compiled engine over a session's objects (whatever its own engine: tests mirror a
+    Python-engine session's state with one)."""
+    from telesar.engine.compiled import CompiledEngine
+
+    return CompiledEngine(session, hold_damping=HOLD_DAMPING, blend_time=BLEND_TIME)
