@@ -1,9 +1,12 @@
 """What a viewer or the server may do to a running session besides its inputs: pause,
-resume, reset and read the pacing figures. `telesar.sim.runner.SessionRunner` provides it."""
+resume, reset, read the pacing figures and the shared snapshot.
+`telesar.sim.runner.SessionRunner` provides it."""
 
 from __future__ import annotations
 
 from typing import Any, Protocol
+
+from telesar.sim.snapshot import Snapshot
 
 
 class Controls(Protocol):
@@ -15,3 +18,10 @@ class Controls(Protocol):
     def resume(self) -> None: ...
     def reset(self) -> None: ...
     def stats(self) -> dict[str, Any]: ...
+    def snapshot(
+        self, max_age: float = 0.005, min_tick: int | None = None, wait: float | None = None
+    ) -> Snapshot:
+        """The session's shared snapshot, not older than tick `min_tick`; a running
+        session's is taken by its runner (a reader waits up to `wait` [s] for it), so a
+        reader rarely holds the session lock."""
+        ...
