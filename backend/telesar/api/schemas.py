@@ -306,6 +306,14 @@ class SessionState(_Response):
     )
     total_ticks: int = Field(description="ticks of 1 ms since creation (not reset)")
     runner: RunnerStats = Field(description="pacing figures of the session's runner")
+    network: dict[str, Any] | None = Field(
+        default=None,
+        description="network settings, and per direction (to_slave, to_master) the delay applied "
+        "this tick [ms], packets sent and lost (GET .../network)",
+    )
+    passivity: dict[str, Any] | None = Field(
+        default=None, description="passivity tool and energy meters [J] (GET .../passivity)"
+    )
     engine: str = Field(description="the tick's engine: compiled (C) or python (the reference)")
     head: HeadState | None = Field(default=None, description="the robot head (telesar scenario), else null")
 
@@ -455,3 +463,34 @@ class ExperimentResult(BaseModel):
     ranking: dict[str, str] = Field(description="best / worst law per criterion (may be empty)")
     protocol: str = Field(description="the scripted operator motion and the metric definitions")
     series: dict[str, ExperimentSeries] = Field(description="per law: its time series")
+
+
+# -- network and passivity (issue 10; routes in telesar.api.routes.network) --------------------
+class LinkUpdate(_Request):
+    """One direction's settings; omitted fields keep their value."""
+
+    delay_ms: float | None = Field(default=None, description="fixed one-way delay, 0..1000 ms")
+    jitter_ms: float | None = Field(
+        default=None, description="mean (= standard deviation) of the exponential extra delay, 0..100 ms"
+    )
+    loss: float | None = Field(default=None, description="packet loss probability (good state), 0..1")
+    rate_hz: float | None = Field(default=None, description="send rate, 1..1000 Hz (hold-last-sample)")
+    burst_enter: float | None = Field(default=None, description="P(good -> bad) per tick, 0..1")
+    burst_exit: float | None = Field(default=None, description="P(bad -> good) per tick, 0 < p <= 1")
+    burst_loss: float | None = Field(
+        default=None, description="packet loss probability in the bad state, 0..1"
+    )
+
+
+class NetworkUpdate(LinkUpdate):
+    """Top-level fields: both directions; `to_slave` / `to_master`: one (applied after)."""
+
+    to_slave: LinkUpdate | None = Field(default=None, description="master -> slave only")
+    to_master: LinkUpdate | None = Field(default=None, description="slave -> master only")
+
+
+class PassivityUpdate(_Request):
+    tool: str | None = Field(
+        default=None, description="none, meter, tdpa or wave (wave: force_feedback only)"
+    )
+    wave_b: float | None = Field(default=None, description="wave impedance b, 0.1..2000 N s/m")

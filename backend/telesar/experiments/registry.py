@@ -8,7 +8,7 @@ from collections.abc import Callable
 from typing import Any
 
 from telesar.errors import UnknownNameError
-from telesar.experiments import head, scenarios
+from telesar.experiments import head, scenarios, stability
 from telesar.experiments.result import ExperimentResult
 
 Result = dict[str, Any]
@@ -20,6 +20,7 @@ EXPERIMENTS: dict[str, Callable[[], ExperimentResult]] = {
     "E4": scenarios.e4,
     "E5": scenarios.e5,
     "E6": head.e6,  # issue 9: the stereo head
+    "E7": stability.e7,  # issue 10: the stability map under delay
 }
 
 

@@ -59,6 +59,7 @@ class ViewerHub:
             entry = self._entries.pop(session_id, None)
         if entry is not None:
             entry.viewer.stop()
+            entry.viewer.head_view.stop()  # issue 9: its eye-image thread
             entry.server.stop()
 
     def port_of(self, session_id: str) -> int | None:
@@ -81,4 +82,5 @@ class ViewerHub:
             entries, self._entries = list(self._entries.values()), {}
         for entry in entries:
             entry.viewer.stop()
+            entry.viewer.head_view.stop()  # issue 9: its eye-image thread
             entry.server.stop()

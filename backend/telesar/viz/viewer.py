@@ -215,7 +215,6 @@ class SessionViewer:
         self._wake.set()
         if self._thread is not None:
             self._thread.join(timeout=2.0)
-        self.head_view.stop()
         with contextlib.suppress(ValueError):
             self.session.listeners.remove(self._on_session_event)
         self._executor.shutdown(wait=False, cancel_futures=True)
@@ -362,6 +361,7 @@ class SessionViewer:
             if environment is not None:
                 self.panel.show_environment(environment)
             self.panel.show_run_state(paused, snap.status == "estopped")
+            self.panel.network.show(snap)  # network readout (issue 10)
             if plots:
                 self.plots.push()
 

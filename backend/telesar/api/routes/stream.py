@@ -43,7 +43,7 @@ from telesar.api.driving import CLIENT_PATTERN, Lease, LockHeldError
 from telesar.api.head_schemas import HeadUpdate, head_frame
 from telesar.api.jsonutil import dumps, loads_strict
 from telesar.api.manager import ManagedSession, SessionManager
-from telesar.api.schemas import OperatorUpdate
+from telesar.api.schemas import NetworkUpdate, OperatorUpdate
 from telesar.api.security import TokenBucket
 from telesar.api.state import state_dict
 from telesar.config import Settings
@@ -59,12 +59,12 @@ _GONE = (WebSocketDisconnect, ConnectionError, RuntimeError, ConnectionClosed)
 MAX_HZ = 60.0
 DEFAULT_HZ = 30.0
 _CLIENT = re.compile(CLIENT_PATTERN)
-_KEYS = {"hz", "operator", "takeover", "release", "head"}
+_KEYS = {"hz", "operator", "takeover", "release", "network", "head"}
 #: After a head input, head frames go out at least every HEAD_BURST_PERIOD [s] for HEAD_BURST [s].
 HEAD_BURST, HEAD_BURST_PERIOD = 0.3, 0.005
 USAGE = (
     'expected a JSON object: {"hz": N}, {"operator": {"position": [x, y, z], "wxyz": [4], '
-    '"swivel": s}, "takeover": false} and/or {"release": true}'
+    '"swivel": s}, "takeover": false}, {"network": {network settings}} and/or {"release": true}'
 )
 
 
@@ -221,6 +221,11 @@ class _Stream:
         elif takeover:
             raise BadMessageError(
                 422, 'takeover goes with an operator goal: {"operator": {...}, "takeover": true}'
+            )
+        if "network" in msg:  # network settings (telesar.api.routes.network), under the control lock
+            self.entry.driving.check(self.client, self.lease.token if self.lease is not None else None)
+            self.entry.session.set_network(
+                NetworkUpdate.model_validate(msg["network"]).model_dump(exclude_none=True)
             )
         if release and self.lease is not None:
             self.entry.driving.release(self.lease)
