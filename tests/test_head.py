@@ -88,8 +88,7 @@ def _session() -> Session:
 
 
 def _run(s: Session, ticks: int, per_call: int = 1) -> None:
-    """Step as the realtime runner does: `per_call` ticks per call (the head's rate is
-    commanded once per call)."""
+    """Step as the realtime runner does: `per_call` ticks per call."""
     for _ in range(ticks // per_call):
         s.step(per_call)
 
@@ -139,6 +138,36 @@ def test_quaternion_input_drops_roll_and_eyes_follow() -> None:
         )
         assert abs(R[2, 0]) < 1e-9
     np.testing.assert_allclose(np.linalg.norm(h.left.position - h.right.position), head_mod.DEFAULT_BASELINE)
+
+
+@pytest.mark.parametrize("engine", ["python", "compiled"])
+def test_head_run_does_not_depend_on_how_its_ticks_are_batched(engine) -> None:
+    """The head's rate command runs at fixed ticks (every HEAD_PERIOD), so stepping one
+    tick per call, the runner's few ticks per call or long chunks gives the same bits."""
+    from telesar import engine as engines
+    from telesar.sim.session import HEAD_PERIOD
+
+    if engine == "compiled" and not engines.available():
+        pytest.skip(f"compiled engine unavailable: {engines.unavailable_reason()}")
+    runs = []
+    for pattern in ([1], [3, 4, 1, 4], [HEAD_PERIOD + 3, 7], "batched"):
+        s = Session(SessionConfig(engine=engine))
+        s.step(23)  # off a period boundary
+        s.set_head(yaw=0.7, pitch=-0.3)
+        done = 0
+        while done < 400:
+            if pattern == "batched":  # the runner's path: several sessions per call
+                k = min(4, 400 - done)
+                assert engines.step_compiled([s], k) == [None]
+            else:
+                k = min(pattern[done % len(pattern)], 400 - done)
+                s.step(k)
+            done += k
+        runs.append((s.snapshot().head.q, s.rig.remote.data.qpos.copy()))
+    for q, qpos in runs[1:]:
+        np.testing.assert_array_equal(q, runs[0][0])
+        np.testing.assert_array_equal(qpos, runs[0][1])
+    assert abs(runs[0][0][0]) > 0.1  # the head did turn
 
 
 def test_head_stays_still_under_estop_and_refuses_inputs() -> None:

@@ -50,13 +50,17 @@ def step_compiled(sessions: Sequence[Session], n: int) -> list[BaseException | N
     from telesar.engine.batch import step_many
 
     errors: list[BaseException | None] = [None] * len(sessions)
-    compiled = [i for i, s in enumerate(sessions) if getattr(s, "_engine", None) is not None]
+    # A session whose head command boundary falls inside these n ticks steps alone
+    # (`Session.step` splits at it), so a run never depends on its batching.
+    compiled = [
+        i for i, s in enumerate(sessions) if getattr(s, "_engine", None) is not None and s.head_chunk(n) == n
+    ]
     with contextlib.ExitStack() as locks:
         for i in compiled:  # as Session.step: inputs wait for the tick boundary
             locks.enter_context(sessions[i].lock)
         sub: list[BaseException | None] = [None] * len(compiled)
         for i in compiled:  # issue 9: the head's servo rate, as Session.step sets it
-            sessions[i].command_head(n)
+            sessions[i].command_head()
         step_many([sessions[i] for i in compiled], n, sub)
         for i in compiled:
             sessions[i].check_head()

@@ -85,6 +85,8 @@ def step_many(sessions: list[Session], n: int, errors: list[BaseException | None
     """Advance each session n ticks; the C part of every round in one GIL-free call. With
     `errors` (one entry per session) a session that raises is recorded there and skipped
     for the rest of the call, and the others go on; without, the exception propagates."""
+    if not sessions:
+        return
     lib = load()
     if len(sessions) == 1 and errors is None:  # Session.step: no batch bookkeeping
         s = sessions[0]

@@ -13,12 +13,12 @@ stops at its limits and the state says `clamped`). The servo itself is in the MJ
 (`intvelocity` actuators: a set-point integrated from a rate command, kept in that usable
 range, a PD law of 600 N m/rad and 6 N m s/rad with gravity feed-forward, the torque
 saturated at 2.0 N m), so every engine that steps the world runs it, the compiled one
-too. This module gives the rate command once per stepping call (`Session.step`, the
-runner's batches): towards the target, at most SPEED_LIMIT, changing by at most
-ACCEL_LIMIT, braking in time and never past the target within that call's ticks. Under
-e-stop or a fault the rate is 0 from the next call on (the realtime runner steps 1 ms per
-call): the set-point stops and the head holds still there (a brake); inputs are refused
-until reset.
+too. This module gives the rate command at a fixed 100 Hz (every `HEAD_PERIOD` = 10 ticks
+of `total_ticks`, whatever the stepping calls, so a run and its replay do not depend on
+how ticks are batched): towards the target, at most SPEED_LIMIT, changing by at most
+ACCEL_LIMIT, braking in time and never past the target within the period. An e-stop sets
+the rate to 0 at once, a fault at the next period boundary (<= 10 ms): the set-point
+stops and the head holds still there (a brake); inputs are refused until reset.
 """
 
 from __future__ import annotations
@@ -223,7 +223,7 @@ class Head:
             m.cam_pos[cam][1] = sign * self.baseline / 2
             m.geom_pos[lens][1] = sign * self.baseline / 2
 
-    # -- the rate command (once per Session.step call) ----------------------------------------
+    # -- the rate command (every HEAD_PERIOD ticks) ---------------------------------------------
     def command(self, ticks: int, halted: bool, dt: float) -> Array:
         """Write the set-points' rates [rad/s] for the next `ticks` ticks of `dt` [s];
         `halted`: e-stop or fault (rate 0: the head holds still)."""

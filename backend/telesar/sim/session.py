@@ -71,8 +71,9 @@ MASTER_TIP_SPEED = 2.0
 #: watchdog has frozen the target and the inputs still do not come back.
 HOLD_DAMPING = 0.02
 STATUSES = ("running", "aligning", "paused", "faulted", "estopped")
-#: Longest run of ticks [1 ms] under one rate command of the head's servo (issue 9).
-HEAD_CHUNK = 10
+#: Period [ticks of 1 ms] of the head servo's rate command (issue 9): 100 Hz, set at
+#: total_ticks multiples of it, so a run does not depend on how its ticks are batched.
+HEAD_PERIOD = 10
 
 _PI = math.pi
 _TWO_PI = 2.0 * math.pi
@@ -339,6 +340,7 @@ class Session:
         with self.lock:
             if not self.estopped:
                 self.estopped = True
+                self.command_head(force=True)  # the head brakes now, not at its next period
                 self._log("estop", {"source": source})
                 self.journal.event(self.total_ticks, "estop", source)
         self._emit("estop", {"source": source})
@@ -472,20 +474,27 @@ class Session:
         """Advance n ticks of 1 ms."""
         with self.lock:
             left = n
-            while left > 0:  # a long step in chunks: the head's rate is set per chunk
-                k = left if self.head is None else min(left, HEAD_CHUNK)
-                self.command_head(k)
+            while left > 0:  # in chunks that end at the head's command period boundaries
+                k = self.head_chunk(left)
+                self.command_head()
                 self._advance(k)
                 self.check_head()
                 left -= k
 
     # -- the head (issue 9): its servo is in the MJCF, so either engine steps it; its rate
-    # command is set once per stepping call (`step`, and the runner's batches through
-    # `telesar.engine.step_compiled`), for that call's ticks.
-    def command_head(self, n: int) -> None:
-        """Set the head servo's rate for the next n ticks (call with the lock held)."""
-        if self.head is not None:
-            self.head.command(n, self.estopped or self.fault is not None, DT)
+    # command is set every HEAD_PERIOD ticks, at multiples of total_ticks, whatever the
+    # stepping calls (`step`, the runner's batches through `telesar.engine.step_compiled`).
+    def head_chunk(self, n: int) -> int:
+        """How many of the next n ticks run before the head's next command boundary."""
+        if self.head is None:
+            return n
+        return min(n, HEAD_PERIOD - self.total_ticks % HEAD_PERIOD)
+
+    def command_head(self, force: bool = False) -> None:
+        """At a command boundary (or when `force`d: the e-stop brakes at once), set the head
+        servo's rate for the next period (call with the lock held)."""
+        if self.head is not None and (force or self.total_ticks % HEAD_PERIOD == 0):
+            self.head.command(HEAD_PERIOD, self.estopped or self.fault is not None, DT)
 
     def check_head(self) -> None:
         """Fault the session if the head runs away (after a stepping call)."""
