@@ -87,6 +87,43 @@ class Settings(BaseSettings):
         default=0.5, gt=0, le=100, description="Python thread switch interval [ms] (default 5 ms)"
     )
     log_level: str = Field(default="info", description="uvicorn log level")
+    # -- hardening (telesar.api.origin, .limits, .jobs) ------------------------------------------
+    allowed_hosts: str = Field(
+        default="",
+        description="comma-separated host names the server answers to (Host header); always "
+        "also 127.0.0.1, localhost, [::1] and the bind address. Other names get 421 (DNS rebinding)",
+    )
+    trust_proxy: bool = Field(
+        default=False, description="trust X-Forwarded-For / X-Forwarded-Proto from forwarded_allow_ips"
+    )
+    forwarded_allow_ips: str = Field(
+        default="127.0.0.1", description="proxies whose forwarded headers are trusted (with trust_proxy)"
+    )
+    read_rate_limit: float = Field(
+        default=100.0, ge=0, le=1e6, description="read requests per second per client address (0: no limit)"
+    )
+    read_rate_burst: int = Field(default=200, ge=1, le=1_000_000, description="read token bucket size")
+    max_connections: int = Field(
+        default=200, ge=4, le=100_000, description="open connections beyond which uvicorn answers 503"
+    )
+    header_timeout_s: float = Field(
+        default=10.0, gt=0, le=600, description="time a client has to send a request's headers [s]"
+    )
+    max_recording_bytes: int = Field(
+        default=512 * 1024 * 1024, ge=1024 * 1024, le=1 << 40, description="a recording stops at this size"
+    )
+    max_recording_s: float = Field(
+        default=3600.0, gt=0, le=7 * 86400, description="a recording stops after this wall time [s]"
+    )
+    max_playback_start_s: float = Field(
+        default=600.0,
+        gt=0,
+        le=86400,
+        description="longest fast-forward [s of sim time] a played-back recording may need (409 beyond)",
+    )
+    shutdown_timeout_s: float = Field(
+        default=2.0, gt=0, le=60, description="time open connections get to close on SIGTERM [s]"
+    )
 
     @field_validator("token")
     @classmethod
@@ -101,6 +138,15 @@ class Settings(BaseSettings):
     def origins(self) -> list[str]:
         """`cors_origins` as a list."""
         return [o.strip() for o in self.cors_origins.split(",") if o.strip()]
+
+    @property
+    def hosts(self) -> set[str]:
+        """Host names (lower case, no port) the server answers to."""
+        names = {"127.0.0.1", "localhost", "[::1]", "::1"}
+        if self.host not in ("0.0.0.0", "::", ""):
+            names.add(self.host.lower())
+        names.update(h.strip().lower() for h in self.allowed_hosts.split(",") if h.strip())
+        return names
 
     @property
     def recordings_dir(self) -> Path:

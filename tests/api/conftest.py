@@ -37,7 +37,11 @@ class FakeHub:
     def open(self, session_id: str, session: Any, controls: Any) -> int:
         import viser
 
+        from telesar.viz import guard
+
+        guard.install()  # as the real hub: reachable through the relay only
         server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+        guard.register(server.get_port())
         server.scene.add_frame("/fake_hub")
         self.servers[session_id] = server
         self.controls[session_id] = controls
@@ -53,6 +57,12 @@ class FakeHub:
     def port_of(self, session_id: str) -> int | None:
         server = self.servers.get(session_id)
         return None if server is None else int(server.get_port())
+
+    def relay_secret(self, session_id: str) -> str | None:
+        from telesar.viz import guard
+
+        port = self.port_of(session_id)
+        return None if port is None else guard.secret_of(port)
 
     def stop_all(self) -> None:
         self.stopped += 1
@@ -95,6 +105,8 @@ def data_dir(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
     path = tmp_path_factory.mktemp("telesar-data")
     old = os.environ.get("TELESAR_DATA_DIR")
     os.environ["TELESAR_DATA_DIR"] = str(path)
+    # The in-process TestClient calls itself "testserver": a name the Host check must know.
+    os.environ.setdefault("TELESAR_ALLOWED_HOSTS", "testserver")
     yield path
     if old is None:
         os.environ.pop("TELESAR_DATA_DIR", None)

@@ -225,7 +225,7 @@ def test_viewer_page_and_relay_need_the_token(secured: Any) -> None:
         assert isinstance(ws.recv(timeout=10), bytes)
     # A cookie sent by another site's page (cross-site WebSocket) is refused.
     foreign = {**jar, "Origin": "http://evil.example"}
-    assert _status(ws_url, subprotocols=[PROTOCOL], additional_headers=foreign) == 401
+    assert _status(ws_url, subprotocols=[PROTOCOL], additional_headers=foreign) == 403  # telesar.api.origin
     same = {**jar, "Origin": secured.url}
     with connect(ws_url, subprotocols=[PROTOCOL], additional_headers=same, open_timeout=10) as ws:
         assert isinstance(ws.recv(timeout=10), bytes)
@@ -237,7 +237,7 @@ def test_cookie_writes_must_come_from_the_same_origin(secured: Any) -> None:
         assert h.cookies.get("telesar_token") is not None
         assert h.get("/api/sessions/default/state").status_code == 200
         r = h.post("/api/sessions/default/pause", headers={"Origin": "http://evil.example"})
-        assert r.status_code == 401
+        assert r.status_code == 403  # refused before the token is looked at (telesar.api.origin)
         r = h.post("/api/sessions/default/pause", headers={"Origin": secured.url})
         assert r.status_code == 200
         assert h.post("/api/sessions/default/resume").status_code == 200

@@ -24,7 +24,9 @@ from fastapi.staticfiles import StaticFiles
 import telesar
 from telesar.api import errors, experiments, health, laws, recordings, sessions, stream, viser_relay
 from telesar.api.jsonutil import SafeJSONResponse
+from telesar.api.limits import redact_access_logs
 from telesar.api.manager import DEFAULT_ID, Hub, SessionManager
+from telesar.api.origin import OriginGuard
 from telesar.api.schemas import SessionCreate
 from telesar.api.security import CLIENT_HEADER, Guard
 from telesar.config import Settings, get_settings
@@ -63,6 +65,7 @@ def create_app(
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        redact_access_logs()  # after uvicorn configured logging: no ?token= in the access log
         switch_interval = sys.getswitchinterval()
         sys.setswitchinterval(settings.switch_interval_ms / 1000.0)  # the runner waits less for the GIL
         hub = (hub_factory or default_hub)() if settings.viewer else None
@@ -92,6 +95,7 @@ def create_app(
     for module in (health, laws, sessions, recordings, experiments, stream, viser_relay):
         app.include_router(module.router)
     app.add_middleware(Guard, settings=settings)
+    app.add_middleware(OriginGuard, settings=settings)  # outermost: Host and Origin first
     if settings.origins:  # closed by default: no CORS headers at all
         app.add_middleware(
             CORSMiddleware,

@@ -28,7 +28,6 @@ import re
 import time
 from collections import OrderedDict
 from collections.abc import Awaitable, Callable, MutableMapping
-from http.cookies import SimpleCookie
 from typing import Any
 from urllib.parse import parse_qs, quote, unquote, urlsplit
 
@@ -60,6 +59,17 @@ def _headers(scope: Scope) -> dict[str, str]:
         name = k.decode("latin-1").lower()
         if name not in out:
             out[name] = v.decode("latin-1")
+    return out
+
+
+def cookie_values(header: str, name: str) -> list[str]:
+    """Values of cookie `name` in a Cookie header. Parsed by hand: `http.cookies` drops every
+    cookie after one it cannot parse, so an unrelated cookie for the host would hide ours."""
+    out = []
+    for part in header.split(";"):
+        key, eq, value = part.strip().partition("=")
+        if eq and key.strip() == name:
+            out.append(value.strip().strip('"'))
     return out
 
 
@@ -153,15 +163,8 @@ class Guard:
             for value in parse_qs(scope.get("query_string", b"").decode("latin-1")).get("token", []):
                 if _same(value, token):
                     return True, "query"
-        cookie = headers.get("cookie")
-        if cookie:
-            jar: SimpleCookie = SimpleCookie()
-            try:
-                jar.load(cookie)
-            except Exception:
-                return False, ""
-            morsel = jar.get(COOKIE)
-            if morsel is not None and _same(unquote(morsel.value), token):
+        for value in cookie_values(headers.get("cookie", ""), COOKIE):
+            if _same(unquote(value), token):
                 return True, "cookie"
         return False, ""
 

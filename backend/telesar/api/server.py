@@ -5,7 +5,7 @@ from __future__ import annotations
 import uvicorn
 
 from telesar.api.app import create_app
-from telesar.api.viser_relay import MAX_MESSAGE
+from telesar.api.limits import uvicorn_options
 from telesar.config import Settings, get_settings
 
 
@@ -23,6 +23,5 @@ def serve(host: str | None = None, port: int | None = None, settings: Settings |
         port=settings.port,
         workers=1,
         log_level=settings.log_level,
-        ws_max_size=MAX_MESSAGE,
-        ws_per_message_deflate=False,  # viser's frames are binary; compression costs CPU
+        **uvicorn_options(settings),  # limits: telesar.api.limits
     )

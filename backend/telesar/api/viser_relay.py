@@ -26,6 +26,7 @@ from websockets.exceptions import ConnectionClosed
 from websockets.typing import Subprotocol
 
 from telesar.api.manager import SessionManager
+from telesar.viz.guard import RELAY_HEADER
 
 router = APIRouter(tags=["viewer"])
 log = logging.getLogger("telesar.api")
@@ -108,9 +109,11 @@ async def viewer_socket(ws: WebSocket, session_id: str) -> None:
         await ws.close(4404, f"no viewer for session {session_id!r}")
         return
     offered = list(ws.scope.get("subprotocols") or [])
+    secret = getattr(hub, "relay_secret", lambda _sid: None)(session_id)
     try:
         upstream = await connect(
             f"ws://127.0.0.1:{port}",
+            additional_headers={RELAY_HEADER: secret} if secret else None,  # telesar.viz.guard
             subprotocols=[Subprotocol(p) for p in offered] or None,
             max_size=MAX_MESSAGE,
             compression=None,

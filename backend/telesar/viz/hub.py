@@ -14,6 +14,7 @@ from dataclasses import dataclass
 import viser
 
 from telesar.sim.session import Session
+from telesar.viz import guard
 from telesar.viz.viewer import Controls, SessionViewer, ViewerOptions
 
 
@@ -42,10 +43,14 @@ class ViewerHub:
                 if entry.session is not session:
                     raise ValueError(f"viewer {session_id!r} is open for another session")
                 return entry.server.get_port()
+            guard.install()  # reachable only through the relay (telesar.viz.guard)
             server = viser.ViserServer(host=self.host, port=0, label=f"telesar {session_id}", verbose=False)
+            guard.register(server.get_port())
+            guard.harden(server)
             try:
                 viewer = SessionViewer(server, session, controls, self.options).start()
             except BaseException:
+                guard.unregister(server.get_port())
                 server.stop()
                 raise
             self._entries[session_id] = _Entry(session, server, viewer)
@@ -56,8 +61,14 @@ class ViewerHub:
         with self._lock:
             entry = self._entries.pop(session_id, None)
         if entry is not None:
+            guard.unregister(entry.server.get_port())
             entry.viewer.stop()
             entry.server.stop()
+
+    def relay_secret(self, session_id: str) -> str | None:
+        """The secret the relay presents to the session's viser server."""
+        port = self.port_of(session_id)
+        return None if port is None else guard.secret_of(port)
 
     def port_of(self, session_id: str) -> int | None:
         with self._lock:
@@ -78,5 +89,6 @@ class ViewerHub:
         with self._lock:
             entries, self._entries = list(self._entries.values()), {}
         for entry in entries:
+            guard.unregister(entry.server.get_port())
             entry.viewer.stop()
             entry.server.stop()

@@ -1,0 +1,97 @@
+"""Connection-level limits of the public port: the uvicorn settings `telesar serve` uses
+(and the tests' servers), a header timeout, and tokens kept out of the access log.
+
+- Incoming WebSocket messages are refused while being read once they pass
+  `Settings.max_frame_bytes` (uvicorn's `ws_max_size`: close 1009 without buffering the
+  rest); pings every 5 s close a connection whose peer stops answering within 5 s.
+- A client has `Settings.header_timeout_s` to send a request's headers (uvicorn itself
+  waits forever for a half-sent request), at most 16 KiB of them (h11's incomplete-event
+  limit), and an idle keep-alive connection is closed after 5 s.
+- At most `Settings.max_connections` connections or requests at once (503 beyond).
+- On SIGTERM open connections get `Settings.shutdown_timeout_s`, then are cut.
+- Forwarded headers are trusted only with `Settings.trust_proxy`, and then only from
+  `Settings.forwarded_allow_ips` (uvicorn trusts them from loopback by default).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import logging
+import re
+from typing import Any
+
+from uvicorn.protocols.http.h11_impl import H11Protocol
+
+from telesar.config import Settings
+
+#: Largest header block [bytes] h11 buffers before refusing the request.
+MAX_HEADER_BYTES = 16 * 1024
+#: WebSocket keep-alive: ping interval and pong timeout [s].
+WS_PING = 5.0
+
+_TOKEN = re.compile(r"(?i)(token=)[^&\s\"]*")
+
+
+class TimedH11Protocol(H11Protocol):
+    """uvicorn's h11 protocol with a deadline for each request's headers."""
+
+    header_timeout = 10.0  # [s] (set per server by `uvicorn_options`)
+
+    def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]
+        super().connection_made(transport)
+        self._arm_header_deadline()
+
+    def on_response_complete(self) -> None:
+        super().on_response_complete()
+        self._arm_header_deadline()
+
+    def _arm_header_deadline(self) -> None:
+        waiting_for = self.cycle  # a new request replaces the cycle: then the deadline is moot
+        self.loop.call_later(self.header_timeout, self._header_deadline, waiting_for)
+
+    def _header_deadline(self, waiting_for: Any) -> None:
+        transport = self.transport
+        if transport.is_closing() or transport.get_protocol() is not self:  # closed or upgraded
+            return
+        if self.cycle is waiting_for:
+            transport.close()
+
+
+def uvicorn_options(settings: Settings) -> dict[str, Any]:
+    """Keyword arguments of `uvicorn.run` / `uvicorn.Config` for `settings`."""
+    protocol = type("TimedH11", (TimedH11Protocol,), {"header_timeout": settings.header_timeout_s})
+    return {
+        "http": protocol,
+        "h11_max_incomplete_event_size": MAX_HEADER_BYTES,
+        "timeout_keep_alive": 5,
+        "limit_concurrency": settings.max_connections,
+        "timeout_graceful_shutdown": settings.shutdown_timeout_s,
+        "ws_max_size": settings.max_frame_bytes,
+        "ws_ping_interval": WS_PING,
+        "ws_ping_timeout": WS_PING,
+        "ws_per_message_deflate": False,  # viser's frames are binary; compression costs CPU
+        "proxy_headers": settings.trust_proxy,
+        "forwarded_allow_ips": settings.forwarded_allow_ips if settings.trust_proxy else None,
+        "server_header": False,
+    }
+
+
+class RedactTokens(logging.Filter):
+    """Replaces `token=...` in log records (uvicorn's access log prints query strings)."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        if isinstance(record.args, tuple) and record.args:
+            record.args = tuple(
+                _TOKEN.sub(r"\1[redacted]", a) if isinstance(a, str) else a for a in record.args
+            )
+        if isinstance(record.msg, str) and "token=" in record.msg.lower():
+            record.msg = _TOKEN.sub(r"\1[redacted]", record.msg)
+        return True
+
+
+def redact_access_logs() -> None:
+    """Install `RedactTokens` on uvicorn's loggers (idempotent)."""
+    for name in ("uvicorn.access", "uvicorn.error", "uvicorn"):
+        logger = logging.getLogger(name)
+        if not any(isinstance(f, RedactTokens) for f in logger.filters):
+            logger.addFilter(RedactTokens())
