@@ -88,7 +88,7 @@ def test_cli_replay(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert cli.main(["replay", str(rec.path), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["max_deviation"] == 0.0 and out["states"] >= 30
-    assert cli.main(["replay", str(tmp_path / "missing.mcap")]) == 2
+    assert cli.main(["replay", str(tmp_path / "missing.mcap")]) == 3  # cannot open (telesar.recording.checks)
 
 
 CHILD = textwrap.dedent(

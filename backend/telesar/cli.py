@@ -32,9 +32,19 @@ def _serve(args: argparse.Namespace) -> int:
 
 
 def _replay(args: argparse.Namespace) -> int:
+    from telesar.recording import checks
     from telesar.recording.replay import replay
 
-    report = replay(args.file)
+    try:  # every bad file: one line and the exit code of its class (telesar.recording.checks)
+        checks.load(args.file, max_ticks=int(args.max_seconds * 1000))
+        report = replay(args.file)
+    except checks.RecordingError as exc:
+        print(f"telesar: {exc}", file=sys.stderr)
+        return exc.code
+    except Exception as exc:  # an input the session refuses on the way
+        bad = checks.BadContentError(args.file, f"{type(exc).__name__}: {exc}".splitlines()[0][:300])
+        print(f"telesar: {bad}", file=sys.stderr)
+        return bad.code
     d = report.as_dict()
     if args.json:
         print(json.dumps(d))
@@ -69,6 +79,12 @@ def main(argv: list[str] | None = None) -> int:
         type=float,
         default=1e-6,
         help="largest deviation accepted, in each signal's unit (exit 1 beyond it)",
+    )
+    p.add_argument(
+        "--max-seconds",
+        type=float,
+        default=7200.0,
+        help="longest recording replayed [s of sim time] (exit 6 beyond it; exit codes: README)",
     )
     p.set_defaults(func=_replay)
     args = parser.parse_args(argv)

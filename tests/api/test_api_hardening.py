@@ -3,6 +3,7 @@ limits of `telesar serve`), each refused or bounded."""
 
 from __future__ import annotations
 
+import json
 import socket
 import threading
 import time
@@ -142,3 +143,161 @@ def test_token_not_in_the_access_log_filter() -> None:
     record = logging.LogRecord("uvicorn.access", 20, __file__, 1, '%s - "%s %s HTTP/%s" %d', args, None)
     RedactTokens().filter(record)
     assert "s3cret" not in record.getMessage() and "token=[redacted]&x=1" in record.getMessage()
+
+
+# -- 1. no request holds the loop or a lock -------------------------------------------------------
+def _in_thread(fn: Any) -> tuple[threading.Thread, dict[str, Any]]:
+    out: dict[str, Any] = {}
+
+    def run() -> None:
+        try:
+            out["result"] = fn()
+        except Exception as exc:  # reported by the test
+            out["error"] = exc
+
+    t = threading.Thread(target=run, daemon=True)
+    t.start()
+    return t, out
+
+
+def test_long_step_then_delete_does_not_freeze_the_server(srv: Served) -> None:
+    with httpx.Client(base_url=srv.url, timeout=120) as h:
+        sid = new_manual(h)
+        step, out = _in_thread(lambda: h.post(f"/api/sessions/{sid}/step", json={"seconds": 60}))
+        deadline = time.monotonic() + 60
+        while h.get(f"/api/sessions/{sid}/state").json()["tick"] == 0:  # the step has begun
+            assert time.monotonic() < deadline
+        # While it runs: another session's e-stop, health and a second step are answered.
+        assert h.post("/api/sessions/default/estop").json()["status"] == "estopped"
+        assert h.get("/api/health").status_code == 200
+        r = h.post(f"/api/sessions/{sid}/step", json={"seconds": 0.01})
+        assert r.status_code == 409 and "being stepped" in r.json()["detail"]
+        assert step.is_alive()  # all of that came back before the step ended
+        assert h.delete(f"/api/sessions/{sid}").status_code == 204
+        step.join(60)
+        assert not step.is_alive() and out["result"].status_code == 200
+        assert out["result"].json()["tick"] < 60_000  # the delete cut the step short
+        assert h.post("/api/sessions/default/reset").status_code == 200
+
+
+def test_recording_start_does_not_hold_the_session_lock(srv: Served) -> None:
+    with httpx.Client(base_url=srv.url, timeout=120) as h:
+        sid = new_manual(h)
+        session = srv.manager.get(sid).session
+        for i in range(60_000):  # a long input log: the history is written when recording starts
+            session.set_operator_goal([0.3, -0.05, -0.26 + 1e-7 * (i % 2)], [1, 0, 0, 0], 0.0)
+        start, out = _in_thread(lambda: h.post(f"/api/sessions/{sid}/recording", json={"action": "start"}))
+        time.sleep(0.05)
+        estop = h.post(f"/api/sessions/{sid}/estop")
+        assert estop.status_code == 200 and estop.json()["status"] == "estopped"
+        assert start.is_alive()  # the e-stop of the same session did not wait for it
+        start.join(120)
+        assert out["result"].status_code == 200, out["result"].text
+        stopped = h.post(f"/api/sessions/{sid}/recording", json={"action": "stop"}).json()
+        assert stopped["messages"] >= 60_000
+        h.delete(f"/api/sessions/{sid}")
+
+
+# -- 7. bad recording files ----------------------------------------------------------------------
+def _write(path: Any, config: Any, inputs: list[Any] = ()) -> None:  # type: ignore[assignment]
+    from telesar.recording.writer import McapRecorder
+
+    rec = McapRecorder(path, config)
+    for msg in inputs:
+        rec.write("/telesar/input", int(min(msg.get("tick", 0), 2**62)), msg)
+    rec.close()
+
+
+@pytest.fixture(scope="module")
+def bad_files(srv: Served, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    """A real recording, and truncated, bit-flipped and hand-made variants of it."""
+    from telesar.sim.session import SessionConfig, config_to_dict
+
+    with httpx.Client(base_url=srv.url, timeout=60) as h:
+        sid = new_manual(h)
+        h.post(f"/api/sessions/{sid}/step", json={"seconds": 0.2})
+        rec_id = h.post(f"/api/sessions/{sid}/recording", json={"action": "start"}).json()["id"]
+        h.put(f"/api/sessions/{sid}/operator", json=GOAL)
+        h.post(f"/api/sessions/{sid}/step", json={"seconds": 0.3})
+        h.post(f"/api/sessions/{sid}/recording", json={"action": "stop"})
+        h.delete(f"/api/sessions/{sid}")
+    good = srv.manager.recordings.path(srv.manager.recordings.get(rec_id)).read_bytes()
+    d = tmp_path_factory.mktemp("bad-recordings")
+    files: dict[str, Any] = {}
+    for cut in (0, 7, 40, 200, len(good) // 2, len(good) - 20):
+        files[f"truncated-{cut}"] = good[:cut]
+    for pos in (9, 60, 300, len(good) // 3, len(good) // 2, len(good) - 60):
+        flipped = bytearray(good)
+        flipped[pos] ^= 0x5A
+        files[f"flipped-{pos}"] = bytes(flipped)
+    files["random"] = bytes(range(256)) * 20
+    session = config_to_dict(SessionConfig())
+    hand = {
+        "no-session": {"start_tick": 0},
+        "session-not-dict": {"session": [1, 2]},
+        "bad-law": {"session": {**session, "law": "nope"}},
+        "bad-field": {"session": {**session, "seed": "x", "bogus": 1}},
+        "start-1e12": {"session": session, "start_tick": 10**12},
+        "start-negative": {"session": session, "start_tick": -5},
+    }
+    for name, config in hand.items():
+        _write(d / f"{name}.mcap", config)
+        files[name] = (d / f"{name}.mcap").read_bytes()
+    _write(
+        d / "input-tick-1e12.mcap",
+        {"session": session, "start_tick": 0},
+        [{"tick": 10**12, "kind": "reset", "data": {}}],
+    )
+    files["input-tick-1e12"] = (d / "input-tick-1e12.mcap").read_bytes()
+    _write(d / "input-bad-kind.mcap", {"session": session}, [{"tick": 3, "kind": "boom", "data": {}}])
+    files["input-bad-kind"] = (d / "input-bad-kind.mcap").read_bytes()
+    _write(
+        d / "input-bad-data.mcap",
+        {"session": session},
+        [{"tick": 3, "kind": "goal", "data": {"position": "x"}}, {"tick": 9, "kind": "reset", "data": {}}],
+    )
+    files["input-bad-data"] = (d / "input-bad-data.mcap").read_bytes()
+    for name, data in files.items():
+        (d / f"{name}.mcap").write_bytes(data)
+    return {"dir": d, "names": sorted(files)}
+
+
+def test_replay_of_bad_files_gives_one_line_and_its_exit_code(bad_files: dict[str, Any], capsys: Any) -> None:
+    from telesar import cli
+
+    codes = {}
+    for name in bad_files["names"]:
+        code = cli.main(["replay", str(bad_files["dir"] / f"{name}.mcap")])
+        err = capsys.readouterr().err.strip()
+        codes[name] = code
+        assert code in (0, 1) or (len(err.splitlines()) == 1 and "Traceback" not in err), (name, err)
+    assert codes["truncated-0"] == codes["truncated-7"] == codes["random"] == 4
+    assert codes["no-session"] == codes["session-not-dict"] == codes["start-negative"] == 5
+    assert codes["bad-law"] == codes["bad-field"] == codes["input-bad-kind"] == codes["input-bad-data"] == 5
+    assert codes["start-1e12"] == codes["input-tick-1e12"] == 6
+    assert cli.main(["replay", str(bad_files["dir"] / "missing.mcap")]) == 3
+    assert set(codes.values()) <= {0, 1, 3, 4, 5, 6}
+
+
+def test_play_of_bad_files_is_409_never_500(srv: Served, bad_files: dict[str, Any]) -> None:
+    import shutil
+
+    store = srv.manager.recordings
+    store.root.mkdir(parents=True, exist_ok=True)
+    ids = []
+    for name in bad_files["names"]:
+        rid = f"bad-{name}"
+        shutil.copy(bad_files["dir"] / f"{name}.mcap", store.root / f"{rid}.mcap")
+        meta = {"id": rid, "session": "x", "file": f"{rid}.mcap", "started": 0.0, "state": "complete"}
+        (store.root / f"{rid}.json").write_text(json.dumps(meta))
+        ids.append(rid)
+    store.load()
+    with httpx.Client(base_url=srv.url, timeout=120) as h:
+        for rid in ids:
+            r = h.post(f"/api/recordings/{rid}/play")
+            assert r.status_code in (201, 409), (rid, r.status_code, r.text)
+            if r.status_code == 201:
+                h.delete(f"/api/sessions/{r.json()['id']}")
+            else:
+                assert "cannot be played back" in r.json()["detail"]
+        assert h.post("/api/recordings/bad-start-1e12/play").status_code == 409

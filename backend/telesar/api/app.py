@@ -22,7 +22,7 @@ from fastapi.responses import HTMLResponse
 from fastapi.staticfiles import StaticFiles
 
 import telesar
-from telesar.api import errors, experiments, health, laws, recordings, sessions, stream, viser_relay
+from telesar.api import errors, experiments, health, laws, playback, recordings, sessions, stream, viser_relay
 from telesar.api.jsonutil import SafeJSONResponse
 from telesar.api.limits import redact_access_logs
 from telesar.api.manager import DEFAULT_ID, Hub, SessionManager
@@ -80,6 +80,7 @@ def create_app(
                 await manager.create(SessionCreate(), session_id=DEFAULT_ID, default=True)
             yield
         finally:
+            playback.stopping.set()  # fast-forwards in progress give up
             await manager.close()
             sys.setswitchinterval(switch_interval)
 

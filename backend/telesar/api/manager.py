@@ -105,6 +105,7 @@ class SessionManager:
         self.shared = Runner(batch=settings.batch_ticks, max_lag=settings.max_lag_s, mode=settings.runner)
         self.recordings = RecordingStore(settings.recordings_dir)
         self._lock = asyncio.Lock()
+        self._reserved: set[str] = set()  # ids of sessions being built
         self._sweeper: asyncio.Task[None] | None = None
 
     def start(self) -> None:
@@ -169,15 +170,20 @@ class SessionManager:
     ) -> ManagedSession:
         """Register a session made by `build` (run in a worker thread; it validates), start
         its clock and open its viewer. Also used to play a recording back."""
-        async with self._lock:
-            if len(self.sessions) >= self.settings.max_sessions:
+        async with self._lock:  # held for bookkeeping only: building runs outside it
+            if len(self.sessions) + len(self._reserved) >= self.settings.max_sessions:
                 raise StateError(f"too many sessions ({self.settings.max_sessions}); delete one first")
             sid = session_id or uuid.uuid4().hex[:8]
-            while sid in self.sessions:
+            while sid in self.sessions or sid in self._reserved:
                 sid = uuid.uuid4().hex[:8]
+            self._reserved.add(sid)
+        try:
             session = await anyio.to_thread.run_sync(build)
-            entry = self._attach(sid, session, req, default)
-            self.sessions[sid] = entry
+            async with self._lock:
+                entry = self._attach(sid, session, req, default)
+                self.sessions[sid] = entry
+        finally:
+            self._reserved.discard(sid)
         if self.hub is not None:
             try:
                 await anyio.to_thread.run_sync(self.hub.open, sid, session, entry.handle)
@@ -208,7 +214,8 @@ class SessionManager:
             entry = self.sessions.pop(session_id, None)
         if entry is None:
             return
-        self._detach(entry)
+        entry.handle.removed = True  # a step in progress stops at its next chunk (no lock: a flag)
+        await anyio.to_thread.run_sync(self._detach, entry)  # waits for that chunk, off the loop
         try:  # nothing recorded is lost: the recording is closed with its summary
             await anyio.to_thread.run_sync(self.recordings.stop, entry)
         except Exception:

@@ -53,6 +53,7 @@ class RecordingStore:
         self.root = Path(root)
         self._index: dict[str, RecordingMeta] = {}
         self._active: dict[str, ManagedSession] = {}  # recording id -> its session
+        self._starting: set[str] = set()  # ids of sessions whose recording is starting
         self._lock = threading.Lock()
 
     # -- the index --------------------------------------------------------------------------
@@ -128,9 +129,13 @@ class RecordingStore:
     # -- start, stop, delete (blocking: call from a worker thread) -------------------------------
     def start(self, entry: ManagedSession) -> RecordingMeta:
         """Start recording `entry` (StateError if it already records)."""
-        with self._lock:
-            if entry.recording is not None:
-                raise StateError(f"session {entry.id!r} is already recording ({entry.recording})")
+        with self._lock:  # bookkeeping only: writing the history runs outside the lock
+            if entry.recording is not None or entry.id in self._starting:
+                raise StateError(
+                    f"session {entry.id!r} is already recording ({entry.recording or 'starting'})"
+                )
+            self._starting.add(entry.id)
+        try:
             stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
             rec_id = f"{stamp}-{secrets.token_hex(4)}"
             meta = RecordingMeta(id=rec_id, session=entry.id, file=f"{rec_id}.mcap", started=time.time())
@@ -143,11 +148,17 @@ class RecordingStore:
                 with contextlib.suppress(OSError):
                     self.path(meta).unlink()
                 raise
-            entry.recording = rec_id
-            self._index[rec_id] = meta
-            self._active[rec_id] = entry
+            with self._lock:
+                entry.recording = rec_id
+                self._index[rec_id] = meta
+                self._active[rec_id] = entry
             entry.handle.invalidate()
+            if entry.handle.removed:  # deleted while starting: close it as a delete would
+                return self.stop(entry) or meta
             return meta
+        finally:
+            with self._lock:
+                self._starting.discard(entry.id)
 
     def stop(self, entry: ManagedSession) -> RecordingMeta | None:
         """Stop and close `entry`'s recording; its meta, or None if it recorded nothing

@@ -22,7 +22,6 @@ from telesar.api import schemas
 from telesar.api.deps import Entry, Manager
 from telesar.api.errors import StrictJSONRoute
 from telesar.errors import StateError
-from telesar.recording import reader
 
 router = APIRouter(tags=["recordings"], route_class=StrictJSONRoute)
 log = logging.getLogger("telesar.api")
@@ -114,8 +113,8 @@ async def play(recording_id: str, manager: Manager) -> dict[str, Any]:
     """A new realtime session that re-enacts the recording: the recorded configuration,
     fast-forwarded to where the recording started, then the recorded inputs at their ticks
     (`telesar.recording.replay.playback_session`). Its 3D view shows the recorded run."""
+    from telesar.api.playback import play_checked
     from telesar.api.state import info_dict
-    from telesar.recording.replay import playback_session
 
     meta = manager.recordings.get(recording_id)
     if meta is None:
@@ -123,12 +122,7 @@ async def play(recording_id: str, manager: Manager) -> dict[str, Any]:
     path = manager.recordings.path(meta)
     if not path.exists():
         raise HTTPException(404, f"the file of recording {recording_id!r} is gone")
-    try:
-        cfg = reader.read(path).config["session"]
-    except (ValueError, KeyError) as exc:
-        raise HTTPException(409, f"recording {recording_id!r} cannot be played back: {exc}") from None
-    req = schemas.SessionCreate(scenario=cfg["scenario"], law=cfg["law"], seed=cfg["seed"], axes=cfg["axes"])
-    entry = await manager.adopt(lambda: playback_session(path), req)
+    entry = await play_checked(manager, recording_id, path)  # telesar.api.playback: bounded, 409 if bad
     return info_dict(entry)
 
 

@@ -16,6 +16,7 @@ from fastapi import APIRouter, Query, Response
 from telesar.api import schemas
 from telesar.api.deps import ClientHeader, Driven, Entry, LeaseHeader, Manager
 from telesar.api.errors import StrictJSONRoute
+from telesar.api.jobs import long_step
 from telesar.api.jsonutil import SafeJSONResponse, array
 from telesar.api.manager import ManagedSession
 from telesar.api.state import info_dict, state_dict
@@ -156,7 +157,7 @@ async def step(entry: Driven, body: schemas.StepRequest) -> dict[str, Any]:
     if entry.clock != "manual":
         raise StateError("session has a realtime clock; only manual sessions are stepped")
     n = max(1, round(body.seconds / DT))
-    await anyio.to_thread.run_sync(entry.handle.step_ticks, n)
+    await long_step(entry, n)  # off the loop, in chunks, stopped by a delete (telesar.api.jobs)
     return state_dict(entry)
 
 

@@ -783,6 +783,9 @@ class Session:
         `telesar replay` can re-run it."""
         from telesar.recording.writer import McapRecorder
 
+        # The history (up to MAX_INPUT_LOG inputs, seconds to write) is written outside the
+        # lock: the session keeps ticking meanwhile; the inputs applied since are added
+        # under the lock at the end, when the recorder takes over.
         with self.lock:
             if self.recorder is not None:
                 raise StateError(f"already recording to {self.recorder.path}")
@@ -790,10 +793,20 @@ class Session:
                 raise StateError(
                     "the input log overflowed: this session can no longer be recorded replayably"
                 )
-            rec = McapRecorder(path, {"session": config_to_dict(self.config), "start_tick": self.total_ticks})
-            for entry in self.inputs:
+            config = {"session": config_to_dict(self.config), "start_tick": self.total_ticks}
+            history, state = self.inputs[:], self.record_state()
+        rec = McapRecorder(path, config)
+        for entry in history:
+            rec.write("/telesar/input", entry["tick"], entry)
+        rec.write("/telesar/state", state["tick"], state)
+        with self.lock:
+            if self.recorder is not None or len(self.inputs) < len(history) or not self.replayable:
+                rec.close()
+                raise StateError(
+                    "the session changed while its recording started (another recording, or a reset of the log)"
+                )
+            for entry in self.inputs[len(history) :]:
                 rec.write("/telesar/input", entry["tick"], entry)
-            rec.write("/telesar/state", self.total_ticks, self.record_state())
             self.recorder = rec
             return rec
 
