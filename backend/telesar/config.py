@@ -100,9 +100,9 @@ class Settings(BaseSettings):
         default="127.0.0.1", description="proxies whose forwarded headers are trusted (with trust_proxy)"
     )
     read_rate_limit: float = Field(
-        default=100.0, ge=0, le=1e6, description="read requests per second per client address (0: no limit)"
+        default=300.0, ge=0, le=1e6, description="read requests per second per client address (0: no limit)"
     )
-    read_rate_burst: int = Field(default=200, ge=1, le=1_000_000, description="read token bucket size")
+    read_rate_burst: int = Field(default=600, ge=1, le=1_000_000, description="read token bucket size")
     max_connections: int = Field(
         default=200, ge=4, le=100_000, description="open connections beyond which uvicorn answers 503"
     )

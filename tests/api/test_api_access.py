@@ -73,10 +73,12 @@ def test_token_refuses_writes_without_it(locked: TestClient) -> None:
 
 def test_token_accepts_every_write_with_it(locked: TestClient) -> None:
     sid = manual(locked, AUTH)
-    me = {**AUTH, "X-Telesar-Client": "x"}  # the lock holder once it takes the lock
+    me = dict(AUTH)
     for method, suffix, body in WRITES:
         r = locked.request(method, f"/api/sessions/{sid}{suffix}", json=body, headers=me)
         assert r.status_code in (200, 204), (method, suffix, r.text)
+        if suffix == "/lock" and method == "POST":  # the lock holder's writes carry its lease
+            me["X-Telesar-Lease"] = r.json()["lease"]
     assert locked.get(f"/api/sessions/{sid}", headers=AUTH).status_code == 404  # deleted last
 
 
@@ -156,9 +158,12 @@ def test_rate_limit_on_writes_429_with_retry_after() -> None:
         r = c.put(url, json={"position": [0.3, -0.05, -0.26]})
         assert r.status_code == 429 and int(r.headers["retry-after"]) >= 1
         assert "per client" in r.json()["detail"]
-        # Another client has its own bucket; reads and e-stops are never limited.
-        other = {"X-Telesar-Client": "script-2"}
-        assert c.put(url, json={"position": [0.3, -0.05, -0.26]}, headers=other).status_code == 200
+        # The key is the peer address: a header the client sets buys no fresh allowance,
+        # another address has its own bucket; reads (their own limit) and e-stops pass.
+        chosen = {"X-Telesar-Client": "script-2", "X-Forwarded-For": "10.9.9.9"}
+        assert c.put(url, json={"position": [0.3, -0.05, -0.26]}, headers=chosen).status_code == 429
+        other = TestClient(c.app, client=("10.0.0.2", 5000))  # the same app, another address
+        assert other.put(url, json={"position": [0.3, -0.05, -0.26]}).status_code == 200
         assert all(c.get(f"/api/sessions/{sid}/state").status_code == 200 for _ in range(30))
         assert all(c.post(f"/api/sessions/{sid}/estop").status_code == 200 for _ in range(30))
         time.sleep(0.6)  # 2/s: the bucket refills

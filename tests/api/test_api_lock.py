@@ -56,16 +56,25 @@ def test_second_driver_gets_409_naming_the_holder(client: TestClient) -> None:
             assert r.status_code == 409, (method, suffix, headers, r.text)
             assert r.json()["holder"] == "alice"
     assert client.get(f"{base}/control").json()["law"] == "impedance"  # nothing changed
-    # The holder writes by name or by lease; watchers still read; anyone may e-stop.
-    assert client.put(f"{base}/operator", json=GOAL, headers=as_("alice")).status_code == 200
+    # The holder writes with its lease (its name is no credential); watchers still read;
+    # anyone may e-stop.
     lease = {"X-Telesar-Lease": grant["lease"]}
+    r = client.put(f"{base}/operator", json=GOAL, headers=as_("alice"))
+    assert r.status_code == 409 and "lease" not in r.json()
+    assert client.put(f"{base}/operator", json=GOAL, headers=lease).status_code == 200
     assert client.post(f"{base}/step", json={"seconds": 0.01}, headers=lease).status_code == 200
     assert client.get(f"{base}/state", headers=as_("bob")).status_code == 200
     assert client.post(f"{base}/estop", headers=as_("bob")).json()["status"] == "estopped"
     assert client.post(f"{base}/reset", headers=as_("bob")).status_code == 409  # only the driver resets
-    assert client.post(f"{base}/reset", headers=as_("alice")).json()["status"] != "estopped"
-    # Renewing keeps the lease; releasing needs the holder.
-    assert client.post(f"{base}/lock", json={"client": "alice"}).json()["lease"] == grant["lease"]
+    assert client.post(f"{base}/reset", headers=lease).json()["status"] != "estopped"
+    # Renewing needs the lease and keeps it (the name alone gets a 409 without the lease).
+    r = client.post(f"{base}/lock", json={"client": "alice"})
+    assert r.status_code == 409 and "lease" not in r.json()
+    assert (
+        client.post(f"{base}/lock", json={"client": "alice"}, headers=lease).json()["lease"] == grant["lease"]
+    )
+    # Releasing needs the holder's lease.
+    assert client.delete(f"{base}/lock", headers=as_("alice")).status_code == 409
     r = client.delete(f"{base}/lock", headers=as_("bob"))
     assert r.status_code == 409 and r.json()["holder"] == "alice"
     assert client.delete(f"{base}/lock", headers=lease).status_code == 204
@@ -81,10 +90,12 @@ def test_takeover(client: TestClient) -> None:
     first = client.post(f"{base}/lock", json={"client": "alice"}).json()
     r = client.post(f"{base}/lock", json={"client": "bob", "takeover": True})
     assert r.status_code == 200 and r.json()["holder"] == "bob" and r.json()["lease"] != first["lease"]
+    bob = {"X-Telesar-Lease": r.json()["lease"]}
     assert client.get(f"{base}/state").json()["driver"] == "bob"
     r = client.put(f"{base}/operator", json=GOAL, headers={"X-Telesar-Lease": first["lease"]})
     assert r.status_code == 409 and r.json()["holder"] == "bob"  # alice's lease is void
-    assert client.put(f"{base}/operator", json=GOAL, headers=as_("bob")).status_code == 200
+    assert client.put(f"{base}/operator", json=GOAL, headers=as_("bob")).status_code == 409
+    assert client.put(f"{base}/operator", json=GOAL, headers=bob).status_code == 200
     client.delete(base)
 
 
@@ -105,10 +116,10 @@ def test_rest_lease_expires_without_writes() -> None:
     with TestClient(app) as c:
         sid = manual(c)
         base = f"/api/sessions/{sid}"
-        c.post(f"{base}/lock", json={"client": "alice"})
+        alice = {"X-Telesar-Lease": c.post(f"{base}/lock", json={"client": "alice"}).json()["lease"]}
         for _ in range(4):  # writing keeps it
             time.sleep(0.15)
-            assert c.put(f"{base}/operator", json=GOAL, headers=as_("alice")).status_code == 200
+            assert c.put(f"{base}/operator", json=GOAL, headers=alice).status_code == 200
         assert c.put(f"{base}/operator", json=GOAL, headers=as_("bob")).status_code == 409
         deadline = time.monotonic() + 5
         while c.get(f"{base}/state").json()["driver"] is not None:  # the sweeper drops it

@@ -28,7 +28,7 @@ from telesar.api.limits import redact_access_logs
 from telesar.api.manager import DEFAULT_ID, Hub, SessionManager
 from telesar.api.origin import OriginGuard
 from telesar.api.schemas import SessionCreate
-from telesar.api.security import CLIENT_HEADER, Guard
+from telesar.api.security import CLIENT_HEADER, Guard, RateLimiter
 from telesar.config import Settings, get_settings
 
 log = logging.getLogger("telesar.api")
@@ -75,6 +75,7 @@ def create_app(
         app.state.settings = settings
         app.state.started = time.time()
         app.state.experiments = asyncio.Semaphore(1)
+        app.state.telemetry = asyncio.Semaphore(1)  # telemetry bodies are built one at a time
         try:
             if settings.default_session:
                 await manager.create(SessionCreate(), session_id=DEFAULT_ID, default=True)
@@ -95,7 +96,14 @@ def create_app(
     errors.install(app)
     for module in (health, laws, sessions, recordings, experiments, stream, viser_relay):
         app.include_router(module.router)
-    app.add_middleware(Guard, settings=settings)
+    writes = RateLimiter(settings.rate_limit, settings.rate_burst) if settings.rate_limit > 0 else None
+    reads = (
+        RateLimiter(settings.read_rate_limit, settings.read_rate_burst)
+        if settings.read_rate_limit > 0
+        else None
+    )
+    app.state.write_limiter = writes  # the state stream's messages take from it too
+    app.add_middleware(Guard, settings=settings, limiter=writes, read_limiter=reads)
     app.add_middleware(OriginGuard, settings=settings)  # outermost: Host and Origin first
     if settings.origins:  # closed by default: no CORS headers at all
         app.add_middleware(

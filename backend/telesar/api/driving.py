@@ -4,9 +4,11 @@ A client takes the lock (POST /api/sessions/{id}/lock {"client": NAME}) to move 
 operator target or change the session (PUT operator, control, environment; POST step,
 pause, resume, reset). While someone holds it, those writes from anyone else get 409
 naming the holder; while nobody holds it they are allowed (scripts keep working). A
-write is the holder's when it carries the lease (`X-Telesar-Lease`) or the holder's name
-(`X-Telesar-Client`). Taking a held lock needs {"takeover": true}. E-stop, recording,
-reads and the stream's frames need no lock.
+write is the holder's only when it carries the lease (`X-Telesar-Lease`), a secret only
+the holder has: the holder's name (shown in 409s and GET .../lock) grants nothing, and a
+lock is renewed only with its lease. Taking a held lock needs {"takeover": true}. E-stop,
+recording, reads and the stream's frames need no lock. A 3D viewer may take the lock too
+(kind "viewer", its button "Take control"; released when it disconnects).
 
 A REST lease expires after `timeout` [s] (the session's operator_timeout x
 `Settings.lease_factor`) without a write from its holder. A state-stream client takes the
@@ -29,7 +31,7 @@ from telesar.errors import StateError
 if TYPE_CHECKING:
     from telesar.api.manager import ManagedSession
 
-Kind = Literal["rest", "stream"]
+Kind = Literal["rest", "stream", "viewer"]
 
 #: Pattern of a client name.
 CLIENT_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9 ._:@+-]{0,63}$"
@@ -97,10 +99,8 @@ class ControlLock:
 
     @staticmethod
     def _is(h: Lease, client: str | None, token: str | None) -> bool:
-        """The caller is `h`'s holder: it has the lease, or (without one) the name."""
-        if token:
-            return secrets.compare_digest(token.encode(), h.token.encode())
-        return client is not None and client == h.client
+        """The caller is `h`'s holder: it has the lease (a name is not a credential)."""
+        return bool(token) and secrets.compare_digest(str(token).encode(), h.token.encode())
 
     # -- changes --------------------------------------------------------------------------------
     def acquire(
@@ -110,10 +110,8 @@ class ControlLock:
         self.expire()
         with self._mutex:
             h = self._holder
-            # A stream client renews only its own lease, never one by the same name.
-            mine = h is not None and (
-                self._is(h, None if kind == "stream" else client, token) and h.kind == kind
-            )
+            # Renewing needs the lease itself, never just the same name.
+            mine = h is not None and self._is(h, client, token) and h.kind == kind
             if h is not None and mine:
                 h.seen = time.monotonic()
                 if h.client != client:

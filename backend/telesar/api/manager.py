@@ -186,7 +186,9 @@ class SessionManager:
             self._reserved.discard(sid)
         if self.hub is not None:
             try:
-                await anyio.to_thread.run_sync(self.hub.open, sid, session, entry.handle)
+                from telesar.api.viewer_lock import ViewerControls  # (imports this module)
+
+                await anyio.to_thread.run_sync(self.hub.open, sid, session, ViewerControls(entry))
             except Exception:
                 log.exception("viewer for session %s failed to open", sid)
         return entry

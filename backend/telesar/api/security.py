@@ -15,8 +15,9 @@
 - Request bodies: at most `Settings.max_body_bytes` (413 naming the limit), enforced on
   the declared length and on the bytes actually read.
 - Writes (every method but GET/HEAD/OPTIONS): a token bucket of `Settings.rate_limit`
-  requests/s and `rate_burst` per client (remote address plus `X-Telesar-Client`); 429
-  with `Retry-After` [s] when empty. E-stops are never limited.
+  requests/s and `rate_burst` per client address (shared with the client's stream
+  messages); reads: `Settings.read_rate_limit` and `read_rate_burst`; 429 with
+  `Retry-After` [s] when empty. E-stops and GET /api/health are never limited.
 """
 
 from __future__ import annotations
@@ -129,17 +130,33 @@ class RateLimiter:
         return bucket.take()
 
 
+class SharedBucket:
+    """One client's bucket in a `RateLimiter` (`take()` as `TokenBucket.take`)."""
+
+    def __init__(self, limiter: RateLimiter, key: str) -> None:
+        self.limiter, self.key = limiter, key
+        self.rate = limiter.rate
+
+    def take(self) -> float:
+        return self.limiter.take(self.key)
+
+
 class Guard:
     """The middleware (see the module notes)."""
 
-    def __init__(self, app: ASGIApp, settings: Settings) -> None:
+    def __init__(
+        self,
+        app: ASGIApp,
+        settings: Settings,
+        limiter: RateLimiter | None = None,
+        read_limiter: RateLimiter | None = None,
+    ) -> None:
         self.app = app
         self.token = settings.token
         self.open_reads = settings.open_reads
         self.max_body = settings.max_body_bytes
-        self.limiter = (
-            RateLimiter(settings.rate_limit, settings.rate_burst) if settings.rate_limit > 0 else None
-        )
+        self.limiter = limiter
+        self.read_limiter = read_limiter
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         kind = scope["type"]
@@ -235,20 +252,26 @@ class Guard:
                 return
             if ok and how == "query":  # a page opened with ?token=: its websocket uses the cookie
                 send = self._with_cookie(send)
+        # Limits are keyed on the peer address (a client cannot choose it; forwarded headers
+        # count only with Settings.trust_proxy, through uvicorn).
+        client = (scope.get("client") or ("?", 0))[0]
+        limiter, kind = (self.read_limiter, "read") if safe else (self.limiter, "write")
+        if (
+            limiter is not None
+            and not UNLIMITED.match(path)
+            and path != "/api/health"
+            and method != "OPTIONS"
+        ):
+            wait = limiter.take(client)
+            if wait > 0:
+                retry = max(1, math.ceil(wait))
+                detail = (
+                    f"too many {kind} requests: at most {limiter.rate:g}/s "
+                    f"(bursts of {limiter.burst}) per client; retry after {retry} s"
+                )
+                await send_json(send, 429, {"detail": detail}, [(b"retry-after", str(retry).encode())])
+                return
         if not safe:
-            if self.limiter is not None and not UNLIMITED.match(path):
-                headers = headers or _headers(scope)
-                client = scope.get("client") or ("?", 0)
-                key = f"{client[0]}|{headers.get(CLIENT_HEADER, '')[:64]}"
-                wait = self.limiter.take(key)
-                if wait > 0:
-                    retry = max(1, math.ceil(wait))
-                    detail = (
-                        f"too many write requests: at most {self.limiter.rate:g}/s "
-                        f"(bursts of {self.limiter.burst}) per client; retry after {retry} s"
-                    )
-                    await send_json(send, 429, {"detail": detail}, [(b"retry-after", str(retry).encode())])
-                    return
             bounded = await self._bounded_body(scope, receive, send, headers or _headers(scope))
             if bounded is None:
                 return

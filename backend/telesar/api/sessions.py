@@ -11,13 +11,13 @@ from typing import Annotated, Any
 
 import anyio.to_thread
 import numpy as np
-from fastapi import APIRouter, Query, Response
+from fastapi import APIRouter, Query, Request, Response
 
 from telesar.api import schemas
 from telesar.api.deps import ClientHeader, Driven, Entry, LeaseHeader, Manager
 from telesar.api.errors import StrictJSONRoute
 from telesar.api.jobs import long_step
-from telesar.api.jsonutil import SafeJSONResponse, array
+from telesar.api.jsonutil import array, dumps
 from telesar.api.manager import ManagedSession
 from telesar.api.state import info_dict, state_dict
 from telesar.control.base import DT
@@ -28,7 +28,7 @@ router = APIRouter(prefix="/api/sessions", tags=["sessions"], route_class=Strict
 Responses = dict[int | str, dict[str, Any]]
 
 #: Most numbers one telemetry response may hold (rows x signal widths).
-MAX_TELEMETRY_VALUES = 2_000_000
+MAX_TELEMETRY_VALUES = 250_000
 
 _404: Responses = {404: {"model": schemas.ErrorBody, "description": "unknown session"}}
 _422: Responses = {422: {"model": schemas.ValidationErrorBody, "description": "a value is invalid"}}
@@ -202,6 +202,7 @@ async def get_state(entry: Entry) -> dict[str, Any]:
 @router.get("/{session_id}/telemetry", response_model=schemas.Telemetry, responses={**_404, **_422})
 async def get_telemetry(
     entry: Entry,
+    request: Request,
     seconds: Annotated[
         float, Query(gt=0, le=3600, allow_inf_nan=False, description="window length [s] (at most the buffer)")
     ] = 1.0,
@@ -213,9 +214,11 @@ async def get_telemetry(
     ] = 1000.0,
     fields: Annotated[str | None, Query(description="comma-separated signal names; all if omitted")] = None,
 ) -> Response:
-    """The recent telemetry window as arrays, oldest row first, downsampled to `hz`."""
-    body = await anyio.to_thread.run_sync(_telemetry, entry, seconds, hz, fields)
-    return SafeJSONResponse(body)
+    """The recent telemetry window as arrays, oldest row first, downsampled to `hz`; at most
+    MAX_TELEMETRY_VALUES numbers (~2.5 MB of JSON)."""
+    async with request.app.state.telemetry:  # one body at a time: bounded CPU and memory
+        text = await anyio.to_thread.run_sync(lambda: dumps(_telemetry(entry, seconds, hz, fields)))
+    return Response(text, media_type="application/json")
 
 
 def _telemetry(entry: ManagedSession, seconds: float, hz: float, fields: str | None) -> dict[str, Any]:

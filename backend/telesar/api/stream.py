@@ -36,7 +36,7 @@ from telesar.api.driving import CLIENT_PATTERN, Lease, LockHeldError
 from telesar.api.jsonutil import dumps, loads_strict
 from telesar.api.manager import ManagedSession, SessionManager
 from telesar.api.schemas import OperatorUpdate
-from telesar.api.security import TokenBucket
+from telesar.api.security import SharedBucket
 from telesar.api.sessions import set_goal
 from telesar.api.state import state_dict
 from telesar.config import Settings
@@ -48,6 +48,8 @@ log = logging.getLogger("telesar.api")
 #: Exceptions that only mean the client went away.
 _GONE = (WebSocketDisconnect, ConnectionError, RuntimeError, ConnectionClosed)
 
+#: Longest a state frame may take to send [s] before the connection is dropped.
+SEND_DEADLINE = 5.0
 MAX_HZ = 60.0
 DEFAULT_HZ = 30.0
 _CLIENT = re.compile(CLIENT_PATTERN)
@@ -110,9 +112,10 @@ class _Stream:
         self.ws, self.manager, self.entry, self.hz = ws, manager, entry, hz
         self.client = client
         self.max_frame = settings.max_frame_bytes
-        self.bucket = (
-            TokenBucket(settings.rate_limit, settings.rate_burst) if settings.rate_limit > 0 else None
-        )
+        # One allowance per client address, shared with its REST writes and other streams.
+        limiter = getattr(ws.app.state, "write_limiter", None)
+        host = ws.client.host if ws.client is not None else "?"
+        self.bucket = None if limiter is None else SharedBucket(limiter, host)
         self.send_lock = asyncio.Lock()
         self.lease: Lease | None = None  # our hold on the control lock
         self.rate_changed = asyncio.Event()
@@ -128,7 +131,8 @@ class _Stream:
             if self.manager.get(self.entry.id) is not self.entry:
                 await self.ws.close(4410, "session deleted")
                 return
-            await self.send(_frame(self.entry))
+            # A client that stops reading fills the socket: the send stalls, and ends it.
+            await asyncio.wait_for(self.send(_frame(self.entry)), SEND_DEADLINE)
             next_at += 1.0 / self.hz
             now = loop.time()
             if next_at < now:  # fell behind: no burst, restart the schedule
@@ -140,7 +144,14 @@ class _Stream:
 
     async def receiver(self) -> None:
         while True:
-            message = await self.ws.receive()
+            # The lock holder must keep talking: silent for its lease time, it loses the lock.
+            deadline = self.entry.lease_timeout if self.lease is not None else None
+            try:
+                message = await asyncio.wait_for(self.ws.receive(), deadline)
+            except TimeoutError:
+                self.leave()
+                await self.error(408, f"control lock released: no message for {deadline:g} s")
+                continue
             if message["type"] == "websocket.disconnect":
                 return
             try:
@@ -153,6 +164,8 @@ class _Stream:
                 await self.error(422, _validation_items(exc))
             except (ValueError, TypeError, TelesarError) as exc:
                 await self.error(422, str(exc))
+            except Exception as exc:  # e.g. JSON nested too deep: an error frame, not a close
+                await self.error(400, f"message refused: {type(exc).__name__}")
 
     async def error(self, status: int, detail: Any, **extra: Any) -> None:
         await self.send(dumps({"type": "error", "status": status, "detail": detail, **extra}))

@@ -22,7 +22,6 @@ from telesar.control import registry
 from telesar.control.base import ParamSpec
 from telesar.errors import TelesarError
 from telesar.sim.session import Session
-from telesar.viz.state import require_undriven
 
 #: Parameters shown as the target impedance; the others are the law's gains.
 IMPEDANCE_PARAMS = ("M", "B", "K")
@@ -37,6 +36,8 @@ class Actions(Protocol):
     def submit(self, fn: Callable[[], object]) -> None: ...
     def control_requested(self) -> None: ...
     def environment_requested(self) -> None: ...
+    def may_drive(self, client: viser.ClientHandle | None) -> None: ...
+    def take_control(self, client: viser.ClientHandle, take: bool) -> None: ...
 
 
 def set_value(handle: Any, value: Any) -> None:
@@ -139,6 +140,12 @@ class ControlPanel:
                 icon=viser.Icon.HAND_STOP,
                 hint="stop the arms (until the safety stop exists: pause)",
             )
+            self.take_button = gui.add_button(
+                "Take control", hint="take the control lock: drive this session from this viewer"
+            )
+            self.release_button = gui.add_button("Release control", hint="give the control lock back")
+        self.take_button.on_click(self._on_take)
+        self.release_button.on_click(self._on_release)
         self.reset_button.on_click(self._on_reset)
         self.pause_button.on_click(self._on_pause)
         self.estop_button.on_click(self._on_estop)
@@ -236,7 +243,7 @@ class ControlPanel:
         if event.client is None or self.law.value == self.shown_law:
             return
         try:
-            require_undriven(self.session)
+            self.actions.may_drive(event.client)
             self.session.set_control(law=self.law.value)
         except (TelesarError, KeyError, ValueError) as exc:
             self.actions.rejected(event.client, "control law", exc)
@@ -248,7 +255,7 @@ class ControlPanel:
             if event.client is None or law != self.shown_law or name not in self.params:
                 return
             try:
-                require_undriven(self.session)
+                self.actions.may_drive(event.client)
                 self.session.set_control(law=law, params={name: self.params[name].value()})
             except (TelesarError, KeyError, ValueError) as exc:
                 self.actions.rejected(event.client, name, exc)
@@ -262,7 +269,7 @@ class ControlPanel:
             if event.client is None:
                 return
             try:
-                require_undriven(self.session)
+                self.actions.may_drive(event.client)
                 self.session.set_environment(**{key: event.target.value})
             except (TelesarError, KeyError, ValueError) as exc:
                 self.actions.rejected(event.client, key, exc)
@@ -272,10 +279,29 @@ class ControlPanel:
         return on_update
 
     async def _on_reset(self, event: viser.GuiEvent) -> None:
-        self.actions.submit(self._reset)
+        if self._driving(event, "reset"):
+            self.actions.submit(self._reset)
 
     async def _on_pause(self, event: viser.GuiEvent) -> None:
-        self.actions.submit(self._resume if self._is_paused() else self._pause)
+        if self._driving(event, "pause"):
+            self.actions.submit(self._resume if self._is_paused() else self._pause)
+
+    def _driving(self, event: viser.GuiEvent, what: str) -> bool:
+        """Pause and Reset obey the control lock like every other input."""
+        try:
+            self.actions.may_drive(event.client)
+        except TelesarError as exc:
+            self.actions.rejected(event.client, what, exc)
+            return False
+        return True
+
+    async def _on_take(self, event: viser.GuiEvent) -> None:
+        if event.client is not None:
+            self.actions.take_control(event.client, True)
+
+    async def _on_release(self, event: viser.GuiEvent) -> None:
+        if event.client is not None:
+            self.actions.take_control(event.client, False)
 
     async def _on_estop(self, event: viser.GuiEvent) -> None:
         estop = getattr(self.session, "estop", None)

@@ -20,7 +20,6 @@ import viser
 from telesar.errors import TelesarError
 from telesar.sim.session import Session, Snapshot
 from telesar.viz.gui import set_value
-from telesar.viz.state import require_undriven
 
 Array = np.ndarray
 
@@ -28,6 +27,7 @@ Array = np.ndarray
 class TargetActions(Protocol):
     def rejected(self, client: viser.ClientHandle | None, what: str, exc: Exception) -> None: ...
     def goal_sent(self, tick: int) -> None: ...
+    def may_drive(self, client: viser.ClientHandle | None) -> None: ...
 
 
 class HandTarget:
@@ -99,7 +99,7 @@ class HandTarget:
             return
         self._own.active = True
         try:
-            require_undriven(self.session)
+            self.actions.may_drive(client)
             self.session.set_operator_goal(p, wxyz, swivel)
         except (TelesarError, ValueError) as exc:
             self.actions.rejected(client, "hand target", exc)

@@ -31,12 +31,13 @@ from typing import Any, Protocol
 import numpy as np
 import viser
 
+from telesar.errors import StateError, TelesarError
 from telesar.sim.session import Environment, Session, Snapshot
 from telesar.viz.gui import ControlPanel
 from telesar.viz.overlays import F_E_COLOR, F_O_COLOR, ForceArrow, Ghost
 from telesar.viz.plots import Plots
 from telesar.viz.scene import POSE_TOLERANCE, WorldView
-from telesar.viz.state import Synced
+from telesar.viz.state import Synced, require_undriven
 from telesar.viz.target import HandTarget
 
 log = logging.getLogger(__name__)
@@ -155,6 +156,7 @@ class SessionViewer:
         self.frame_log: deque[tuple[float, float, int]] = deque(maxlen=4096)
         self._build()
         session.listeners.append(self._on_session_event)
+        server.on_client_disconnect(self._on_disconnect)
 
     # -- building -------------------------------------------------------------------------------
     def _build(self) -> None:
@@ -257,6 +259,34 @@ class SessionViewer:
             t = tick + RESPONSE_TICKS
             self._respond_tick = t if self._respond_tick is None else max(t, self._respond_tick)
         self._wake.set()
+
+    def may_drive(self, client: viser.ClientHandle | None) -> None:
+        """A viewer input is allowed: nobody holds the control lock, or this client does
+        (StateError otherwise). Without lock-aware controls: only while nobody drives."""
+        check = getattr(self.controls, "check", None)
+        if callable(check):
+            check(None if client is None else client.client_id)
+        else:
+            require_undriven(self.session)
+
+    def take_control(self, client: viser.ClientHandle, take: bool) -> None:
+        """The client's Take / Release control buttons."""
+        try:
+            if take:
+                self.controls.take(client.client_id)  # type: ignore[attr-defined]
+                client.add_notification("Control", "you drive this session", auto_close_seconds=4.0)
+            else:
+                self.controls.release(client.client_id)  # type: ignore[attr-defined]
+        except AttributeError:
+            self.rejected(client, "control lock", StateError("this viewer cannot take the control lock"))
+        except TelesarError as exc:
+            self.rejected(client, "control lock", exc)
+        self._wake.set()
+
+    def _on_disconnect(self, client: viser.ClientHandle) -> None:
+        release = getattr(self.controls, "release", None)
+        if callable(release):
+            release(client.client_id)  # a viewer that leaves gives its lock back
 
     def _resume(self) -> None:
         self.panel.estop_latched = False

@@ -110,9 +110,15 @@ class Frame:
 class ViserClient:
     """A connected viser client with a mirror of the scene and GUI."""
 
-    def __init__(self, url: str, camera: bool = True, keep_frames: bool = False) -> None:
+    def __init__(
+        self, url: str, camera: bool = True, keep_frames: bool = False, headers: dict[str, str] | None = None
+    ) -> None:
         self.ws: ClientConnection = connect(
-            url, subprotocols=[Subprotocol(SUBPROTOCOL)], max_size=None, compression=None
+            url,
+            subprotocols=[Subprotocol(SUBPROTOCOL)],
+            max_size=None,
+            compression=None,
+            additional_headers=headers,
         )
         self.nodes: dict[str, Node] = {}
         self.gui: dict[str, Gui] = {}
@@ -129,7 +135,13 @@ class ViserClient:
 
     @classmethod
     def to_port(cls, port: int, host: str = "127.0.0.1", **kw: Any) -> ViserClient:
-        return cls(f"ws://{host}:{port}", **kw)
+        """Straight to a viser server of this process, with the relay's secret
+        (`telesar.viz.guard`; other processes go through the public port)."""
+        from telesar.viz import guard
+
+        secret = guard.secret_of(port)
+        headers = {guard.RELAY_HEADER: secret} if secret else None
+        return cls(f"ws://{host}:{port}", headers=headers, **kw)
 
     def close(self) -> None:
         self._closed = True
