@@ -50,6 +50,7 @@ class FakeHub:
 
     def close(self, session_id: str) -> None:
         server = self.servers.pop(session_id, None)
+        self.controls.pop(session_id, None)  # it holds the session: keep nothing of a closed one
         if server is not None:
             server.stop()
         self.closed.append(session_id)

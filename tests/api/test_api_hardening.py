@@ -14,7 +14,7 @@ import httpx
 import pytest
 import uvicorn
 import viser
-from websockets.exceptions import InvalidStatus
+from websockets.exceptions import ConnectionClosed, InvalidStatus
 from websockets.sync.client import connect
 from websockets.typing import Subprotocol
 
@@ -301,3 +301,176 @@ def test_play_of_bad_files_is_409_never_500(srv: Served, bad_files: dict[str, An
             else:
                 assert "cannot be played back" in r.json()["detail"]
         assert h.post("/api/recordings/bad-start-1e12/play").status_code == 409
+
+
+# -- 4. the lock is a credential -----------------------------------------------------------------
+@pytest.fixture(scope="module")
+def viewer_srv() -> Iterator[Served]:
+    """The real viewer hub (viser GUI through the relay); REST leases of 0.5 s."""
+    from telesar.viz.hub import ViewerHub
+
+    with Served(Settings(viewer=True, default_session=False, lease_factor=0.5), ViewerHub()) as s:
+        yield s
+
+
+def _lock(h: httpx.Client, sid: str) -> dict[str, Any]:
+    return dict(h.get(f"/api/sessions/{sid}/lock").json())
+
+
+def _until(fn: Any, what: str, timeout: float = 15.0) -> Any:
+    deadline = time.monotonic() + timeout
+    while not (value := fn()):
+        assert time.monotonic() < deadline, what
+        time.sleep(0.02)
+    return value
+
+
+def test_lock_name_grants_nothing_and_the_viewer_obeys_and_takes_the_lock(viewer_srv: Served) -> None:
+    from telesar.viz.wire import ViserClient
+
+    with httpx.Client(base_url=viewer_srv.url, timeout=60) as h:
+        sid = new_manual(h)
+        base = f"/api/sessions/{sid}"
+        lease = h.post(f"{base}/lock", json={"client": "alice"}).json()["lease"]
+        alice = {"X-Telesar-Lease": lease}
+        # The name, shown to everyone, is not enough to write, renew or release, nor to
+        # receive the lease.
+        shown = _lock(h, sid)
+        assert shown["holder"] == "alice" and "lease" not in shown
+        r = h.post(f"{base}/lock", json={"client": "alice"})
+        assert r.status_code == 409 and "lease" not in r.json()
+        assert h.put(f"{base}/operator", json=GOAL, headers={"X-Telesar-Client": "alice"}).status_code == 409
+        assert h.delete(f"{base}/lock", headers={"X-Telesar-Client": "alice"}).status_code == 409
+        assert h.put(f"{base}/operator", json=GOAL, headers=alice).status_code == 200
+        with ViserClient(f"{viewer_srv.ws}/viewer/{sid}") as c:
+            c.wait_for(lambda c: c.gui_by_label("Take control") and c.gui_by_label("Pause"), timeout=20)
+            # While alice holds it, the viewer's Pause, Reset and Take control are refused.
+            for label in ("Pause", "Reset", "Take control"):
+                n = len(c.notifications)
+                c.click(label)
+                c.wait_for(lambda c, n=n: len(c.notifications) > n, timeout=10)
+                h.put(f"{base}/operator", json=GOAL, headers=alice)  # alice keeps her lease alive
+            assert h.get(f"{base}/state").json()["paused"] is False
+            assert _lock(h, sid)["holder"] == "alice"
+            assert h.delete(f"{base}/lock", headers=alice).status_code == 204
+            # Now the viewer takes it: REST writes without its lease are refused ...
+            c.click("Take control")
+            holder = _until(lambda: (_lock(h, sid)["holder"] or "").startswith("viewer-"), "viewer lock")
+            assert holder and _lock(h, sid)["kind"] == "viewer"
+            assert h.post(f"{base}/pause").status_code == 409
+            # ... and its own Pause works.
+            c.click("Pause")
+            _until(lambda: h.get(f"{base}/state").json()["paused"], "the viewer's pause")
+        # The viewer left: its lock is released.
+        _until(lambda: _lock(h, sid)["holder"] is None, "lock released on the viewer's disconnect")
+        h.delete(base)
+
+
+def test_silent_stream_holder_loses_the_lock(viewer_srv: Served) -> None:
+    with httpx.Client(base_url=viewer_srv.url, timeout=60) as h:
+        sid = new_manual(h)
+        with connect(f"{viewer_srv.ws}/api/sessions/{sid}/stream?client=gizmo&hz=5", open_timeout=10) as ws:
+            ws.send(json.dumps({"operator": GOAL}))
+            _until(lambda: _lock(h, sid)["holder"] == "gizmo", "stream lock")
+            # The holder says nothing more (suspended, or gone without closing).
+            _until(lambda: _lock(h, sid)["holder"] is None, "lock released after the lease time")
+            error = _until(
+                lambda: (f := json.loads(ws.recv(timeout=5))).get("type") == "error" and f, "error frame"
+            )
+            assert error["status"] == 408 and "released" in error["detail"]
+        h.delete(f"/api/sessions/{sid}")
+
+
+# -- 5. expensive reads and rate limits ------------------------------------------------------
+def test_telemetry_is_bounded(srv: Served) -> None:
+    with httpx.Client(base_url=srv.url, timeout=60) as h:
+        r = h.get("/api/sessions/default/telemetry", params={"seconds": 10, "hz": 1000})
+        assert r.status_code == 422 and "at most 250000 values" in r.text
+        r = h.get("/api/sessions/default/telemetry", params={"seconds": 2, "hz": 1000, "fields": "t,q_m"})
+        assert r.status_code == 200 and len(r.content) < 4 * 2**20
+
+
+def test_reads_are_limited_per_address_whatever_the_headers() -> None:
+    settings = Settings(
+        viewer=False, default_session=True, read_rate_limit=2, read_rate_burst=10, rate_limit=2, rate_burst=10
+    )
+    with Served(settings) as s, httpx.Client(base_url=s.url, timeout=30) as h:
+        codes = [h.get("/api/sessions/default/state").status_code for _ in range(20)]
+        assert codes[:9] == [200] * 9 and 429 in codes
+        for chosen in (
+            {"X-Forwarded-For": "10.1.2.3"},
+            {"X-Telesar-Client": "fresh"},
+            {"X-Real-IP": "10.0.0.9"},
+        ):
+            assert h.get("/api/sessions/default/state", headers=chosen).status_code == 429
+        assert h.get("/api/health").status_code == 200  # liveness is never limited
+        # Stream messages share the address's write allowance: three connections do not
+        # get three allowances.
+        refused = 0
+        conns = [connect(f"{s.ws}/api/sessions/default/stream?hz=1", open_timeout=10) for _ in range(3)]
+        try:
+            for ws in conns:
+                for _ in range(6):
+                    ws.send(json.dumps({"hz": 1}))
+            for ws in conns:
+                deadline = time.monotonic() + 2.0
+                with pytest.raises(TimeoutError):
+                    while time.monotonic() < deadline:
+                        f = json.loads(ws.recv(timeout=max(0.01, deadline - time.monotonic())))
+                        refused += f.get("type") == "error" and f.get("status") == 429
+                    raise TimeoutError
+        finally:
+            for ws in conns:
+                ws.close()
+        assert refused >= 18 - 10 - 2  # 18 messages, a burst of 10 (+ ~2 refilled)
+
+
+# -- 6. resource limits -------------------------------------------------------------------------
+def test_stream_refuses_big_and_malformed_messages(srv: Served) -> None:
+    url = f"{srv.ws}/api/sessions/default/stream?hz=1"
+    with connect(url, open_timeout=10, max_size=None) as ws:
+        json.loads(ws.recv(timeout=5))
+        for bad in ("[" * 30_000 + "]" * 30_000, "{", '{"hz": 1e999}', '{"operator": 5}', b"\x00\x01"):
+            ws.send(bad)
+            while (f := json.loads(ws.recv(timeout=5))).get("type") != "error":
+                pass
+            assert f["status"] in (400, 413, 422), (bad[:10], f)
+        ws.send(json.dumps({"hz": 1}))  # still open and answering
+        ws.send("x" * (64 * 1024 + 1))  # beyond the limit: refused while being read
+        with pytest.raises(ConnectionClosed) as exc:
+            while True:
+                ws.recv(timeout=10)
+        assert exc.value.rcvd is not None and exc.value.rcvd.code == 1009
+    assert httpx.get(f"{srv.url}/api/health", timeout=10).status_code == 200
+
+
+def test_half_sent_requests_time_out_and_connections_are_capped(srv: Served) -> None:
+    with socket.create_connection(("127.0.0.1", srv.port), timeout=15) as slow:
+        slow.sendall(b"GET /api/health HTTP/1.1\r\nHost: 127.0.0.1\r\nX-Slow: ")
+        assert slow.recv(1024) == b""  # closed by the header timeout (1 s here), not left open
+    idle = [socket.create_connection(("127.0.0.1", srv.port), timeout=15) for _ in range(70)]
+    try:
+        r = httpx.get(f"{srv.url}/api/health", timeout=15)
+        assert r.status_code == 503  # beyond max_connections (64 here)
+    finally:
+        for sock in idle:
+            sock.close()
+    _until(lambda: httpx.get(f"{srv.url}/api/health", timeout=15).status_code == 200, "served again")
+
+
+def test_session_churn_returns_its_memory(srv: Served) -> None:
+    from telesar.api.memory import rss_bytes
+
+    with httpx.Client(base_url=srv.url, timeout=60) as h:
+
+        def cycle() -> None:
+            sid = h.post("/api/sessions", json={}).json()["id"]
+            assert h.delete(f"/api/sessions/{sid}").status_code == 204
+
+        for _ in range(5):  # warm-up: allocator arenas and caches
+            cycle()
+        start = rss_bytes()
+        for _ in range(20):
+            cycle()
+        grown = (rss_bytes() - start) / 2**20
+    assert grown < 10, f"{grown:.1f} MiB more after 20 create/delete cycles"

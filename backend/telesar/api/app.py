@@ -22,7 +22,18 @@ from fastapi.responses import HTMLResponse
 from fastapi.staticfiles import StaticFiles
 
 import telesar
-from telesar.api import errors, experiments, health, laws, playback, recordings, sessions, stream, viser_relay
+from telesar.api import (
+    errors,
+    experiments,
+    health,
+    laws,
+    memory,
+    playback,
+    recordings,
+    sessions,
+    stream,
+    viser_relay,
+)
 from telesar.api.jsonutil import SafeJSONResponse
 from telesar.api.limits import redact_access_logs
 from telesar.api.manager import DEFAULT_ID, Hub, SessionManager
@@ -66,6 +77,7 @@ def create_app(
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         redact_access_logs()  # after uvicorn configured logging: no ?token= in the access log
+        memory.freeze_startup()  # later collections skip the ~100k objects of the imports
         switch_interval = sys.getswitchinterval()
         sys.setswitchinterval(settings.switch_interval_ms / 1000.0)  # the runner waits less for the GIL
         hub = (hub_factory or default_hub)() if settings.viewer else None

@@ -16,6 +16,7 @@ from typing import Any, Protocol
 import anyio.to_thread
 import numpy as np
 
+from telesar.api import memory
 from telesar.api.driving import ControlLock
 from telesar.api.recording_store import RecordingStore
 from telesar.api.schemas import SessionCreate
@@ -227,6 +228,8 @@ class SessionManager:
                 await anyio.to_thread.run_sync(self.hub.close, session_id)
             except Exception:
                 log.exception("viewer for session %s failed to close", session_id)
+        del entry
+        await anyio.to_thread.run_sync(memory.release)  # its cycles freed, the pages back to the OS
 
     def _detach(self, entry: ManagedSession) -> None:
         if entry.runner is not None:

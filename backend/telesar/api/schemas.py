@@ -353,8 +353,9 @@ class LockInfo(_Response):
 
     session: str = Field(description="session id")
     holder: str | None = Field(description="the client that drives, or null: anyone may write")
-    kind: Literal["rest", "stream"] | None = Field(
-        description="rest: taken by POST .../lock; stream: by a state-stream client's operator message"
+    kind: Literal["rest", "stream", "viewer"] | None = Field(
+        description="rest: taken by POST .../lock; stream: by a state-stream client's operator message; "
+        "viewer: by a 3D viewer's Take control"
     )
     since: float | None = Field(description="when it was taken, Unix time [s]")
     expires_in: float | None = Field(

@@ -237,7 +237,7 @@ def _telemetry(entry: ManagedSession, seconds: float, hz: float, fields: str | N
         names = wanted
     stride = max(1, round(1.0 / (hz * DT)))
     rows = round(seconds / DT)
-    out_rows = -(-min(rows, tl.count, tl.capacity) // stride)
+    out_rows = -(-min(rows, tl.capacity) // stride)  # what was asked for, however much is buffered
     values = out_rows * sum(tl.fields[n] for n in names)
     if values > MAX_TELEMETRY_VALUES:
         raise ParameterError(
