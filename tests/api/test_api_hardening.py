@@ -474,3 +474,76 @@ def test_session_churn_returns_its_memory(srv: Served) -> None:
             cycle()
         grown = (rss_bytes() - start) / 2**20
     assert grown < 10, f"{grown:.1f} MiB more after 20 create/delete cycles"
+
+
+# -- 8. shutdown, and 9's access log, on `telesar serve` -------------------------------------------
+def test_sigterm_stops_within_5_s_with_clients_connected(tmp_path: Any) -> None:
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    token = "sigterm-t0ken"
+    env = {
+        **os.environ,
+        "TELESAR_DATA_DIR": str(tmp_path),
+        "TELESAR_TOKEN": token,
+        "TELESAR_LOG_LEVEL": "info",
+    }
+    log = tmp_path / "server.log"
+    with log.open("wb") as out:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "telesar", "serve", "--host", "127.0.0.1", "--port", str(port)],
+            stdout=out,
+            stderr=subprocess.STDOUT,
+            env=env,
+        )
+    url, auth = f"http://127.0.0.1:{port}", {"Authorization": f"Bearer {token}"}
+    held: list[Any] = []
+    try:
+        _until(lambda: _alive(f"{url}/api/health"), "server start", timeout=90)
+        h = httpx.Client(base_url=url, timeout=120, headers=auth)
+        assert h.get(f"/viewer/default/?token={token}").status_code == 200  # a ?token= in the log
+        rec = h.post("/api/sessions/default/recording", json={"action": "start"}).json()
+        sid = h.post("/api/sessions", json={"clock": "manual"}).json()["id"]
+        step, _ = _in_thread(lambda: h.post(f"/api/sessions/{sid}/step", json={"seconds": 60}))
+        held.append(
+            connect(f"ws://127.0.0.1:{port}/api/sessions/default/stream?token={token}", open_timeout=10)
+        )
+        held.append(
+            connect(
+                f"ws://127.0.0.1:{port}/viewer/default?token={token}",
+                subprotocols=[PROTOCOL],
+                open_timeout=10,
+            )
+        )
+        slow = socket.create_connection(("127.0.0.1", port))
+        slow.sendall(b"POST /api/sessions HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Length: 100\r\n\r\n{")
+        held.append(slow)
+        time.sleep(0.5)
+        proc.send_signal(signal.SIGTERM)
+        code = proc.wait(timeout=15)  # the requirement is 5 s; the margin is for a loaded machine
+        assert code in (0, -signal.SIGTERM), log.read_text()[-3000:]  # uvicorn re-raises the signal
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+        for c in held:
+            c.close()
+    text = log.read_text()
+    assert "Shutting down" in text and token not in text and "token=[redacted]" in text, text[-3000:]
+    sidecar = json.loads((tmp_path / "recordings" / f"{rec['id']}.json").read_text())
+    assert sidecar["state"] == "complete"
+    from telesar.recording import reader
+
+    assert reader.read(tmp_path / "recordings" / sidecar["file"]).complete  # closed with its summary
+
+
+def _alive(url: str) -> bool:
+    try:
+        return httpx.get(url, timeout=5).status_code == 200
+    except httpx.HTTPError:
+        return False

@@ -30,6 +30,8 @@ STEP_CHUNK = 20
 MAX_LONG_STEPS = 2
 
 _gate = threading.BoundedSemaphore(MAX_LONG_STEPS)
+#: Set when the server stops: steps in progress end at their next chunk.
+stopping = threading.Event()
 _stepping: set[int] = set()
 _stepping_lock = threading.Lock()
 
@@ -63,7 +65,7 @@ def _chunked_step(entry: ManagedSession, n: int) -> None:
     handle = entry.handle
     done = 0
     try:
-        while done < n and not handle.removed:
+        while done < n and not handle.removed and not stopping.is_set():
             k = min(STEP_CHUNK, n - done)
             handle.step_ticks(k)
             done += k
