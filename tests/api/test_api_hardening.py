@@ -509,7 +509,7 @@ def test_sigterm_stops_within_5_s_with_clients_connected(tmp_path: Any) -> None:
         assert h.get(f"/viewer/default/?token={token}").status_code == 200  # a ?token= in the log
         rec = h.post("/api/sessions/default/recording", json={"action": "start"}).json()
         sid = h.post("/api/sessions", json={"clock": "manual"}).json()["id"]
-        step, _ = _in_thread(lambda: h.post(f"/api/sessions/{sid}/step", json={"seconds": 60}))
+        step, stepped = _in_thread(lambda: h.post(f"/api/sessions/{sid}/step", json={"seconds": 60}))
         held.append(
             connect(f"ws://127.0.0.1:{port}/api/sessions/default/stream?token={token}", open_timeout=10)
         )
@@ -527,6 +527,8 @@ def test_sigterm_stops_within_5_s_with_clients_connected(tmp_path: Any) -> None:
         proc.send_signal(signal.SIGTERM)
         code = proc.wait(timeout=15)  # the requirement is 5 s; the margin is for a loaded machine
         assert code in (0, -signal.SIGTERM), log.read_text()[-3000:]  # uvicorn re-raises the signal
+        step.join(10)
+        assert stepped["result"].status_code == 200 and stepped["result"].json()["tick"] < 60_000  # cut short
     finally:
         if proc.poll() is None:
             proc.kill()
