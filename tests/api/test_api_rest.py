@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+import time
 from typing import Any
 
 import numpy as np
@@ -445,23 +446,20 @@ def test_unknown_experiment_lists_the_valid_names(client: TestClient) -> None:
     assert client.get("/api/experiments").json() == experiments.names()
 
 
-def test_experiment_route_returns_the_registry_result(
-    client: TestClient, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    """The route returns registry.run(name) unchanged (the object `--json` prints), off the
-    event loop; a NaN in a result becomes null. (The real run: test_experiment_E1_matches_cli.)"""
-    from telesar.experiments import registry as experiments
-
-    calls = []
-
-    def fake_run(name: str) -> dict[str, Any]:
-        calls.append(name)
-        return {"experiment": name, "metrics": {"x": 1.5, "bad": float("nan")}, "paper": {}}
-
-    monkeypatch.setattr(experiments, "run", fake_run)
-    r = client.post("/api/experiments/E2")
-    assert r.status_code == 200 and calls == ["E2"]
-    assert r.json() == {"experiment": "E2", "metrics": {"x": 1.5, "bad": None}, "paper": {}}
+def test_experiment_is_a_job_that_can_be_cancelled(client: TestClient) -> None:
+    """POST answers 202 at once with a job; GET polls it; DELETE cancels it (its process
+    ends). (The real run to the end: test_experiment_E1_matches_cli.)"""
+    r = client.post("/api/experiments/E1")
+    assert r.status_code == 202, r.text
+    job = r.json()
+    assert job["status"] in ("queued", "running") and job["result"] is None
+    assert r.headers["location"] == job["url"] == f"/api/experiments/jobs/{job['id']}"
+    assert client.get(job["url"]).json()["experiment"] == "E1"
+    assert any(j["id"] == job["id"] for j in client.get("/api/experiments/jobs").json())
+    assert client.delete(job["url"]).status_code == 204
+    polled = client.get(job["url"]).json()
+    assert polled["status"] == "cancelled" and polled["result"] is None
+    assert client.get("/api/experiments/jobs/nope").status_code == 404
 
 
 @pytest.mark.slow
@@ -475,5 +473,9 @@ def test_experiment_E1_matches_cli(client: TestClient) -> None:
     )
     r = client.post("/api/experiments/E1")
     out, _ = cli.communicate(timeout=300)
-    assert r.status_code == 200 and cli.returncode == 0
-    assert r.json() == json.loads(out)
+    assert r.status_code == 202 and cli.returncode == 0
+    deadline = time.monotonic() + 300
+    while (job := client.get(r.json()["url"]).json())["status"] in ("queued", "running"):
+        assert time.monotonic() < deadline
+        time.sleep(0.5)
+    assert job["status"] == "done" and job["result"] == json.loads(out)

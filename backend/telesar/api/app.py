@@ -24,6 +24,7 @@ from fastapi.staticfiles import StaticFiles
 import telesar
 from telesar.api import (
     errors,
+    experiment_jobs,
     experiments,
     health,
     laws,
@@ -34,6 +35,7 @@ from telesar.api import (
     stream,
     viser_relay,
 )
+from telesar.api.experiment_jobs import Jobs
 from telesar.api.jsonutil import SafeJSONResponse
 from telesar.api.limits import redact_access_logs
 from telesar.api.manager import DEFAULT_ID, Hub, SessionManager
@@ -86,7 +88,7 @@ def create_app(
         app.state.manager = manager
         app.state.settings = settings
         app.state.started = time.time()
-        app.state.experiments = asyncio.Semaphore(1)
+        app.state.experiment_jobs = Jobs()  # experiments run as jobs, one at a time
         app.state.telemetry = asyncio.Semaphore(1)  # telemetry bodies are built one at a time
         try:
             if settings.default_session:
@@ -94,6 +96,7 @@ def create_app(
             yield
         finally:
             playback.stopping.set()  # fast-forwards in progress give up
+            await app.state.experiment_jobs.close()
             await manager.close()
             sys.setswitchinterval(switch_interval)
 
@@ -106,7 +109,7 @@ def create_app(
         default_response_class=SafeJSONResponse,
     )
     errors.install(app)
-    for module in (health, laws, sessions, recordings, experiments, stream, viser_relay):
+    for module in (health, laws, sessions, recordings, experiments, experiment_jobs, stream, viser_relay):
         app.include_router(module.router)
     writes = RateLimiter(settings.rate_limit, settings.rate_burst) if settings.rate_limit > 0 else None
     reads = (
