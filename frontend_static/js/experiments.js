@@ -10,11 +10,13 @@
 // Any object holding numeric arrays (e.g. series.impedance = {t: [...], F_o_N: [...]})
 // becomes a uPlot plot; an array called t/time is the x axis [s].
 
-import { post } from "./api.js";
+import { api, post } from "./api.js";
 import { destroyPlot, linePlot, PALETTE } from "./plots.js";
 import { $, clearMessage, fmt, h, showError } from "./ui.js";
 
 const NAMES = ["E1", "E2", "E3", "E4", "E5"];
+/** How often a running experiment job is polled [ms]. */
+const POLL_MS = 500;
 /** Arrays at least this long are time series (plotted); shorter ones are table values. */
 const MIN_SERIES = 8;
 const MAX_LINES = 8;
@@ -61,7 +63,7 @@ async function run(name) {
       clearInterval(running.timer);
       running.timer = setInterval(tick, 200);
       try {
-        const result = await post(`api/experiments/${encodeURIComponent(n)}`, {}, { signal: controller.signal });
+        const result = await runJob(n, controller.signal);
         showResult({ experiment: n, ...result }, (performance.now() - started) / 1000);
         clearMessage(`experiment-${n}`);
         if (names.length > 1) bar.value = i + 1;
@@ -75,6 +77,28 @@ async function run(name) {
     running = null;
     $("#exp-progress").hidden = true;
     setButtons(false);
+  }
+}
+
+/** POST starts a job (202); poll it until done and return its result. Cancel = DELETE it. */
+async function runJob(name, signal) {
+  const job = await post(`api/experiments/${encodeURIComponent(name)}`, {}, { signal });
+  const path = String(job.url).replace(/^\//, "");
+  const cancel = () => api("DELETE", path).catch(() => {});
+  signal.addEventListener("abort", cancel, { once: true });
+  try {
+    for (;;) {
+      const polled = await api("GET", path, undefined, { signal });
+      if (polled.status === "done") return polled.result;
+      if (polled.status === "failed") throw new Error(`${name} failed on the server: ${polled.error}`);
+      if (polled.status === "cancelled") throw new DOMException("cancelled", "AbortError");
+      await new Promise((resolve, reject) => {
+        const timer = setTimeout(resolve, POLL_MS);
+        signal.addEventListener("abort", () => { clearTimeout(timer); reject(new DOMException("cancelled", "AbortError")); }, { once: true });
+      });
+    }
+  } finally {
+    signal.removeEventListener("abort", cancel);
   }
 }
 
