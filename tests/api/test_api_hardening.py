@@ -549,3 +549,20 @@ def _alive(url: str) -> bool:
         return httpx.get(url, timeout=5).status_code == 200
     except httpx.HTTPError:
         return False
+
+
+# -- 10. the contract -------------------------------------------------------------------------
+def test_schemathesis_bounded_pass_finds_nothing() -> None:
+    """A short schemathesis run (the 2-minute one: `python benchmarks/contract.py`)."""
+    import importlib.util
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "benchmarks" / "contract.py"
+    spec = importlib.util.spec_from_file_location("contract", path)
+    assert spec is not None and spec.loader is not None
+    contract = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(contract)
+    result = contract.run(seconds=15)
+    assert result["exit_code"] == 0 and result["failures"] == 0 and result["errors"] == 0, result["output"][
+        -4000:
+    ]

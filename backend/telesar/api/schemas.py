@@ -399,4 +399,6 @@ class ErrorBody(BaseModel):
 
 class LockConflict(BaseModel):
     detail: str
-    holder: str = Field(description="the client that holds the control lock")
+    holder: str | None = Field(
+        default=None, description="the client that holds the control lock (null: the conflict is with the session state)"
+    )

@@ -26,6 +26,7 @@ from websockets.exceptions import ConnectionClosed
 from websockets.typing import Subprotocol
 
 from telesar.api.manager import SessionManager
+from telesar.api.schemas import ErrorBody
 from telesar.viz.guard import RELAY_HEADER
 
 router = APIRouter(tags=["viewer"])
@@ -33,6 +34,8 @@ log = logging.getLogger("telesar.api")
 
 #: Largest message relayed [bytes] (viser's own limit).
 MAX_MESSAGE = 50 * 1024 * 1024
+#: The JSON error body of the page's 404 and 503 (the page itself is HTML).
+_ERROR = ErrorBody.model_json_schema()
 #: Close codes that may not be sent in a close frame.
 _RESERVED = {1005, 1006, 1015}
 
@@ -56,6 +59,10 @@ async def viewer_redirect(session_id: str) -> RedirectResponse:
     "/viewer/{session_id}/",
     response_class=HTMLResponse,
     summary="The 3D viewer of a session (viser client page)",
+    responses={
+        404: {"description": "unknown session", "content": {"application/json": {"schema": _ERROR}}},
+        503: {"description": "the 3D viewer is disabled", "content": {"application/json": {"schema": _ERROR}}},
+    },
 )
 async def viewer_page(session_id: str, request: Request) -> HTMLResponse:
     manager = _manager(request.app)
