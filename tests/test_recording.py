@@ -93,20 +93,20 @@ def test_cli_replay(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
 
 CHILD = textwrap.dedent(
     """
-    import sys, time
+    import sys
     from telesar.sim.session import Session, SessionConfig
     s = Session(SessionConfig(scenario="dual_master"))
-    s.start_recording(sys.argv[1])
+    rec = s.start_recording(sys.argv[1])
+    # The recorder's clock is the sim time: it flushes every 0.5 s of the run, however fast
+    # or slow this machine steps it (a wall clock made the test depend on the load).
+    rec.clock = lambda: s.t
+    rec._last_flush = s.t
     s.set_operator_goal(s.snapshot().target_position + [0.03, 0, 0], [1, 0, 0, 0], 0.0)
-    t0 = time.monotonic()
     print("started", flush=True)
-    while True:  # real time: 10 ticks per 10 ms of wall clock
+    while True:
         s.step(10)
         if s.tick % 50 == 0:
             print(s.t, flush=True)  # the parent learns how far the run got
-        lag = s.t - (time.monotonic() - t0)
-        if lag > 0:
-            time.sleep(lag)
     """
 )
 
@@ -121,7 +121,10 @@ def test_kill_9_keeps_all_but_the_last_second(tmp_path: Path) -> None:
         target=lambda: progress.extend(float(x) for x in child.stdout), daemon=True
     )
     reader_thread.start()
-    time.sleep(3.0)
+    deadline = time.monotonic() + 120
+    while not progress or progress[-1] < 1.5:  # the run got past 1.5 s of sim time
+        assert time.monotonic() < deadline and child.poll() is None, "the child did not progress"
+        time.sleep(0.05)
     os.kill(child.pid, signal.SIGKILL)
     child.wait()
     reader_thread.join(timeout=5)
@@ -153,3 +156,21 @@ def test_playback_session_reenacts_the_recording(tmp_path: Path) -> None:
         if theirs is not None:
             np.testing.assert_array_equal(p.record_state()["q_s"], theirs["q_s"])
     assert p.law.name == "impedance" and p.params["K"][0] == 40.0  # the recorded switches happened
+
+
+def test_recorder_flushes_on_its_injected_clock(tmp_path: Path) -> None:
+    """The flush is due after flush_interval of the recorder's clock, not of the wall."""
+    from telesar.recording.writer import McapRecorder
+
+    now = [0.0]
+    rec = McapRecorder(tmp_path / "clock.mcap", {"session": {}}, flush_interval=0.5, clock=lambda: now[0])
+    size = rec.bytes
+    rec.write("/telesar/event", 1, {"tick": 1, "kind": "x", "reason": "y"})
+    assert rec.bytes == size  # 0 s on its clock: still in the chunk
+    now[0] = 0.49
+    rec.write("/telesar/event", 2, {"tick": 2, "kind": "x", "reason": "y"})
+    assert rec.bytes == size
+    now[0] = 0.5
+    rec.write("/telesar/event", 3, {"tick": 3, "kind": "x", "reason": "y"})
+    assert rec.bytes > size  # due: the chunk went to the file
+    rec.close()

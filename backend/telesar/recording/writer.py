@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import IO, Any
 
@@ -50,7 +51,13 @@ def _default(o: Any) -> Any:
 class McapRecorder:
     """Writes one recording. Not thread-safe: call from the thread that steps the session."""
 
-    def __init__(self, path: str | Path, config: dict[str, Any], flush_interval: float = 0.5) -> None:
+    def __init__(
+        self,
+        path: str | Path,
+        config: dict[str, Any],
+        flush_interval: float = 0.5,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file: IO[bytes] = open(self.path, "wb")  # noqa: SIM115  (closed in close())
@@ -65,7 +72,8 @@ class McapRecorder:
                 topic=topic, message_encoding="json", schema_id=sid
             )
         self.flush_interval = flush_interval
-        self._last_flush = time.monotonic()
+        self.clock = clock  # [s]; injectable, so a test decides when a flush is due
+        self._last_flush = clock()
         self.messages = 0
         self.first_tick: int | None = None
         self.last_tick: int | None = None
@@ -83,14 +91,14 @@ class McapRecorder:
         if self.first_tick is None:
             self.first_tick = tick
         self.last_tick = tick
-        if time.monotonic() - self._last_flush >= self.flush_interval:
+        if self.clock() - self._last_flush >= self.flush_interval:
             self.flush()
 
     def flush(self) -> None:
         """Finish the chunk in progress and hand it to the OS."""
         if not self.closed:
             self._writer.flush()
-            self._last_flush = time.monotonic()
+            self._last_flush = self.clock()
 
     def close(self) -> None:
         """Write the summary and close the file (idempotent)."""
