@@ -110,7 +110,7 @@ class Settings(BaseSettings):
         default=10.0, gt=0, le=600, description="time a client has to send a request's headers [s]"
     )
     max_recording_bytes: int = Field(
-        default=512 * 1024 * 1024, ge=1024 * 1024, le=1 << 40, description="a recording stops at this size"
+        default=512 * 1024 * 1024, ge=64 * 1024, le=1 << 40, description="a recording stops at this size [bytes]"
     )
     max_recording_s: float = Field(
         default=3600.0, gt=0, le=7 * 86400, description="a recording stops after this wall time [s]"

@@ -566,3 +566,16 @@ def test_schemathesis_bounded_pass_finds_nothing() -> None:
     assert result["exit_code"] == 0 and result["failures"] == 0 and result["errors"] == 0, result["output"][
         -4000:
     ]
+
+
+def test_recording_stops_at_its_size_limit() -> None:
+    settings = Settings(viewer=False, default_session=True, max_recording_bytes=64 * 1024)
+    with Served(settings) as s, httpx.Client(base_url=s.url, timeout=60) as h:
+        rec = h.post("/api/sessions/default/recording", json={"action": "start"}).json()
+        _until(
+            lambda: h.get("/api/sessions/default/state").json()["recording"] is None,
+            "the recording stopped itself",
+            timeout=120,
+        )
+        info = next(r for r in h.get("/api/recordings").json() if r["id"] == rec["id"])
+        assert info["state"] == "complete" and 64 * 1024 < info["bytes"] < 4 * 2**20

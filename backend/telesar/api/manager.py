@@ -18,6 +18,7 @@ import numpy as np
 
 from telesar.api import memory
 from telesar.api.driving import ControlLock
+from telesar.api.recording_limits import over_limit
 from telesar.api.recording_store import RecordingStore
 from telesar.api.schemas import SessionCreate
 from telesar.arms.rotation import mat_to_quat
@@ -130,6 +131,12 @@ class SessionManager:
                     entry.driving.expire()
                 except Exception:
                     log.exception("control lock of session %s", entry.id)
+            for entry in over_limit(self.recordings, list(self.sessions.values()), self.settings):
+                log.warning("recording of session %s reached its size or length limit: stopped", entry.id)
+                try:
+                    await anyio.to_thread.run_sync(self.recordings.stop, entry)
+                except Exception:
+                    log.exception("recording of session %s failed to close", entry.id)
 
     def runners(self) -> list[Runner]:
         if self.settings.runner == "shared":

@@ -400,5 +400,6 @@ class ErrorBody(BaseModel):
 class LockConflict(BaseModel):
     detail: str
     holder: str | None = Field(
-        default=None, description="the client that holds the control lock (null: the conflict is with the session state)"
+        default=None,
+        description="the client that holds the control lock (null: the conflict is with the session state)",
     )

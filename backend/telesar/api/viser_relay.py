@@ -61,7 +61,10 @@ async def viewer_redirect(session_id: str) -> RedirectResponse:
     summary="The 3D viewer of a session (viser client page)",
     responses={
         404: {"description": "unknown session", "content": {"application/json": {"schema": _ERROR}}},
-        503: {"description": "the 3D viewer is disabled", "content": {"application/json": {"schema": _ERROR}}},
+        503: {
+            "description": "the 3D viewer is disabled",
+            "content": {"application/json": {"schema": _ERROR}},
+        },
     },
 )
 async def viewer_page(session_id: str, request: Request) -> HTMLResponse:
