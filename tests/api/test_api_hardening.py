@@ -384,10 +384,30 @@ def test_silent_stream_holder_loses_the_lock(viewer_srv: Served) -> None:
 # -- 5. expensive reads and rate limits ------------------------------------------------------
 def test_telemetry_is_bounded(srv: Served) -> None:
     with httpx.Client(base_url=srv.url, timeout=60) as h:
+        # The review's 22 MiB request: refused once the buffer holds that much, else small.
         r = h.get("/api/sessions/default/telemetry", params={"seconds": 10, "hz": 1000})
-        assert r.status_code == 422 and "at most 250000 values" in r.text
+        assert (r.status_code == 422 and "at most 250000 values" in r.text) or (
+            r.status_code == 200 and len(r.content) < 4 * 2**20
+        )
         r = h.get("/api/sessions/default/telemetry", params={"seconds": 2, "hz": 1000, "fields": "t,q_m"})
         assert r.status_code == 200 and len(r.content) < 4 * 2**20
+
+
+def test_telemetry_spends_a_budget_of_numbers(monkeypatch: pytest.MonkeyPatch) -> None:
+    from telesar.api import limits
+
+    monkeypatch.setattr(limits, "TELEMETRY_RATE", 1.0)  # numbers/s: the budget does not refill here
+    monkeypatch.setattr(limits, "TELEMETRY_BURST", 100_000)
+    with (
+        Served(Settings(viewer=False, default_session=True)) as s,
+        httpx.Client(base_url=s.url, timeout=60) as h,
+    ):
+        time.sleep(0.3)
+        params = {"seconds": 0.2, "fields": "t,q_m,q_s"}  # ~1,700 numbers each
+        codes = [h.get("/api/sessions/default/telemetry", params=params).status_code for _ in range(80)]
+        assert codes[0] == 200 and 429 in codes
+        r = h.get("/api/sessions/default/telemetry", params=params)
+        assert r.status_code == 429 and int(r.headers["retry-after"]) >= 1 and "budget" in r.json()["detail"]
 
 
 def test_reads_are_limited_per_address_whatever_the_headers() -> None:

@@ -16,13 +16,24 @@
 from __future__ import annotations
 
 import asyncio
+import json
 import logging
+import math
 import re
+import time
+from collections.abc import Callable
 from typing import Any
 
+from fastapi import HTTPException, Request
 from uvicorn.protocols.http.h11_impl import H11Protocol
 
+from telesar.api.jsonutil import dumps
+from telesar.api.security import RateLimiter
 from telesar.config import Settings
+
+#: Telemetry numbers a client address may fetch per second, and in one burst.
+TELEMETRY_RATE = 1_000_000
+TELEMETRY_BURST = 3_000_000
 
 #: Largest header block [bytes] h11 buffers before refusing the request.
 MAX_HEADER_BYTES = 16 * 1024
@@ -95,3 +106,37 @@ def redact_access_logs() -> None:
         logger = logging.getLogger(name)
         if not any(isinstance(f, RedactTokens) for f in logger.filters):
             logger.addFilter(RedactTokens())
+
+
+def telemetry_charge(request: Request) -> Callable[[int], None]:
+    """A callback that takes `values` from the caller's telemetry budget (429 if empty).
+    Expensive reads cost what they cost: a 250,000-number window is 250,000 tokens."""
+    state = request.app.state
+    limiter = getattr(state, "telemetry_budget", None)
+    if limiter is None:
+        limiter = state.telemetry_budget = RateLimiter(TELEMETRY_RATE, TELEMETRY_BURST)
+    key = request.client.host if request.client is not None else "?"
+
+    def charge(values: int) -> None:
+        wait = limiter.take(key, cost=float(values))
+        if wait > 0:
+            retry = max(1, math.ceil(wait))
+            raise HTTPException(
+                429,
+                f"telemetry budget spent: at most {TELEMETRY_RATE} numbers/s per client; retry after {retry} s",
+                headers={"Retry-After": str(retry)},
+            )
+
+    return charge
+
+
+def dumps_yielding(body: dict[str, Any]) -> str:
+    """`dumps` of a telemetry body, one signal at a time with the GIL handed over between
+    them (one big `json.dumps` holds it for tens of ms: the realtime runner would wait)."""
+    data = body.get("data", {})
+    parts = []
+    for name, values in data.items():
+        parts.append(f"{json.dumps(name)}:{dumps(values)}")
+        time.sleep(0)
+    head = dumps({k: v for k, v in body.items() if k != "data"})
+    return f'{head[:-1]},"data":{{{",".join(parts)}}}}}'

@@ -14,11 +14,9 @@ handshake response.
 
 from __future__ import annotations
 
-import json
-from typing import Any
 from urllib.parse import urlsplit
 
-from telesar.api.security import SAFE_METHODS, ASGIApp, Receive, Scope, Send, _headers, send_json
+from telesar.api.security import SAFE_METHODS, ASGIApp, Receive, Scope, Send, _headers, deny_ws, send_json
 from telesar.config import Settings
 
 
@@ -78,27 +76,4 @@ class OriginGuard:
         elif scope["type"] == "http":
             await send_json(send, refused[0], {"detail": refused[1]}, [])
         else:
-            await deny_websocket(scope, receive, send, *refused)
-
-
-async def deny_websocket(scope: Scope, receive: Receive, send: Send, status: int, detail: str) -> None:
-    """Refuse a WebSocket handshake with an HTTP `status` and a JSON body (a server without
-    the response extension closes it with 1008)."""
-    message: Any = await receive()  # websocket.connect
-    if message.get("type") != "websocket.connect":
-        return
-    if "websocket.http.response" in (scope.get("extensions") or {}):
-        data = json.dumps({"detail": detail}).encode()
-        await send(
-            {
-                "type": "websocket.http.response.start",
-                "status": status,
-                "headers": [
-                    (b"content-type", b"application/json"),
-                    (b"content-length", str(len(data)).encode()),
-                ],
-            }
-        )
-        await send({"type": "websocket.http.response.body", "body": data})
-    else:
-        await send({"type": "websocket.close", "code": 1008, "reason": detail[:120]})
+            await deny_ws(scope, receive, send, *refused)

@@ -92,6 +92,29 @@ async def send_json(
     await send({"type": "http.response.body", "body": data})
 
 
+async def deny_ws(scope: Scope, receive: Receive, send: Send, status: int, detail: str) -> None:
+    """Refuse a WebSocket handshake with an HTTP `status` and a JSON body (a server without
+    the response extension closes it with 1008)."""
+    message: Any = await receive()  # websocket.connect
+    if message.get("type") != "websocket.connect":
+        return
+    if "websocket.http.response" in (scope.get("extensions") or {}):
+        data = json.dumps({"detail": detail}).encode()
+        await send(
+            {
+                "type": "websocket.http.response.start",
+                "status": status,
+                "headers": [
+                    (b"content-type", b"application/json"),
+                    (b"content-length", str(len(data)).encode()),
+                ],
+            }
+        )
+        await send({"type": "websocket.http.response.body", "body": data})
+    else:
+        await send({"type": "websocket.close", "code": 1008, "reason": detail[:120]})
+
+
 class TokenBucket:
     """`rate` tokens per second up to `burst`; `take()` returns 0 or the wait [s]."""
 
@@ -102,14 +125,15 @@ class TokenBucket:
         self.tokens = float(burst)
         self.stamp = time.monotonic()
 
-    def take(self, now: float | None = None) -> float:
+    def take(self, now: float | None = None, cost: float = 1.0) -> float:
         now = time.monotonic() if now is None else now
         self.tokens = min(self.burst, self.tokens + (now - self.stamp) * self.rate)
         self.stamp = now
-        if self.tokens >= 1.0:
-            self.tokens -= 1.0
+        cost = min(cost, self.burst)  # one request never costs more than a full bucket
+        if self.tokens >= cost:
+            self.tokens -= cost
             return 0.0
-        return (1.0 - self.tokens) / self.rate
+        return (cost - self.tokens) / self.rate
 
 
 class RateLimiter:
@@ -119,7 +143,7 @@ class RateLimiter:
         self.rate, self.burst, self.max_keys = rate, burst, max_keys
         self._buckets: OrderedDict[str, TokenBucket] = OrderedDict()
 
-    def take(self, key: str) -> float:
+    def take(self, key: str, cost: float = 1.0) -> float:
         bucket = self._buckets.get(key)
         if bucket is None:
             bucket = self._buckets[key] = TokenBucket(self.rate, self.burst)
@@ -127,7 +151,7 @@ class RateLimiter:
                 self._buckets.popitem(last=False)
         else:
             self._buckets.move_to_end(key)
-        return bucket.take()
+        return bucket.take(cost=cost)
 
 
 class SharedBucket:
@@ -203,6 +227,10 @@ class Guard:
 
     # -- WebSockets ----------------------------------------------------------------------------
     async def _websocket(self, scope: Scope, receive: Receive, send: Send) -> None:
+        client = (scope.get("client") or ("?", 0))[0]
+        if self.limiter is not None and self.limiter.take(client) > 0:  # a handshake is a write
+            await deny_ws(scope, receive, send, 429, "too many requests from this client; retry later")
+            return
         if self.token is not None:
             headers = _headers(scope)
             ok, how = self._credential(scope, headers, query_ok=True)

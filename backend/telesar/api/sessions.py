@@ -7,6 +7,7 @@ naming the holder when another client holds it. E-stop never needs the lock."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Annotated, Any
 
 import anyio.to_thread
@@ -17,7 +18,8 @@ from telesar.api import schemas
 from telesar.api.deps import ClientHeader, Driven, Entry, LeaseHeader, Manager
 from telesar.api.errors import StrictJSONRoute
 from telesar.api.jobs import long_step
-from telesar.api.jsonutil import array, dumps
+from telesar.api.jsonutil import array
+from telesar.api.limits import dumps_yielding, telemetry_charge
 from telesar.api.manager import ManagedSession
 from telesar.api.state import info_dict, state_dict
 from telesar.control.base import DT
@@ -199,7 +201,11 @@ async def get_state(entry: Entry) -> dict[str, Any]:
     return state_dict(entry)
 
 
-@router.get("/{session_id}/telemetry", response_model=schemas.Telemetry, responses={**_404, **_422})
+@router.get(
+    "/{session_id}/telemetry",
+    response_model=schemas.Telemetry,
+    responses={**_404, **_422, 429: {"model": schemas.ErrorBody, "description": "telemetry budget spent"}},
+)
 async def get_telemetry(
     entry: Entry,
     request: Request,
@@ -216,12 +222,21 @@ async def get_telemetry(
 ) -> Response:
     """The recent telemetry window as arrays, oldest row first, downsampled to `hz`; at most
     MAX_TELEMETRY_VALUES numbers (~2.5 MB of JSON)."""
+    charge = telemetry_charge(request)  # a budget of numbers per second per client (telesar.api.limits)
     async with request.app.state.telemetry:  # one body at a time: bounded CPU and memory
-        text = await anyio.to_thread.run_sync(lambda: dumps(_telemetry(entry, seconds, hz, fields)))
+        text = await anyio.to_thread.run_sync(
+            lambda: dumps_yielding(_telemetry(entry, seconds, hz, fields, charge))
+        )
     return Response(text, media_type="application/json")
 
 
-def _telemetry(entry: ManagedSession, seconds: float, hz: float, fields: str | None) -> dict[str, Any]:
+def _telemetry(
+    entry: ManagedSession,
+    seconds: float,
+    hz: float,
+    fields: str | None,
+    charge: Callable[[int], None] | None = None,
+) -> dict[str, Any]:
     tl = entry.session.telemetry
     limit = tl.capacity * DT
     if seconds > limit + 1e-9:
@@ -237,7 +252,7 @@ def _telemetry(entry: ManagedSession, seconds: float, hz: float, fields: str | N
         names = wanted
     stride = max(1, round(1.0 / (hz * DT)))
     rows = round(seconds / DT)
-    out_rows = -(-min(rows, tl.capacity) // stride)  # what was asked for, however much is buffered
+    out_rows = -(-min(rows, tl.count, tl.capacity) // stride)
     values = out_rows * sum(tl.fields[n] for n in names)
     if values > MAX_TELEMETRY_VALUES:
         raise ParameterError(
@@ -245,6 +260,8 @@ def _telemetry(entry: ManagedSession, seconds: float, hz: float, fields: str | N
             f"{values} values requested (ask for fewer seconds, a lower hz or fewer fields)",
             f"at most {MAX_TELEMETRY_VALUES} values",
         )
+    if charge is not None:
+        charge(values)
     with entry.session.lock:
         window = tl.window(rows)
     data: dict[str, Any] = {}

@@ -48,6 +48,8 @@ log = logging.getLogger("telesar.api")
 #: Exceptions that only mean the client went away.
 _GONE = (WebSocketDisconnect, ConnectionError, RuntimeError, ConnectionClosed)
 
+#: Messages refused in a row (rate limit) after which the connection is closed (1008).
+FLOOD_LIMIT = 50
 #: Longest a state frame may take to send [s] before the connection is dropped.
 SEND_DEADLINE = 5.0
 MAX_HZ = 60.0
@@ -119,6 +121,7 @@ class _Stream:
         self.send_lock = asyncio.Lock()
         self.lease: Lease | None = None  # our hold on the control lock
         self.rate_changed = asyncio.Event()
+        self.refused = 0  # messages refused in a row for the rate limit
 
     async def send(self, text: str) -> None:
         async with self.send_lock:
@@ -156,8 +159,13 @@ class _Stream:
                 return
             try:
                 self.handle(self.decode(message))
+                self.refused = 0
             except BadMessageError as exc:
                 await self.error(exc.status, exc.detail, **exc.extra)
+                self.refused = self.refused + 1 if exc.status == 429 else 0
+                if self.refused > FLOOD_LIMIT:  # it does not listen: stop reading it
+                    await self.ws.close(1008, "too many messages")
+                    return
             except LockHeldError as exc:
                 await self.error(409, str(exc), holder=exc.holder)
             except ValidationError as exc:
