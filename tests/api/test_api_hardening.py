@@ -211,7 +211,7 @@ def _write(path: Any, config: Any, inputs: list[Any] = ()) -> None:  # type: ign
 @pytest.fixture(scope="module")
 def bad_files(srv: Served, tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
     """A real recording, and truncated, bit-flipped and hand-made variants of it."""
-    from telesar.sim.session import SessionConfig, config_to_dict
+    from telesar.sim.config import SessionConfig, config_to_dict
 
     with httpx.Client(base_url=srv.url, timeout=60) as h:
         sid = new_manual(h)
@@ -326,7 +326,7 @@ def _until(fn: Any, what: str, timeout: float = 15.0) -> Any:
 
 
 def test_lock_name_grants_nothing_and_the_viewer_obeys_and_takes_the_lock(viewer_srv: Served) -> None:
-    from telesar.viz.wire import ViserClient
+    from viser_wire import ViserClient
 
     with httpx.Client(base_url=viewer_srv.url, timeout=60) as h:
         sid = new_manual(h)

@@ -22,24 +22,22 @@ from fastapi.responses import HTMLResponse
 from fastapi.staticfiles import StaticFiles
 
 import telesar
-from telesar.api import (
-    errors,
-    experiment_jobs,
-    experiments,
-    health,
-    laws,
-    memory,
-    playback,
-    recordings,
-    sessions,
-    stream,
-    viser_relay,
-)
-from telesar.api.experiment_jobs import Jobs
+from telesar.api import errors, memory, playback
 from telesar.api.jsonutil import SafeJSONResponse
 from telesar.api.limits import redact_access_logs
 from telesar.api.manager import DEFAULT_ID, Hub, SessionManager
 from telesar.api.origin import OriginGuard
+from telesar.api.routes import (
+    experiment_jobs,
+    experiments,
+    health,
+    laws,
+    recordings,
+    sessions,
+    stream,
+    viewer,
+)
+from telesar.api.routes.experiment_jobs import Jobs
 from telesar.api.schemas import SessionCreate
 from telesar.api.security import CLIENT_HEADER, Guard, RateLimiter
 from telesar.config import Settings, get_settings
@@ -109,7 +107,7 @@ def create_app(
         default_response_class=SafeJSONResponse,
     )
     errors.install(app)
-    for module in (health, laws, sessions, recordings, experiments, experiment_jobs, stream, viser_relay):
+    for module in (health, laws, sessions, recordings, experiments, experiment_jobs, stream, viewer):
         app.include_router(module.router)
     writes = RateLimiter(settings.rate_limit, settings.rate_burst) if settings.rate_limit > 0 else None
     reads = (

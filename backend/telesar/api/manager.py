@@ -1,5 +1,6 @@
 """The session manager: creates and deletes sessions and attaches them to the runner, the
-viewer hub, the control lock and the recordings folder."""
+viewer hub, the control lock and the recordings folder; starts and stops recordings (the
+folder, `RecordingStore`, only keeps the files and their index)."""
 
 from __future__ import annotations
 
@@ -10,8 +11,9 @@ import threading
 import time
 import uuid
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from typing import Any, Protocol
+from dataclasses import dataclass, field, replace
+from pathlib import PurePath
+from typing import Protocol
 
 import anyio.to_thread
 import numpy as np
@@ -19,28 +21,20 @@ import numpy as np
 from telesar.api import memory
 from telesar.api.driving import ControlLock
 from telesar.api.recording_limits import over_limit
-from telesar.api.recording_store import RecordingStore
-from telesar.api.schemas import SessionCreate
-from telesar.arms.rotation import mat_to_quat
+from telesar.api.recording_store import RecordingMeta, RecordingStore
+from telesar.api.schemas import OperatorUpdate, SessionCreate
 from telesar.config import Settings
 from telesar.errors import StateError
+from telesar.recording.writer import McapRecorder
+from telesar.sim.config import Environment, SessionConfig
+from telesar.sim.controls import Controls
 from telesar.sim.runner import Runner, SessionRunner
-from telesar.sim.session import Environment, Session, SessionConfig, Snapshot
+from telesar.sim.session import Session
+from telesar.sim.snapshot import Snapshot
 
 log = logging.getLogger("telesar.api")
 
 DEFAULT_ID = "default"
-
-
-class Controls(Protocol):
-    """What a viewer may do to its session (provided by `SessionRunner`)."""
-
-    @property
-    def paused(self) -> bool: ...
-    def pause(self) -> None: ...
-    def resume(self) -> None: ...
-    def reset(self) -> None: ...
-    def stats(self) -> dict[str, Any]: ...
 
 
 class Hub(Protocol):
@@ -65,36 +59,43 @@ class ManagedSession:
     default: bool = False
     lock: threading.Lock = field(default_factory=threading.Lock)  # serialises edits
     driving: ControlLock = field(init=False)  # the control lock (telesar.api.driving)
-    recording: str | None = None  # id of the recording in progress (telesar.api.recordings)
     lease_timeout: float = 10.0  # [s] a REST control lease lasts without a write
     frame: tuple[Snapshot, bool, str] | None = None  # last stream frame: (snapshot, paused, JSON)
 
     def __post_init__(self) -> None:
-        self.driving = ControlLock(self, self.lease_timeout)
+        self.driving = ControlLock(self.id, self.lease_timeout, self._driver_changed)
+
+    def _driver_changed(self, holder: str | None) -> None:
+        """The control lock changed hands: the holder drives the session (None: nobody;
+        the master holds)."""
+        if holder is None:
+            self.session.detach_driver()
+        else:
+            self.session.attach_driver(holder)
+        self.handle.invalidate()  # attach_driver emits no event
 
     @property
     def clock(self) -> str:
         return self.handle.clock
 
+    @property
+    def recording(self) -> str | None:
+        """The id of the recording in progress (the stem of its file), or None. The
+        session's recorder is the only record of it."""
+        path = self.session.recording_path
+        return None if path is None else PurePath(path).stem
+
     def snapshot(self) -> Snapshot:
         return self.handle.snapshot()
 
-    def control(self) -> dict[str, Any]:
-        """The law and parameters in effect."""
-        with self.session.lock:
-            s = self.session
-            return {"law": s.law.name, "params": {k: v.tolist() for k, v in s.params.items()}}
-
-    def operator_goal(self) -> dict[str, Any]:
-        """The operator's goal (from REST, a stream or the viewer): position [m], wxyz,
-        swivel [rad]."""
-        with self.session.lock:
-            op = self.session.operator
-            return {
-                "position": np.asarray(op.goal_p, float).tolist(),
-                "wxyz": mat_to_quat(op.goal_R).tolist(),
-                "swivel": float(op.goal_swivel),
-            }
+    def set_goal(self, body: OperatorUpdate) -> None:
+        """Give the session the operator goal `body`; omitted wxyz / swivel keep the current
+        goal's (ParameterError: nothing changes)."""
+        with self.lock:
+            goal = self.session.operator_goal()
+            wxyz = body.wxyz if body.wxyz is not None else goal["wxyz"]
+            swivel = body.swivel if body.swivel is not None else goal["swivel"]
+            self.session.set_operator_goal(np.asarray(body.position), np.asarray(wxyz), swivel)
 
 
 class SessionManager:
@@ -106,6 +107,8 @@ class SessionManager:
         self.sessions: dict[str, ManagedSession] = {}
         self.shared = Runner(batch=settings.batch_ticks, max_lag=settings.max_lag_s, mode=settings.runner)
         self.recordings = RecordingStore(settings.recordings_dir)
+        self._recording_lock = threading.Lock()  # serialises starting and stopping recordings
+        self._starting: set[str] = set()  # ids of sessions whose recording is starting
         self._lock = asyncio.Lock()
         self._reserved: set[str] = set()  # ids of sessions being built
         self._sweeper: asyncio.Task[None] | None = None
@@ -134,7 +137,7 @@ class SessionManager:
             for entry in over_limit(self.recordings, list(self.sessions.values()), self.settings):
                 log.warning("recording of session %s reached its size or length limit: stopped", entry.id)
                 try:
-                    await anyio.to_thread.run_sync(self.recordings.stop, entry)
+                    await anyio.to_thread.run_sync(self.stop_recording, entry)
                 except Exception:
                     log.exception("recording of session %s failed to close", entry.id)
 
@@ -167,6 +170,8 @@ class SessionManager:
             axes=req.axes,
             environment=env,
         )
+        if req.engine is not None:
+            config = replace(config, engine=req.engine)
         return await self.adopt(lambda: Session(config), req, session_id, default)
 
     async def adopt(
@@ -227,7 +232,7 @@ class SessionManager:
         entry.handle.removed = True  # a step in progress stops at its next chunk (no lock: a flag)
         await anyio.to_thread.run_sync(self._detach, entry)  # waits for that chunk, off the loop
         try:  # nothing recorded is lost: the recording is closed with its summary
-            await anyio.to_thread.run_sync(self.recordings.stop, entry)
+            await anyio.to_thread.run_sync(self.stop_recording, entry)
         except Exception:
             log.exception("recording of session %s failed to close", session_id)
         if self.hub is not None:
@@ -237,6 +242,46 @@ class SessionManager:
                 log.exception("viewer for session %s failed to close", session_id)
         del entry
         await anyio.to_thread.run_sync(memory.release)  # its cycles freed, the pages back to the OS
+
+    # -- recordings (blocking: call from a worker thread) -------------------------------------
+    def start_recording(self, entry: ManagedSession) -> RecordingMeta:
+        """Record `entry` to a new file in the recordings folder (StateError if it records
+        already; OSError if the folder is not writable: nothing is left behind)."""
+        with self._recording_lock:  # bookkeeping only: the history is written outside it
+            if entry.recording is not None or entry.id in self._starting:
+                raise StateError(
+                    f"session {entry.id!r} is already recording ({entry.recording or 'starting'})"
+                )
+            self._starting.add(entry.id)
+        try:
+            store = self.recordings
+            meta = store.new(entry.id)
+            path = store.path(meta)
+            entry.session.start_recording(lambda header: McapRecorder(path, header))
+            try:
+                store.add(meta)
+            except BaseException:
+                entry.session.stop_recording()
+                with contextlib.suppress(OSError):
+                    path.unlink()
+                raise
+            entry.handle.invalidate()
+            if entry.handle.removed:  # deleted while starting: close it as a delete would
+                return self.stop_recording(entry) or meta
+            return meta
+        finally:
+            with self._recording_lock:
+                self._starting.discard(entry.id)
+
+    def stop_recording(self, entry: ManagedSession) -> RecordingMeta | None:
+        """Stop and close `entry`'s recording; its meta, or None if it recorded nothing
+        the folder knows of (a recording started another way is closed all the same)."""
+        with self._recording_lock:
+            rec = entry.session.stop_recording()
+            entry.handle.invalidate()
+            if rec is None:
+                return None
+            return self.recordings.finish(PurePath(rec.path).stem, int(rec.messages))
 
     def _detach(self, entry: ManagedSession) -> None:
         if entry.runner is not None:

@@ -10,10 +10,12 @@ browser stops answering pings and is disconnected by the public port within ~10 
 from __future__ import annotations
 
 import threading
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from telesar.api.driving import Lease, LockHeldError
-from telesar.api.manager import ManagedSession
+
+if TYPE_CHECKING:
+    from telesar.api.manager import ManagedSession
 
 
 class ViewerControls:

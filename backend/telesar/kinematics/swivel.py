@@ -40,6 +40,9 @@ n is along +-y (the wrist straight to the side): `solve` and `swivel_angle` rais
 
 All angles are wrapped to (-pi, pi]. `solve` is pure numpy / math (no Pinocchio) so that it
 can run in the 1 kHz control loop.
+
+(long because the closed form, its scalar fast path for the 1 kHz loop and the joint-limit
+handling all follow one derivation, eqs 11-15, and read best together)
 """
 
 from __future__ import annotations
@@ -55,6 +58,7 @@ import numpy as np
 
 from telesar.arms.spec import SLAVE
 from telesar.errors import ParameterError, UnreachableError
+from telesar.validation import finite_array
 
 Array = np.ndarray
 
@@ -231,12 +235,7 @@ def _geometry(geometry: ArmGeometry | None) -> ArmGeometry:
 
 
 def _vector(name: str, x: object, shape: tuple[int, ...]) -> Array:
-    a = np.asarray(x, dtype=float)
-    if a.shape != shape:
-        raise ParameterError(name, f"shape {a.shape}", f"shape {shape}")
-    if not np.isfinite(a).all():
-        raise ParameterError(name, f"not finite: {a}")
-    return a
+    return finite_array(name, x, shape)
 
 
 def _swivel_frame(n: Array) -> tuple[Array, Array]:
@@ -371,13 +370,8 @@ def _distance(q: tuple[float, ...], ref: Sequence[float]) -> float:
 def _floats(name: str, x: object, shape: tuple[int, ...]) -> tuple[Array, list[float]]:
     """x as an array and its entries (row-major) as floats; ParameterError unless it has
     `shape` and is finite."""
-    a = np.asarray(x, dtype=float)
-    if a.shape != shape:
-        raise ParameterError(name, f"shape {a.shape}", f"shape {shape}")
-    values: list[float] = a.ravel().tolist()
-    if not math.isfinite(sum(values)) and not all(map(math.isfinite, values)):
-        raise ParameterError(name, f"not finite: {a}")
-    return a, values
+    a = finite_array(name, x, shape)
+    return a, a.ravel().tolist()
 
 
 def solve(

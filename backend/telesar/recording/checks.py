@@ -85,7 +85,7 @@ def load(path: str | Path, max_ticks: int) -> Recording:
     if start is None:
         raise BadContentError(path, f"start_tick {config.get('start_tick')!r} is not a tick count")
     try:
-        from telesar.sim.session import config_from_dict
+        from telesar.sim.config import config_from_dict
 
         config_from_dict(config["session"])
     except Exception as exc:
@@ -113,7 +113,8 @@ def load(path: str | Path, max_ticks: int) -> Recording:
 def playback(path: str | Path, rec: Recording, stop: threading.Event) -> Any:
     """A session playing `rec` back (see `telesar.recording.replay.playback_session`),
     fast-forwarded in chunks that check `stop` (set: BadContentError "cancelled")."""
-    from telesar.sim.session import Session, config_from_dict
+    from telesar.sim.config import config_from_dict
+    from telesar.sim.session import Session
 
     try:
         session = Session(config_from_dict(rec.config["session"]))

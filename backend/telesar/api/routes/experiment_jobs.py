@@ -193,9 +193,12 @@ _404: dict[int | str, dict[str, Any]] = {
 async def run_experiment(name: str, request: Request) -> Response:
     """Start one experiment headless (deterministic; seconds to a minute): 202 with the job
     to poll (GET its url) until status is done (result), failed (error) or cancelled."""
-    from telesar.api.experiments import _names
+    from telesar.experiments import registry
 
-    names = _names()
+    try:
+        names = registry.names()
+    except ImportError as exc:
+        raise HTTPException(503, f"experiments are not available: {exc}") from None
     if name not in names:
         raise HTTPException(404, f"unknown experiment {name!r}; valid: {', '.join(names)}")
     job = _jobs(request).submit(name)

@@ -11,7 +11,6 @@ from collections.abc import Callable
 from typing import Annotated, Any
 
 import anyio.to_thread
-import numpy as np
 from fastapi import APIRouter, Query, Request, Response
 
 from telesar.api import schemas
@@ -96,7 +95,7 @@ async def release_lock(
 @router.get("/{session_id}/control", response_model=schemas.ControlState, responses=_404)
 async def get_control(entry: Entry) -> dict[str, Any]:
     """The law and parameters in effect."""
-    return entry.control()
+    return entry.session.control_state()
 
 
 @router.put("/{session_id}/control", response_model=schemas.ControlState, responses={**_404, **_422, **_LOCK})
@@ -113,17 +112,8 @@ async def put_control(entry: Driven, body: schemas.ControlUpdate) -> dict[str, A
 async def put_operator(entry: Driven, body: schemas.OperatorUpdate) -> dict[str, Any]:
     """Set the operator's intended hand pose (operator shoulder frame); the hand moves there
     smoothly and drags the master grip. Omitted wxyz / swivel keep the current goal's."""
-    set_goal(entry, body)
-    return entry.operator_goal()
-
-
-def set_goal(entry: ManagedSession, body: schemas.OperatorUpdate) -> None:
-    """Give the session the operator goal `body` (ParameterError: nothing changes)."""
-    with entry.lock:
-        goal = entry.operator_goal()
-        wxyz = body.wxyz if body.wxyz is not None else goal["wxyz"]
-        swivel = body.swivel if body.swivel is not None else goal["swivel"]
-        entry.session.set_operator_goal(np.asarray(body.position), np.asarray(wxyz), swivel)
+    entry.set_goal(body)
+    return entry.session.operator_goal()
 
 
 @router.get("/{session_id}/environment", response_model=schemas.Environment, responses=_404)
@@ -262,8 +252,7 @@ def _telemetry(
         )
     if charge is not None:
         charge(values)
-    with entry.session.lock:
-        window = tl.window(rows)
+    window = entry.session.telemetry_window(rows)
     data: dict[str, Any] = {}
     for name in names:
         a = window[name]
