@@ -20,6 +20,8 @@ from browser_support import CHROMIUM, SKIP_REASON, image_stats
 
 pytestmark = [pytest.mark.browser, pytest.mark.skipif(not CHROMIUM.exists(), reason=SKIP_REASON)]
 
+#: Mouse-wheel steps that move the camera in on the arms (they are small in the default view).
+ZOOM_STEPS = 6
 #: Scene nodes that are the arms' bodies (one frame per MJCF body).
 ARM_NODE = r"/(master|slave)_[^/]*$"
 
@@ -108,25 +110,40 @@ def decode(png: bytes) -> np.ndarray:
     return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=np.int32)
 
 
-def test_viewer_renders_the_arms(viewer: Any, shots: Path) -> None:
+def test_viewer_renders_the_arms(viewer: Any, server: Any, shots: Path) -> None:
+    """The arms are drawn: with the session paused (nothing moves between the shots) and
+    the camera moved in on them (in the default view they are small), hiding only their
+    bodies changes a good part of the picture and showing them again restores it."""
     page = viewer
-    viewer.screenshot(path=str(shots / "viewer.png"))
+    viewer.screenshot(path=str(shots / "viewer.png"), timeout=60_000)
     clip = scene_clip(page)
     assert clip["width"] > 300 and clip["height"] > 300, clip
-    shown = page.screenshot(clip=clip, path=str(shots / "viewer-scene.png"))
-    std, colours = image_stats(shown)
-    assert std > 8 and colours > 30, f"the 3D view looks blank (grey std {std:.1f}, {colours} colours)"
-
-    # The arms themselves are on screen: hiding their bodies changes a good part of the picture.
+    server.post("/api/sessions/default/pause")
     try:
-        n = set_arms_visible(page, False)
-        hidden = page.screenshot(clip=clip, path=str(shots / "viewer-arms-hidden.png"))
+        page.mouse.move(clip["x"] + clip["width"] / 2, clip["y"] + clip["height"] / 2)
+        for _ in range(ZOOM_STEPS):  # dolly towards the look-at point, between the two arms
+            page.mouse.wheel(0, -200)
+            page.wait_for_timeout(100)
+        page.wait_for_timeout(1500)
+        shown = page.screenshot(clip=clip, path=str(shots / "viewer-scene.png"), timeout=60_000)
+        std, colours = image_stats(shown)
+        assert std > 8 and colours > 30, f"the 3D view looks blank (grey std {std:.1f}, {colours} colours)"
+        try:
+            n = set_arms_visible(page, False)
+            hidden = page.screenshot(clip=clip, path=str(shots / "viewer-arms-hidden.png"), timeout=60_000)
+        finally:
+            set_arms_visible(page, True)
+        again = page.screenshot(clip=clip, timeout=60_000)
     finally:
-        set_arms_visible(page, True)
+        server.post("/api/sessions/default/resume")
     assert n >= 6, f"only {n} arm body nodes in the scene"
     changed = np.abs(decode(shown) - decode(hidden)).sum(axis=2) > 30
-    print(f"arms cover {100 * changed.mean():.2f} % of the 3D view")
-    assert changed.mean() > 0.01, f"the arms cover only {100 * changed.mean():.2f} % of the 3D view"
+    restored = np.abs(decode(shown) - decode(again)).sum(axis=2) > 30
+    print(
+        f"arms cover {100 * changed.mean():.2f} % of the framed view; {100 * restored.mean():.2f} % differ after"
+    )
+    assert changed.mean() > 0.015, f"the arms cover only {100 * changed.mean():.2f} % of the framed view"
+    assert restored.mean() < 0.2 * changed.mean(), "showing the arms again did not restore the picture"
     assert page.js_errors == []
 
 
