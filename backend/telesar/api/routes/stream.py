@@ -49,7 +49,7 @@ log = logging.getLogger("telesar.api")
 _GONE = (WebSocketDisconnect, ConnectionError, RuntimeError, ConnectionClosed)
 
 #: Messages refused in a row (rate limit) after which the connection is closed (1008).
-FLOOD_LIMIT = 50
+FLOOD_LIMIT = 10
 #: Longest a state frame may take to send [s] before the connection is dropped.
 SEND_DEADLINE = 5.0
 MAX_HZ = 60.0
