@@ -2,9 +2,9 @@
 
 A deleted session is a web of reference cycles (session <-> runner handle, control lock
 <-> entry, listeners): only Python's cyclic collector frees it, and its full collections
-are rare, so ~10 MB per created-and-deleted session piled up. `collect()` runs one after a
-delete; `freeze_startup()` (at start-up, after the imports) moves the ~100k objects that
-live forever out of its way, so a collection costs ~1-5 ms instead of 50-200 ms of GIL.
+are rare, so ~10 MB per created-and-deleted session piled up. `release()` runs one after a
+delete (cheap: the manager freezes the long-lived heap, `gc.freeze`, so a collection costs
+~1-5 ms instead of 50-200 ms of GIL).
 Then glibc keeps the freed memory in its per-thread arenas (+35 MB over the first 10
 cycles here): `malloc_trim(0)` returns the free pages.
 """
@@ -28,12 +28,6 @@ def _libc() -> Any:
         return ctypes.CDLL(name) if name else None
     except OSError:
         return None
-
-
-def freeze_startup() -> None:
-    """Collect once, then exempt every object alive now from later collections."""
-    gc.collect()
-    gc.freeze()
 
 
 def release() -> None:

@@ -16,6 +16,7 @@ from telesar.api.driving import Lease, LockHeldError
 
 if TYPE_CHECKING:
     from telesar.api.manager import ManagedSession
+    from telesar.sim.snapshot import Snapshot
 
 
 class ViewerControls:
@@ -42,6 +43,11 @@ class ViewerControls:
 
     def stats(self) -> dict[str, Any]:
         return self.entry.handle.stats()
+
+    def snapshot(
+        self, max_age: float = 0.005, min_tick: int | None = None, wait: float | None = None
+    ) -> Snapshot:
+        return self.entry.handle.snapshot(max_age, min_tick, wait)
 
     # -- the control lock ------------------------------------------------------------------------
     @staticmethod

@@ -41,6 +41,7 @@ from telesar.api.security import SharedBucket
 from telesar.api.state import state_dict
 from telesar.config import Settings
 from telesar.errors import TelesarError
+from telesar.sim.runner import PREFETCH
 
 router = APIRouter(tags=["stream"])
 log = logging.getLogger("telesar.api")
@@ -134,6 +135,8 @@ class _Stream:
             if self.manager.get(self.entry.id) is not self.entry:
                 await self.ws.close(4410, "session deleted")
                 return
+            self.entry.handle.prefetch()  # the worker takes the snapshot: no wait below
+            await asyncio.sleep(PREFETCH)
             # A client that stops reading fills the socket: the send stalls, and ends it.
             await asyncio.wait_for(self.send(_frame(self.entry)), SEND_DEADLINE)
             next_at += 1.0 / self.hz
