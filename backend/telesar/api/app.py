@@ -32,6 +32,7 @@ from telesar.api.routes import (
     experiments,
     health,
     laws,
+    network,
     recordings,
     sessions,
     stream,
@@ -106,7 +107,7 @@ def create_app(
         default_response_class=SafeJSONResponse,
     )
     errors.install(app)
-    for module in (health, laws, sessions, recordings, experiments, experiment_jobs, stream, viewer):
+    for module in (health, laws, sessions, network, recordings, experiments, experiment_jobs, stream, viewer):
         app.include_router(module.router)
     writes = RateLimiter(settings.rate_limit, settings.rate_burst) if settings.rate_limit > 0 else None
     reads = (

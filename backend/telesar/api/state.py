@@ -76,6 +76,9 @@ def state_dict(entry: ManagedSession, snap: Snapshot | None = None) -> dict[str,
         "recording": None if s.recording is None else PurePath(s.recording).stem,
         "total_ticks": s.total_ticks,
         "runner": sanitize(entry.handle.stats()),
+        # network and passivity (issue 10): settings, delay applied, packets lost; energy meters
+        "network": sanitize(s.network),
+        "passivity": sanitize(s.passivity),
         "engine": entry.session.config.engine,
     }
 

@@ -212,6 +212,11 @@ class CompiledEngine:
         """Why the next batch cannot run compiled (then Python ticks it), or None."""
         if (safety_mod.SATURATION_TIME, safety_mod.ENERGY_LIMIT) != _KERNEL_SAFETY:
             return "sim/safety.py's limits differ from the C kernel's (ts_safety.h)"
+        # Issue 10: a network model (jitter, loss, rate, ...) or a passivity tool runs in Python.
+        if not self.session.channel.legacy:
+            return "a network model beyond a fixed delay is on (telesar.sim.network)"
+        if self.session.passivity.active:
+            return "a passivity tool is on (telesar.control.passivity)"
         for c in self.session.controllers + (self.session._blend_from or ()):
             if type(c) not in _CONTROLLERS:
                 return f"the compiled engine has no controller {type(c).__name__}"

@@ -35,6 +35,10 @@ def format_table(result: dict[str, Any]) -> str:
     """Our metrics beside the paper's numbers (or its grades), then the ranking, the paper's
     notes and the protocol."""
     name = result.get("experiment", "?")
+    if name == "E7":  # a map, not a list of metrics (telesar.experiments.stability)
+        from telesar.experiments.stability import format_map
+
+        return format_map(result)
     title = f"{name}: {result['title']}" if result.get("title") else str(name)
     if result.get("source"):
         title += f" (paper: {result['source']})"

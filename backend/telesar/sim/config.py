@@ -44,6 +44,9 @@ class SessionConfig:
     telemetry_seconds: float = 10.0
     operator_timeout: float = 1.0  # [s] without operator input before the master holds
     record_every: int = 10  # ticks between recorded states (10 = 100 Hz)
+    # -- network and passivity (telesar.sim.network, telesar.control.passivity) --
+    network: dict[str, Any] | None = None  # None: channel_delay_ticks each way, else settings
+    passivity: dict[str, Any] | None = None  # {"tool": ..., "wave_b": ...}; None: no tool
     # "compiled" (the C tick, default where it is built) or "python" (the reference tick).
     engine: str = field(default_factory=lambda: _default_engine())
 

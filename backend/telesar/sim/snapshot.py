@@ -13,6 +13,7 @@ Frames and signs:
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -60,3 +61,7 @@ class Snapshot:
     goal_position: Array  # the operator's intended hand position [m]
     goal_wxyz: Array  # its orientation, unit quaternion
     goal_swivel: float  # [rad]
+    # network and passivity (issue 10): settings and per direction the delay applied [ms],
+    # packets sent and lost; the passivity tool and its energy meters [J]
+    network: dict[str, Any]
+    passivity: dict[str, Any]

@@ -36,7 +36,7 @@ from telesar.api.deps import get_manager, get_settings
 from telesar.api.driving import CLIENT_PATTERN, Lease, LockHeldError
 from telesar.api.jsonutil import dumps, loads_strict
 from telesar.api.manager import ManagedSession, SessionManager
-from telesar.api.schemas import OperatorUpdate
+from telesar.api.schemas import NetworkUpdate, OperatorUpdate
 from telesar.api.security import SharedBucket
 from telesar.api.state import state_dict
 from telesar.config import Settings
@@ -56,10 +56,10 @@ SEND_DEADLINE = 5.0
 MAX_HZ = 60.0
 DEFAULT_HZ = 30.0
 _CLIENT = re.compile(CLIENT_PATTERN)
-_KEYS = {"hz", "operator", "takeover", "release"}
+_KEYS = {"hz", "operator", "takeover", "release", "network"}
 USAGE = (
     'expected a JSON object: {"hz": N}, {"operator": {"position": [x, y, z], "wxyz": [4], '
-    '"swivel": s}, "takeover": false} and/or {"release": true}'
+    '"swivel": s}, "takeover": false}, {"network": {network settings}} and/or {"release": true}'
 )
 
 
@@ -212,6 +212,11 @@ class _Stream:
         elif takeover:
             raise BadMessageError(
                 422, 'takeover goes with an operator goal: {"operator": {...}, "takeover": true}'
+            )
+        if "network" in msg:  # network settings (telesar.api.routes.network), under the control lock
+            self.entry.driving.check(self.client, self.lease.token if self.lease is not None else None)
+            self.entry.session.set_network(
+                NetworkUpdate.model_validate(msg["network"]).model_dump(exclude_none=True)
             )
         if release and self.lease is not None:
             self.entry.driving.release(self.lease)
