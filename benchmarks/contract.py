@@ -81,7 +81,8 @@ def run(seconds: float, workers: int = 1) -> dict[str, object]:
             "30",
             "--generation-deterministic",
         ]
-        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=seconds * 3 + 120)
+        # In the scratch folder: schemathesis keeps a cache (.schemathesis/) in its cwd.
+        proc = subprocess.run(cmd, capture_output=True, text=True, timeout=seconds * 3 + 120, cwd=data)
     finally:
         server.terminate()
         server.wait(15)
