@@ -22,13 +22,26 @@ from fastapi.responses import HTMLResponse
 from fastapi.staticfiles import StaticFiles
 
 import telesar
-from telesar.api import errors
+from telesar.api import errors, playback
 from telesar.api.jsonutil import SafeJSONResponse
+from telesar.api.limits import redact_access_logs
 from telesar.api.manager import DEFAULT_ID, Hub, SessionManager
-from telesar.api.routes import experiments, health, laws, network, recordings, sessions, stream, viewer
+from telesar.api.origin import OriginGuard
+from telesar.api.routes import (
+    experiment_jobs,
+    experiments,
+    health,
+    laws,
+    network,
+    recordings,
+    sessions,
+    stream,
+    viewer,
+)
 from telesar.api.routes import head as head_routes  # issue 9: robot head, eyes, scene
+from telesar.api.routes.experiment_jobs import Jobs
 from telesar.api.schemas import SessionCreate
-from telesar.api.security import CLIENT_HEADER, Guard
+from telesar.api.security import CLIENT_HEADER, Guard, RateLimiter
 from telesar.config import Settings, get_settings
 from telesar.sim.eyes import close_shared as close_eye_renderer
 
@@ -66,6 +79,7 @@ def create_app(
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        redact_access_logs()  # after uvicorn configured logging: no ?token= in the access log
         switch_interval = sys.getswitchinterval()
         sys.setswitchinterval(settings.switch_interval_ms / 1000.0)  # the runner waits less for the GIL
         hub = (hub_factory or default_hub)() if settings.viewer else None
@@ -74,12 +88,15 @@ def create_app(
         app.state.manager = manager
         app.state.settings = settings
         app.state.started = time.time()
-        app.state.experiments = asyncio.Semaphore(1)
+        app.state.experiment_jobs = Jobs()  # experiments run as jobs, one at a time
+        app.state.telemetry = asyncio.Semaphore(1)  # telemetry bodies are built one at a time
         try:
             if settings.default_session:
                 await manager.create(SessionCreate(), session_id=DEFAULT_ID, default=True)
             yield
         finally:
+            playback.stopping.set()  # fast-forwards in progress give up
+            await app.state.experiment_jobs.close()
             await manager.close()
             await asyncio.to_thread(close_eye_renderer)  # frees the GL context, if one was made
             sys.setswitchinterval(switch_interval)
@@ -93,10 +110,18 @@ def create_app(
         default_response_class=SafeJSONResponse,
     )
     errors.install(app)
-    for module in (health, laws, sessions, network, recordings, experiments, stream, viewer):
+    for module in (health, laws, sessions, network, recordings, experiments, experiment_jobs, stream, viewer):
         app.include_router(module.router)
     app.include_router(head_routes.router)
-    app.add_middleware(Guard, settings=settings)
+    writes = RateLimiter(settings.rate_limit, settings.rate_burst) if settings.rate_limit > 0 else None
+    reads = (
+        RateLimiter(settings.read_rate_limit, settings.read_rate_burst)
+        if settings.read_rate_limit > 0
+        else None
+    )
+    app.state.write_limiter = writes  # the state stream's messages take from it too
+    app.add_middleware(Guard, settings=settings, limiter=writes, read_limiter=reads)
+    app.add_middleware(OriginGuard, settings=settings)  # outermost: Host and Origin first
     if settings.origins:  # closed by default: no CORS headers at all
         app.add_middleware(
             CORSMiddleware,

@@ -19,7 +19,9 @@ from typing import Protocol
 import anyio.to_thread
 import numpy as np
 
+from telesar.api import memory
 from telesar.api.driving import ControlLock
+from telesar.api.recording_limits import over_limit
 from telesar.api.recording_store import RecordingMeta, RecordingStore
 from telesar.api.schemas import OperatorUpdate, SessionCreate
 from telesar.config import Settings
@@ -124,7 +126,9 @@ class SessionManager:
         )
         self.recordings = RecordingStore(settings.recordings_dir)
         self._recording_lock = threading.Lock()  # serialises starting and stopping recordings
+        self._starting: set[str] = set()  # ids of sessions whose recording is starting
         self._lock = asyncio.Lock()
+        self._reserved: set[str] = set()  # ids of sessions being built
         self._sweeper: asyncio.Task[None] | None = None
         self._frozen = False  # heap frozen after the first session
         self.priority: str | None = None  # granted to the server's threads at start
@@ -154,6 +158,12 @@ class SessionManager:
                     entry.driving.expire()
                 except Exception:
                     log.exception("control lock of session %s", entry.id)
+            for entry in over_limit(self.recordings, list(self.sessions.values()), self.settings):
+                log.warning("recording of session %s reached its size or length limit: stopped", entry.id)
+                try:
+                    await anyio.to_thread.run_sync(self.stop_recording, entry)
+                except Exception:
+                    log.exception("recording of session %s failed to close", entry.id)
 
     def runners(self) -> list[Runner]:
         if self.settings.runner == "shared":
@@ -197,21 +207,28 @@ class SessionManager:
     ) -> ManagedSession:
         """Register a session made by `build` (run in a worker thread; it validates), start
         its clock and open its viewer. Also used to play a recording back."""
-        async with self._lock:
-            if len(self.sessions) >= self.settings.max_sessions:
+        async with self._lock:  # held for bookkeeping only: building runs outside it
+            if len(self.sessions) + len(self._reserved) >= self.settings.max_sessions:
                 raise StateError(f"too many sessions ({self.settings.max_sessions}); delete one first")
             sid = session_id or uuid.uuid4().hex[:8]
-            while sid in self.sessions:
+            while sid in self.sessions or sid in self._reserved:
                 sid = uuid.uuid4().hex[:8]
+            self._reserved.add(sid)
+        try:
             session = await anyio.to_thread.run_sync(build)
-            entry = self._attach(sid, session, req, default)
-            self.sessions[sid] = entry
-            if not self._frozen:  # the first session imported the models and the viewer
-                _freeze_heap()
-                self._frozen = True
+            async with self._lock:
+                entry = self._attach(sid, session, req, default)
+                self.sessions[sid] = entry
+                if not self._frozen:  # the first session imported the models and the viewer
+                    _freeze_heap()
+                    self._frozen = True
+        finally:
+            self._reserved.discard(sid)
         if self.hub is not None:
             try:
-                await anyio.to_thread.run_sync(self.hub.open, sid, session, entry.handle)
+                from telesar.api.viewer_lock import ViewerControls  # (imports this module)
+
+                await anyio.to_thread.run_sync(self.hub.open, sid, session, ViewerControls(entry))
             except Exception:
                 log.exception("viewer for session %s failed to open", sid)
         return entry
@@ -240,7 +257,8 @@ class SessionManager:
             entry = self.sessions.pop(session_id, None)
         if entry is None:
             return
-        self._detach(entry)
+        entry.handle.removed = True  # a step in progress stops at its next chunk (no lock: a flag)
+        await anyio.to_thread.run_sync(self._detach, entry)  # waits for that chunk, off the loop
         try:  # nothing recorded is lost: the recording is closed with its summary
             await anyio.to_thread.run_sync(self.stop_recording, entry)
         except Exception:
@@ -250,14 +268,20 @@ class SessionManager:
                 await anyio.to_thread.run_sync(self.hub.close, session_id)
             except Exception:
                 log.exception("viewer for session %s failed to close", session_id)
+        del entry
+        await anyio.to_thread.run_sync(memory.release)  # its cycles freed, the pages back to the OS
 
     # -- recordings (blocking: call from a worker thread) -------------------------------------
     def start_recording(self, entry: ManagedSession) -> RecordingMeta:
         """Record `entry` to a new file in the recordings folder (StateError if it records
         already; OSError if the folder is not writable: nothing is left behind)."""
-        with self._recording_lock:
-            if entry.recording is not None:
-                raise StateError(f"session {entry.id!r} is already recording ({entry.recording})")
+        with self._recording_lock:  # bookkeeping only: the history is written outside it
+            if entry.recording is not None or entry.id in self._starting:
+                raise StateError(
+                    f"session {entry.id!r} is already recording ({entry.recording or 'starting'})"
+                )
+            self._starting.add(entry.id)
+        try:
             store = self.recordings
             meta = store.new(entry.id)
             path = store.path(meta)
@@ -270,7 +294,12 @@ class SessionManager:
                     path.unlink()
                 raise
             entry.handle.invalidate()
+            if entry.handle.removed:  # deleted while starting: close it as a delete would
+                return self.stop_recording(entry) or meta
             return meta
+        finally:
+            with self._recording_lock:
+                self._starting.discard(entry.id)
 
     def stop_recording(self, entry: ManagedSession) -> RecordingMeta | None:
         """Stop and close `entry`'s recording; its meta, or None if it recorded nothing

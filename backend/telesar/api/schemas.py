@@ -393,8 +393,9 @@ class LockInfo(_Response):
 
     session: str = Field(description="session id")
     holder: str | None = Field(description="the client that drives, or null: anyone may write")
-    kind: Literal["rest", "stream"] | None = Field(
-        description="rest: taken by POST .../lock; stream: by a state-stream client's operator message"
+    kind: Literal["rest", "stream", "viewer"] | None = Field(
+        description="rest: taken by POST .../lock; stream: by a state-stream client's operator message; "
+        "viewer: by a 3D viewer's Take control"
     )
     since: float | None = Field(description="when it was taken, Unix time [s]")
     expires_in: float | None = Field(
@@ -438,7 +439,10 @@ class ErrorBody(BaseModel):
 
 class LockConflict(BaseModel):
     detail: str
-    holder: str = Field(description="the client that holds the control lock")
+    holder: str | None = Field(
+        default=None,
+        description="the client that holds the control lock (null: the conflict is with the session state)",
+    )
 
 
 class ExperimentSeries(BaseModel):

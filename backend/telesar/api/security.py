@@ -15,8 +15,9 @@
 - Request bodies: at most `Settings.max_body_bytes` (413 naming the limit), enforced on
   the declared length and on the bytes actually read.
 - Writes (every method but GET/HEAD/OPTIONS): a token bucket of `Settings.rate_limit`
-  requests/s and `rate_burst` per client (remote address plus `X-Telesar-Client`); 429
-  with `Retry-After` [s] when empty. E-stops are never limited.
+  requests/s and `rate_burst` per client address (shared with the client's stream
+  messages); reads: `Settings.read_rate_limit` and `read_rate_burst`; 429 with
+  `Retry-After` [s] when empty. E-stops and GET /api/health are never limited.
 """
 
 from __future__ import annotations
@@ -28,7 +29,6 @@ import re
 import time
 from collections import OrderedDict
 from collections.abc import Awaitable, Callable, MutableMapping
-from http.cookies import SimpleCookie
 from typing import Any
 from urllib.parse import parse_qs, quote, unquote, urlsplit
 
@@ -63,6 +63,17 @@ def _headers(scope: Scope) -> dict[str, str]:
     return out
 
 
+def cookie_values(header: str, name: str) -> list[str]:
+    """Values of cookie `name` in a Cookie header. Parsed by hand: `http.cookies` drops every
+    cookie after one it cannot parse, so an unrelated cookie for the host would hide ours."""
+    out = []
+    for part in header.split(";"):
+        key, eq, value = part.strip().partition("=")
+        if eq and key.strip() == name:
+            out.append(value.strip().strip('"'))
+    return out
+
+
 def _same(a: str, b: str) -> bool:
     return hmac.compare_digest(a.encode("utf-8", "surrogateescape"), b.encode("utf-8", "surrogateescape"))
 
@@ -81,6 +92,29 @@ async def send_json(
     await send({"type": "http.response.body", "body": data})
 
 
+async def deny_ws(scope: Scope, receive: Receive, send: Send, status: int, detail: str) -> None:
+    """Refuse a WebSocket handshake with an HTTP `status` and a JSON body (a server without
+    the response extension closes it with 1008)."""
+    message: Any = await receive()  # websocket.connect
+    if message.get("type") != "websocket.connect":
+        return
+    if "websocket.http.response" in (scope.get("extensions") or {}):
+        data = json.dumps({"detail": detail}).encode()
+        await send(
+            {
+                "type": "websocket.http.response.start",
+                "status": status,
+                "headers": [
+                    (b"content-type", b"application/json"),
+                    (b"content-length", str(len(data)).encode()),
+                ],
+            }
+        )
+        await send({"type": "websocket.http.response.body", "body": data})
+    else:
+        await send({"type": "websocket.close", "code": 1008, "reason": detail[:120]})
+
+
 class TokenBucket:
     """`rate` tokens per second up to `burst`; `take()` returns 0 or the wait [s]."""
 
@@ -91,14 +125,15 @@ class TokenBucket:
         self.tokens = float(burst)
         self.stamp = time.monotonic()
 
-    def take(self, now: float | None = None) -> float:
+    def take(self, now: float | None = None, cost: float = 1.0) -> float:
         now = time.monotonic() if now is None else now
         self.tokens = min(self.burst, self.tokens + (now - self.stamp) * self.rate)
         self.stamp = now
-        if self.tokens >= 1.0:
-            self.tokens -= 1.0
+        cost = min(cost, self.burst)  # one request never costs more than a full bucket
+        if self.tokens >= cost:
+            self.tokens -= cost
             return 0.0
-        return (1.0 - self.tokens) / self.rate
+        return (cost - self.tokens) / self.rate
 
 
 class RateLimiter:
@@ -108,7 +143,7 @@ class RateLimiter:
         self.rate, self.burst, self.max_keys = rate, burst, max_keys
         self._buckets: OrderedDict[str, TokenBucket] = OrderedDict()
 
-    def take(self, key: str) -> float:
+    def take(self, key: str, cost: float = 1.0) -> float:
         bucket = self._buckets.get(key)
         if bucket is None:
             bucket = self._buckets[key] = TokenBucket(self.rate, self.burst)
@@ -116,20 +151,36 @@ class RateLimiter:
                 self._buckets.popitem(last=False)
         else:
             self._buckets.move_to_end(key)
-        return bucket.take()
+        return bucket.take(cost=cost)
+
+
+class SharedBucket:
+    """One client's bucket in a `RateLimiter` (`take()` as `TokenBucket.take`)."""
+
+    def __init__(self, limiter: RateLimiter, key: str) -> None:
+        self.limiter, self.key = limiter, key
+        self.rate = limiter.rate
+
+    def take(self) -> float:
+        return self.limiter.take(self.key)
 
 
 class Guard:
     """The middleware (see the module notes)."""
 
-    def __init__(self, app: ASGIApp, settings: Settings) -> None:
+    def __init__(
+        self,
+        app: ASGIApp,
+        settings: Settings,
+        limiter: RateLimiter | None = None,
+        read_limiter: RateLimiter | None = None,
+    ) -> None:
         self.app = app
         self.token = settings.token
         self.open_reads = settings.open_reads
         self.max_body = settings.max_body_bytes
-        self.limiter = (
-            RateLimiter(settings.rate_limit, settings.rate_burst) if settings.rate_limit > 0 else None
-        )
+        self.limiter = limiter
+        self.read_limiter = read_limiter
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         kind = scope["type"]
@@ -153,15 +204,8 @@ class Guard:
             for value in parse_qs(scope.get("query_string", b"").decode("latin-1")).get("token", []):
                 if _same(value, token):
                     return True, "query"
-        cookie = headers.get("cookie")
-        if cookie:
-            jar: SimpleCookie = SimpleCookie()
-            try:
-                jar.load(cookie)
-            except Exception:
-                return False, ""
-            morsel = jar.get(COOKIE)
-            if morsel is not None and _same(unquote(morsel.value), token):
+        for value in cookie_values(headers.get("cookie", ""), COOKIE):
+            if _same(unquote(value), token):
                 return True, "cookie"
         return False, ""
 
@@ -183,6 +227,10 @@ class Guard:
 
     # -- WebSockets ----------------------------------------------------------------------------
     async def _websocket(self, scope: Scope, receive: Receive, send: Send) -> None:
+        client = (scope.get("client") or ("?", 0))[0]
+        if self.limiter is not None and self.limiter.take(client) > 0:  # a handshake is a write
+            await deny_ws(scope, receive, send, 429, "too many requests from this client; retry later")
+            return
         if self.token is not None:
             headers = _headers(scope)
             ok, how = self._credential(scope, headers, query_ok=True)
@@ -232,20 +280,26 @@ class Guard:
                 return
             if ok and how == "query":  # a page opened with ?token=: its websocket uses the cookie
                 send = self._with_cookie(send)
+        # Limits are keyed on the peer address (a client cannot choose it; forwarded headers
+        # count only with Settings.trust_proxy, through uvicorn).
+        client = (scope.get("client") or ("?", 0))[0]
+        limiter, kind = (self.read_limiter, "read") if safe else (self.limiter, "write")
+        if (
+            limiter is not None
+            and not UNLIMITED.match(path)
+            and path != "/api/health"
+            and method != "OPTIONS"
+        ):
+            wait = limiter.take(client)
+            if wait > 0:
+                retry = max(1, math.ceil(wait))
+                detail = (
+                    f"too many {kind} requests: at most {limiter.rate:g}/s "
+                    f"(bursts of {limiter.burst}) per client; retry after {retry} s"
+                )
+                await send_json(send, 429, {"detail": detail}, [(b"retry-after", str(retry).encode())])
+                return
         if not safe:
-            if self.limiter is not None and not UNLIMITED.match(path):
-                headers = headers or _headers(scope)
-                client = scope.get("client") or ("?", 0)
-                key = f"{client[0]}|{headers.get(CLIENT_HEADER, '')[:64]}"
-                wait = self.limiter.take(key)
-                if wait > 0:
-                    retry = max(1, math.ceil(wait))
-                    detail = (
-                        f"too many write requests: at most {self.limiter.rate:g}/s "
-                        f"(bursts of {self.limiter.burst}) per client; retry after {retry} s"
-                    )
-                    await send_json(send, 429, {"detail": detail}, [(b"retry-after", str(retry).encode())])
-                    return
             bounded = await self._bounded_body(scope, receive, send, headers or _headers(scope))
             if bounded is None:
                 return

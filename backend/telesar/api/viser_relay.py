@@ -19,6 +19,8 @@ from websockets.asyncio.client import ClientConnection, connect
 from websockets.exceptions import ConnectionClosed
 from websockets.typing import Subprotocol
 
+from telesar.viz.guard import RELAY_HEADER
+
 log = logging.getLogger("telesar.api")
 
 #: Largest message relayed [bytes] (viser's own limit).
@@ -64,13 +66,14 @@ async def _viser_to_client(ws: WebSocket, upstream: ClientConnection) -> None:
         await ws.close(code, upstream.close_reason or "")
 
 
-async def relay(ws: WebSocket, port: int, session_id: str) -> None:
+async def relay(ws: WebSocket, port: int, session_id: str, secret: str | None = None) -> None:
     """Connect to viser on `port`, accept `ws` with viser's subprotocol and pipe both ways
     until either side closes (1011 if viser cannot be reached)."""
     offered = list(ws.scope.get("subprotocols") or [])
     try:
         upstream = await connect(
             f"ws://127.0.0.1:{port}",
+            additional_headers={RELAY_HEADER: secret} if secret else None,  # telesar.viz.guard
             subprotocols=[Subprotocol(p) for p in offered] or None,
             max_size=MAX_MESSAGE,
             compression=None,

@@ -42,7 +42,7 @@ from telesar.sim.config import ENGINES, Environment, SessionConfig, config_to_di
 from telesar.sim.eyes import EyeState
 from telesar.sim.head import Head, validate_input
 from telesar.sim.inputs import environment_with, hand_position, swivel_angle, unit_quaternion
-from telesar.sim.journal import InputJournal, R, Recorder
+from telesar.sim.journal import INPUT_TOPIC, STATE_TOPIC, InputJournal, R, Recorder
 from telesar.sim.network import NetworkSettings, update_settings
 from telesar.sim.operator import Operator
 from telesar.sim.rig import Rig, Side, build_rig
@@ -624,10 +624,32 @@ class Session:
         created and the state now, so `telesar replay` can re-run it. StateError (and
         `open_recorder` is not called) if the session records already or cannot be
         recorded replayably."""
+        # The history (up to the journal's cap, seconds to write) is written outside the
+        # lock: the session keeps ticking (and can be e-stopped) meanwhile; the inputs
+        # applied since are added under the lock when the recorder takes over.
         with self.lock:
             self.journal.check_recordable()
-            rec = open_recorder({"session": config_to_dict(self.config), "start_tick": self.total_ticks})
-            return self.journal.attach(rec, self.total_ticks, self.record_state())
+            header = {"session": config_to_dict(self.config), "start_tick": self.total_ticks}
+            history, tick, state = self.journal.entries[:], self.total_ticks, self.record_state()
+        rec = open_recorder(header)
+        for entry in history:
+            rec.write(INPUT_TOPIC, entry["tick"], entry)
+        rec.write(STATE_TOPIC, tick, state)
+        with self.lock:
+            entries = self.journal.entries
+            if (
+                self.journal.recorder is not None
+                or len(entries) < len(history)
+                or not self.journal.replayable
+            ):
+                rec.close()
+                raise StateError(
+                    "the session changed while its recording started (another recording, or a reset of its log)"
+                )
+            for entry in entries[len(history) :]:
+                rec.write(INPUT_TOPIC, entry["tick"], entry)
+            self.journal.recorder = rec
+            return rec
 
     @property
     def recording_path(self) -> str | None:

@@ -7,15 +7,18 @@ naming the holder when another client holds it. E-stop never needs the lock."""
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Annotated, Any
 
 import anyio.to_thread
-from fastapi import APIRouter, Query, Response
+from fastapi import APIRouter, Query, Request, Response
 
 from telesar.api import schemas
 from telesar.api.deps import ClientHeader, Driven, Entry, LeaseHeader, Manager
 from telesar.api.errors import StrictJSONRoute
-from telesar.api.jsonutil import SafeJSONResponse, array
+from telesar.api.jobs import long_step
+from telesar.api.jsonutil import array
+from telesar.api.limits import dumps_yielding, telemetry_charge
 from telesar.api.manager import ManagedSession
 from telesar.api.state import info_dict, state_dict
 from telesar.control.base import DT
@@ -26,7 +29,7 @@ router = APIRouter(prefix="/api/sessions", tags=["sessions"], route_class=Strict
 Responses = dict[int | str, dict[str, Any]]
 
 #: Most numbers one telemetry response may hold (rows x signal widths).
-MAX_TELEMETRY_VALUES = 2_000_000
+MAX_TELEMETRY_VALUES = 250_000
 
 _404: Responses = {404: {"model": schemas.ErrorBody, "description": "unknown session"}}
 _422: Responses = {422: {"model": schemas.ValidationErrorBody, "description": "a value is invalid"}}
@@ -146,7 +149,7 @@ async def step(entry: Driven, body: schemas.StepRequest) -> dict[str, Any]:
     if entry.clock != "manual":
         raise StateError("session has a realtime clock; only manual sessions are stepped")
     n = max(1, round(body.seconds / DT))
-    await anyio.to_thread.run_sync(entry.handle.step_ticks, n)
+    await long_step(entry, n)  # off the loop, in chunks, stopped by a delete (telesar.api.jobs)
     return state_dict(entry)
 
 
@@ -188,9 +191,14 @@ async def get_state(entry: Entry) -> dict[str, Any]:
     return state_dict(entry)
 
 
-@router.get("/{session_id}/telemetry", response_model=schemas.Telemetry, responses={**_404, **_422})
+@router.get(
+    "/{session_id}/telemetry",
+    response_model=schemas.Telemetry,
+    responses={**_404, **_422, 429: {"model": schemas.ErrorBody, "description": "telemetry budget spent"}},
+)
 async def get_telemetry(
     entry: Entry,
+    request: Request,
     seconds: Annotated[
         float, Query(gt=0, le=3600, allow_inf_nan=False, description="window length [s] (at most the buffer)")
     ] = 1.0,
@@ -202,12 +210,23 @@ async def get_telemetry(
     ] = 1000.0,
     fields: Annotated[str | None, Query(description="comma-separated signal names; all if omitted")] = None,
 ) -> Response:
-    """The recent telemetry window as arrays, oldest row first, downsampled to `hz`."""
-    body = await anyio.to_thread.run_sync(_telemetry, entry, seconds, hz, fields)
-    return SafeJSONResponse(body)
+    """The recent telemetry window as arrays, oldest row first, downsampled to `hz`; at most
+    MAX_TELEMETRY_VALUES numbers (~2.5 MB of JSON)."""
+    charge = telemetry_charge(request)  # a budget of numbers per second per client (telesar.api.limits)
+    async with request.app.state.telemetry:  # one body at a time: bounded CPU and memory
+        text = await anyio.to_thread.run_sync(
+            lambda: dumps_yielding(_telemetry(entry, seconds, hz, fields, charge))
+        )
+    return Response(text, media_type="application/json")
 
 
-def _telemetry(entry: ManagedSession, seconds: float, hz: float, fields: str | None) -> dict[str, Any]:
+def _telemetry(
+    entry: ManagedSession,
+    seconds: float,
+    hz: float,
+    fields: str | None,
+    charge: Callable[[int], None] | None = None,
+) -> dict[str, Any]:
     tl = entry.session.telemetry
     limit = tl.capacity * DT
     if seconds > limit + 1e-9:
@@ -232,6 +251,8 @@ def _telemetry(entry: ManagedSession, seconds: float, hz: float, fields: str | N
             f"{values} values requested (ask for fewer seconds, a lower hz or fewer fields)",
             f"at most {MAX_TELEMETRY_VALUES} values",
         )
+    if charge is not None:
+        charge(values)
     # With the network and energy-meter signals (telesar.sim.session.ENERGY_FIELDS), same rows.
     window = entry.session.telemetry_with_energy(rows)
     data: dict[str, Any] = {}

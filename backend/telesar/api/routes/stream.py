@@ -44,7 +44,7 @@ from telesar.api.head_schemas import HeadUpdate, head_frame
 from telesar.api.jsonutil import dumps, loads_strict
 from telesar.api.manager import ManagedSession, SessionManager
 from telesar.api.schemas import NetworkUpdate, OperatorUpdate
-from telesar.api.security import TokenBucket
+from telesar.api.security import SharedBucket
 from telesar.api.state import state_dict
 from telesar.config import Settings
 from telesar.errors import StateError, TelesarError
@@ -56,6 +56,10 @@ log = logging.getLogger("telesar.api")
 #: Exceptions that only mean the client went away.
 _GONE = (WebSocketDisconnect, ConnectionError, RuntimeError, ConnectionClosed)
 
+#: Messages refused in a row (rate limit) after which the connection is closed (1008).
+FLOOD_LIMIT = 10
+#: Longest a state frame may take to send [s] before the connection is dropped.
+SEND_DEADLINE = 5.0
 MAX_HZ = 60.0
 DEFAULT_HZ = 30.0
 _CLIENT = re.compile(CLIENT_PATTERN)
@@ -120,14 +124,16 @@ class _Stream:
         self.ws, self.manager, self.entry, self.hz = ws, manager, entry, hz
         self.client = client
         self.max_frame = settings.max_frame_bytes
-        self.bucket = (
-            TokenBucket(settings.rate_limit, settings.rate_burst) if settings.rate_limit > 0 else None
-        )
+        # One allowance per client address, shared with its REST writes and other streams.
+        limiter = getattr(ws.app.state, "write_limiter", None)
+        host = ws.client.host if ws.client is not None else "?"
+        self.bucket = None if limiter is None else SharedBucket(limiter, host)
         self.send_lock = asyncio.Lock()
         self.lease: Lease | None = None  # our hold on the control lock
         self.rate_changed = asyncio.Event()
         self.head_mode = "off"  # off | 1 (state + head frames) | only (head frames)
         self.head_burst_until = 0.0
+        self.refused = 0  # messages refused in a row for the rate limit
 
     async def send(self, text: str) -> None:
         async with self.send_lock:
@@ -142,12 +148,13 @@ class _Stream:
                 return
             self.entry.handle.prefetch()  # the worker takes the snapshot: no wait below
             await asyncio.sleep(PREFETCH)
+            # A client that stops reading fills the socket: the send stalls, and ends it.
             if self.head_mode != "only":
-                await self.send(_frame(self.entry))
+                await asyncio.wait_for(self.send(_frame(self.entry)), SEND_DEADLINE)
             if self.head_mode != "off":
                 text = head_frame(self.entry)
                 if text is not None:
-                    await self.send(text)
+                    await asyncio.wait_for(self.send(text), SEND_DEADLINE)
             next_at += 1.0 / self.hz
             now = loop.time()
             if now < self.head_burst_until:
@@ -161,13 +168,25 @@ class _Stream:
 
     async def receiver(self) -> None:
         while True:
-            message = await self.ws.receive()
+            # The lock holder must keep talking: silent for its lease time, it loses the lock.
+            deadline = self.entry.lease_timeout if self.lease is not None else None
+            try:
+                message = await asyncio.wait_for(self.ws.receive(), deadline)
+            except TimeoutError:
+                self.leave()
+                await self.error(408, f"control lock released: no message for {deadline:g} s")
+                continue
             if message["type"] == "websocket.disconnect":
                 return
             try:
                 self.handle(self.decode(message))
+                self.refused = 0
             except BadMessageError as exc:
                 await self.error(exc.status, exc.detail, **exc.extra)
+                self.refused = self.refused + 1 if exc.status == 429 else 0
+                if self.refused > FLOOD_LIMIT:  # it does not listen: stop reading it
+                    await self.ws.close(1008, "too many messages")
+                    return
             except LockHeldError as exc:
                 await self.error(409, str(exc), holder=exc.holder)
             except ValidationError as exc:
@@ -176,6 +195,8 @@ class _Stream:
                 await self.error(409, str(exc))
             except (ValueError, TypeError, TelesarError) as exc:
                 await self.error(422, str(exc))
+            except Exception as exc:  # e.g. JSON nested too deep: an error frame, not a close
+                await self.error(400, f"message refused: {type(exc).__name__}")
 
     async def error(self, status: int, detail: Any, **extra: Any) -> None:
         await self.send(dumps({"type": "error", "status": status, "detail": detail, **extra}))

@@ -13,7 +13,11 @@ from fastapi import APIRouter, HTTPException, WebSocket
 from fastapi.responses import HTMLResponse, RedirectResponse
 
 from telesar.api.deps import Manager, get_manager, not_found
+from telesar.api.schemas import ErrorBody
 from telesar.api.viser_relay import client_page, relay
+
+#: The JSON error body of the page's 404 and 503 (the page itself is HTML).
+_ERROR = ErrorBody.model_json_schema()
 
 router = APIRouter(tags=["viewer"])
 
@@ -27,6 +31,13 @@ async def viewer_redirect(session_id: str) -> RedirectResponse:
     "/viewer/{session_id}/",
     response_class=HTMLResponse,
     summary="The 3D viewer of a session (viser client page)",
+    responses={
+        404: {"description": "unknown session", "content": {"application/json": {"schema": _ERROR}}},
+        503: {
+            "description": "the 3D viewer is disabled",
+            "content": {"application/json": {"schema": _ERROR}},
+        },
+    },
 )
 async def viewer_page(session_id: str, manager: Manager) -> HTMLResponse:
     if manager.get(session_id) is None:
@@ -46,4 +57,5 @@ async def viewer_socket(ws: WebSocket, session_id: str) -> None:
     if port is None:
         await ws.close(4404, f"no viewer for session {session_id!r}")
         return
-    await relay(ws, port, session_id)
+    secret = getattr(hub, "relay_secret", lambda _sid: None)(session_id)  # telesar.viz.guard
+    await relay(ws, port, session_id, secret)
