@@ -153,3 +153,38 @@ def test_playback_session_reenacts_the_recording(tmp_path: Path) -> None:
         if theirs is not None:
             np.testing.assert_array_equal(p.record_state()["q_s"], theirs["q_s"])
     assert p.law.name == "impedance" and p.params["K"][0] == 40.0  # the recorded switches happened
+
+
+def test_late_recording_replays_from_its_snapshot(tmp_path: Path) -> None:
+    """A recording started late in a long session carries the state at its start: replay
+    and playback simulate only the recording's own ticks, and replay matches bit for bit."""
+    s = Session(SessionConfig(scenario="telesar", seed=5, ft_noise=(0.05, 0.002)))
+    s.set_operator_goal(s.snapshot().target_position + [0.03, 0, 0], [1, 0, 0, 0], s.operator.swivel)
+    s.step(3000)  # the session's age before recording: none of it is re-simulated
+    start = s.total_ticks
+    rec = s.start_recording(str(tmp_path / "late.mcap"))
+    s.set_control("impedance", {"K": [30.0] * 3 + [0.3] * 3})
+    s.step(400)
+    s.stop_recording()
+
+    data = reader.read(rec.path)
+    assert data.snapshot is not None and min(m["tick"] for m in data.inputs) >= start
+    seen: list[tuple[int, int]] = []
+    report = replay(rec.path, progress=lambda done, total: seen.append((done, total)))
+    assert report.ticks == 400 and seen[-1] == (400, 400)
+    assert report.max_deviation == 0.0, report.deviation
+
+    from telesar.recording.replay import playback_session
+
+    play = playback_session(rec.path)
+    assert play.total_ticks == start  # restored, not fast-forwarded
+
+
+def test_input_log_is_bounded() -> None:
+    from telesar.sim import session as session_mod
+
+    s = Session(SessionConfig(scenario="dual_master"))
+    assert s.inputs.maxlen == session_mod.MAX_INPUT_LOG
+    for _ in range(5):
+        s.reset()
+    assert [m["kind"] for m in s.inputs] == ["reset"] * 5

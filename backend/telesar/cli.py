@@ -32,9 +32,23 @@ def _serve(args: argparse.Namespace) -> int:
 
 
 def _replay(args: argparse.Namespace) -> int:
+    import time
+
     from telesar.recording.replay import replay
 
-    report = replay(args.file)
+    t0 = [time.monotonic()]
+
+    def progress(done: int, total: int) -> None:
+        # At most one line a second on stderr (stdout keeps the report / the JSON).
+        if done == total or time.monotonic() - t0[0] >= 1.0:
+            t0[0] = time.monotonic()
+            print(
+                f"replay: {done}/{total} ticks ({100 * done / max(total, 1):.0f} %)",
+                file=sys.stderr,
+                flush=True,
+            )
+
+    report = replay(args.file, progress=None if args.quiet else progress)
     d = report.as_dict()
     if args.json:
         print(json.dumps(d))
@@ -64,6 +78,7 @@ def main(argv: list[str] | None = None) -> int:
     p = sub.add_parser("replay", help="re-run an MCAP recording headless and report the deviation")
     p.add_argument("file", help="a .mcap recording")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.add_argument(
         "--tolerance",
         type=float,

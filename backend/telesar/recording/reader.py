@@ -9,8 +9,11 @@ from pathlib import Path
 from typing import Any
 
 from mcap.exceptions import McapError
-from mcap.records import Channel, Message
+from mcap.records import Attachment, Channel, Message
 from mcap.stream_reader import StreamReader
+
+from telesar.recording.schema import SNAPSHOT_NAME
+from telesar.recording.schema import TOPICS as TELESAR_TOPICS
 
 
 @dataclass
@@ -24,6 +27,7 @@ class Recording:
     states: list[dict[str, Any]] = field(default_factory=list)
     events: list[dict[str, Any]] = field(default_factory=list)
     complete: bool = False
+    snapshot: bytes | None = None  # the session's state at the start (format 2 on)
 
     @property
     def last_tick(self) -> int:
@@ -39,10 +43,15 @@ def read(path: str | Path) -> Recording:
         reader = StreamReader(f, record_size_limit=1 << 28)
         try:
             for record in reader.records:
-                if isinstance(record, Channel):
+                if isinstance(record, Attachment):
+                    if record.name == SNAPSHOT_NAME:
+                        rec.snapshot = bytes(record.data)
+                elif isinstance(record, Channel):
                     channels[record.id] = record.topic
                 elif isinstance(record, Message):
                     topic = channels.get(record.channel_id)
+                    if topic not in TELESAR_TOPICS:
+                        continue  # the Foxglove channels (protobuf, derived from the states)
                     msg = json.loads(record.data)
                     if topic == "/telesar/config":
                         rec.config, rec.versions = msg["config"], msg["versions"]

@@ -3,6 +3,7 @@ applied at the recorded ticks, and the largest deviation from the recorded state
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -56,25 +57,44 @@ class ReplayReport:
         }
 
 
-def replay(path: str | Path) -> ReplayReport:
-    """Re-run a recording from its session's creation and compare.
+#: Ticks between two progress reports of a replay.
+PROGRESS_EVERY = 1000
 
-    A recording holds every input since the session was created (or last reset), stamped
-    with the session's running tick count when the input was applied, and the states from
-    the moment recording started. The replay applies the same inputs at the same ticks.
+
+def start_session(rec: reader.Recording) -> Session:
+    """A session at the recording's start: built from its configuration and, when the
+    recording has a start snapshot, restored from it (cost independent of the session's
+    age); an older recording without one is re-run from the session's creation."""
+    session = Session(config_from_dict(rec.config["session"]))
+    if rec.snapshot is not None:
+        session.restore_state(rec.snapshot)
+    return session
+
+
+def replay(path: str | Path, progress: Callable[[int, int], None] | None = None) -> ReplayReport:
+    """Re-run a recording from its start snapshot and compare.
+
+    The recording holds the session's state when recording started, every input applied
+    since (stamped with the session's running tick count) and the states at the record
+    rate. The replay restores the state and applies the same inputs at the same ticks;
+    `progress(done, total)` is called every PROGRESS_EVERY ticks and at the end.
     """
     rec = reader.read(path)
-    session = Session(config_from_dict(rec.config["session"]))
+    session = start_session(rec)
+    first = session.total_ticks
     by_tick: dict[int, list[dict[str, Any]]] = {}
     for msg in rec.inputs:
         by_tick.setdefault(int(msg["tick"]), []).append(msg)
     states = {int(s["tick"]): s for s in rec.states}
-    last = max([*states, *by_tick, 0])
+    last = max([*states, *by_tick, first])
     dev = dict.fromkeys(COMPARED, 0.0)
     while session.total_ticks < last:
         for msg in by_tick.get(session.total_ticks, []):
             session.apply_input(msg["kind"], msg["data"])
         session.step(1)
+        done = session.total_ticks - first
+        if progress is not None and (done % PROGRESS_EVERY == 0 or session.total_ticks == last):
+            progress(done, last - first)
         theirs = states.get(session.total_ticks)
         if theirs is not None:
             mine = session.record_state()
@@ -85,7 +105,7 @@ def replay(path: str | Path) -> ReplayReport:
                     dev[key] = max(dev[key], float(np.max(np.abs(a[both] - b[both]))))
     return ReplayReport(
         path=str(path),
-        ticks=last,
+        ticks=last - first,
         states=len(states),
         complete=rec.complete,
         deviation=dev,
@@ -95,13 +115,13 @@ def replay(path: str | Path) -> ReplayReport:
 
 
 def playback_session(path: str | Path) -> Session:
-    """A session that plays a recording back: built from its configuration, fast-forwarded
-    (headless) to where the recording started, with the recorded inputs scheduled from
-    there. Stepped in real time (the console's runner), it re-enacts the recorded run."""
+    """A session that plays a recording back: at the recording's start (its snapshot), with
+    the recorded inputs scheduled from there. Stepped in real time (the console's runner),
+    it re-enacts the recorded run."""
     rec = reader.read(path)
-    session = Session(config_from_dict(rec.config["session"]))
+    session = start_session(rec)
     start = int(rec.config.get("start_tick", 0))
     session.schedule(rec.inputs)
-    if start:
-        session.step(start)
+    if session.total_ticks < start:  # no snapshot: fast-forward from the creation
+        session.step(start - session.total_ticks)
     return session

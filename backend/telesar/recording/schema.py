@@ -4,8 +4,13 @@ from __future__ import annotations
 
 from typing import Any
 
-#: Bumped when the layout of a recording changes.
-FORMAT_VERSION = 1
+#: Bumped when the layout of a recording changes. 2: the recording starts from a state
+#: snapshot (attachment) and holds only the inputs since; log times are wall clock.
+FORMAT_VERSION = 2
+
+#: The MCAP attachment holding the session's state at the start (`telesar.sim.state_io`).
+SNAPSHOT_NAME = "session_state.npz"
+SNAPSHOT_MEDIA_TYPE = "application/x-telesar-session-state"
 
 _VEC = {"type": "array", "items": {"type": "number"}}
 
@@ -45,7 +50,7 @@ TOPICS: dict[str, dict[str, Any]] = {
     },
     "/telesar/event": {
         "title": "telesar.Event",
-        "description": "Faults, e-stops and other status changes.",
+        "description": "Faults, e-stops, limits reached and other status changes.",
         "type": "object",
         "properties": {"tick": {"type": "integer"}, "kind": {"type": "string"}, "reason": {"type": "string"}},
     },

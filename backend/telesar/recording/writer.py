@@ -3,15 +3,25 @@
 The writer finishes a chunk and flushes it to the OS at least every `flush_interval`
 seconds of wall-clock time, so after a `kill -9` the file is readable up to the last
 flush (the reader tolerates the missing summary). Messages are JSON on the topics of
-`telesar.recording.schema`; log times are simulated time [ns].
+`telesar.recording.schema`, plus the Foxglove channels of `telesar.recording.foxglove`.
+
+Log times are wall-clock [ns]: the Unix time at which the recording started plus the sim
+time elapsed since (so a realtime session's recording sits on the real timeline, and a
+headless one keeps its exact 1 ms spacing); every message also carries its sim `tick`/`t`.
+The recording starts from a snapshot of the session's complete state (an MCAP attachment,
+`telesar.sim.state_io`), so replaying it costs what it lasts.
+
+Limits: `max_seconds` of sim time and `max_bytes` of file; past either, the recorder writes
+a `limit` event saying which, and closes (`stop_reason`); the session stays as it was.
 """
 
 from __future__ import annotations
 
 import json
 import time
+from collections.abc import Callable
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
 
 import mujoco
 import numpy as np
@@ -19,7 +29,12 @@ import pinocchio as pin
 from mcap.writer import CompressionType, Writer
 
 import telesar
-from telesar.recording.schema import FORMAT_VERSION, TOPICS
+from telesar.recording import foxglove as fox
+from telesar.recording.schema import FORMAT_VERSION, SNAPSHOT_MEDIA_TYPE, SNAPSHOT_NAME, TOPICS
+
+if TYPE_CHECKING:
+    from telesar.sim.rig import Rig
+
 
 Array = np.ndarray
 
@@ -48,9 +63,24 @@ def _default(o: Any) -> Any:
 
 
 class McapRecorder:
-    """Writes one recording. Not thread-safe: call from the thread that steps the session."""
+    """Writes one recording. Not thread-safe: call from the thread that steps the session.
 
-    def __init__(self, path: str | Path, config: dict[str, Any], flush_interval: float = 0.5) -> None:
+    `snapshot`: the session's state blob at the start; `rig`: its worlds and arms, for the
+    Foxglove channels (none without it); `max_seconds` [s of sim time], `max_bytes`: the
+    limits (None: none); `clock`: Unix time [s] (injectable for tests)."""
+
+    def __init__(
+        self,
+        path: str | Path,
+        config: dict[str, Any],
+        flush_interval: float = 0.5,
+        *,
+        snapshot: bytes | None = None,
+        rig: Rig | None = None,
+        max_seconds: float | None = None,
+        max_bytes: int | None = None,
+        clock: Callable[[], float] = time.time,
+    ) -> None:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._file: IO[bytes] = open(self.path, "wb")  # noqa: SIM115  (closed in close())
@@ -64,33 +94,110 @@ class McapRecorder:
             self._channels[topic] = self._writer.register_channel(
                 topic=topic, message_encoding="json", schema_id=sid
             )
+        self.rig = rig
+        if rig is not None:
+            sid = self._writer.register_schema(
+                name=fox.FORCES_SCHEMA["title"], encoding="jsonschema", data=_json(fox.FORCES_SCHEMA)
+            )
+            self._channels["/telesar/forces"] = self._writer.register_channel(
+                topic="/telesar/forces", message_encoding="json", schema_id=sid
+            )
+            schema_ids: dict[str, int] = {}
+            for topic, cls in fox.PROTOBUF_TOPICS.items():
+                sch = cls.get_schema()
+                if sch.name not in schema_ids:
+                    schema_ids[sch.name] = self._writer.register_schema(
+                        name=sch.name, encoding=sch.encoding, data=bytes(sch.data)
+                    )
+                self._channels[topic] = self._writer.register_channel(
+                    topic=topic, message_encoding="protobuf", schema_id=schema_ids[sch.name]
+                )
         self.flush_interval = flush_interval
+        self.max_seconds = max_seconds
+        self.max_bytes = max_bytes
+        self.stop_reason: str | None = None
         self._last_flush = time.monotonic()
+        self._unflushed = 0  # payload bytes written since the last flush (an upper bound)
         self.messages = 0
-        self.first_tick: int | None = None
+        self.first_tick: int | None = int(config.get("start_tick", 0))
         self.last_tick: int | None = None
         self.closed = False
-        self.write("/telesar/config", 0, {"config": config, "versions": versions(), "format": FORMAT_VERSION})
+        self.start_time = float(clock())
+        self._t0_ns = int(self.start_time * 1e9)
+        self.write(
+            "/telesar/config",
+            self.first_tick,
+            {"config": config, "versions": versions(), "format": FORMAT_VERSION},
+        )
+        if snapshot is not None:
+            t = self._log_time(self.first_tick)
+            self._writer.add_attachment(t, t, SNAPSHOT_NAME, SNAPSHOT_MEDIA_TYPE, snapshot)
+        if rig is not None:
+            t = self._log_time(self.first_tick)
+            self._add("/scene", t, fox.scene(rig, t))
         self.flush()
 
+    def _log_time(self, tick: int) -> int:
+        """Wall clock at the start + sim time since [ns]."""
+        return self._t0_ns + (int(tick) - (self.first_tick or 0)) * 1_000_000
+
+    def _add(self, topic: str, t_ns: int, data: bytes) -> None:
+        self._writer.add_message(self._channels[topic], log_time=t_ns, data=data, publish_time=t_ns)
+        self.messages += 1
+        self._unflushed += len(data)
+
     def write(self, topic: str, tick: int, payload: dict[str, Any]) -> None:
-        """Write one message stamped at `tick` (1 ms)."""
+        """Write one message stamped at `tick` (1 ms); a state also writes the Foxglove
+        channels. Past a limit, write the `limit` event and close."""
         if self.closed:
             return
-        t_ns = int(tick) * 1_000_000
-        self._writer.add_message(self._channels[topic], log_time=t_ns, data=_json(payload), publish_time=t_ns)
-        self.messages += 1
-        if self.first_tick is None:
-            self.first_tick = tick
+        t_ns = self._log_time(tick)
+        self._add(topic, t_ns, _json(payload))
         self.last_tick = tick
+        if topic == "/telesar/state" and self.rig is not None:
+            self._write_foxglove(t_ns, payload)
         if time.monotonic() - self._last_flush >= self.flush_interval:
             self.flush()
+        self._check_limits(tick)
+
+    def _write_foxglove(self, t_ns: int, state: dict[str, Any]) -> None:
+        rig = self.rig
+        assert rig is not None
+        self._add("/tf", t_ns, fox.transforms(rig, t_ns))
+        for topic, side, k in (("/joints/master", rig.master, "m"), ("/joints/slave", rig.slave, "s")):
+            q = state.get(f"q_{k}") or []
+            if len(q) == len(side.model.joint_names):
+                self._add(
+                    topic,
+                    t_ns,
+                    fox.joint_states(
+                        list(side.model.joint_names), q, state[f"qd_{k}"], state[f"tau_{k}"], t_ns
+                    ),
+                )
+        self._add("/telesar/forces", t_ns, _json(fox.forces(state)))
+
+    def _check_limits(self, tick: int) -> None:
+        reason = None
+        length = (tick - (self.first_tick or 0)) * 0.001
+        if self.max_seconds is not None and length >= self.max_seconds:
+            reason = f"the recording reached its length limit of {self.max_seconds:g} s (sim time)"
+        elif self.max_bytes is not None and self._file.tell() + self._unflushed >= self.max_bytes:
+            reason = f"the recording reached its size limit of {self.max_bytes} bytes"
+        if reason is not None:
+            self.stop_reason = reason
+            self._add(
+                "/telesar/event",
+                self._log_time(tick),
+                _json({"tick": tick, "kind": "limit", "reason": reason}),
+            )
+            self.close()
 
     def flush(self) -> None:
         """Finish the chunk in progress and hand it to the OS."""
         if not self.closed:
             self._writer.flush()
             self._last_flush = time.monotonic()
+            self._unflushed = 0
 
     def close(self) -> None:
         """Write the summary and close the file (idempotent)."""
@@ -103,3 +210,10 @@ class McapRecorder:
     @property
     def bytes(self) -> int:
         return self.path.stat().st_size if self.path.exists() else 0
+
+    @property
+    def seconds(self) -> float:
+        """Sim time recorded so far [s]."""
+        if self.last_tick is None or self.first_tick is None:
+            return 0.0
+        return (self.last_tick - self.first_tick) * 0.001

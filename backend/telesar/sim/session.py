@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 import threading
+from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import asdict, dataclass, field, replace
 from typing import Any
@@ -68,9 +69,9 @@ MASTER_TIP_SPEED = 2.0
 #: Extra joint damping of the master, per N m of torque limit [s/rad], once the operator
 #: watchdog has frozen the target and the inputs still do not come back.
 HOLD_DAMPING = 0.02
-#: Input-log length beyond which a session stops logging (and can no longer be recorded
-#: replayably): ~0.75 KB an entry, so <= ~190 MB, 3.5 h of a gizmo at 20 Hz.
-MAX_INPUT_LOG = 250_000
+#: The newest inputs a session keeps in `inputs` (for tests and debugging; ~0.75 KB an
+#: entry). A recording starts from a state snapshot, so it needs no older ones.
+MAX_INPUT_LOG = 10_000
 STATUSES = ("running", "aligning", "paused", "faulted", "estopped")
 
 _PI = math.pi
@@ -220,8 +221,9 @@ class Session:
         self.aligner = Aligner()
         self.listeners: list[Callable[[str, dict[str, Any]], None]] = []
         self.total_ticks = 0
-        self.inputs: list[dict[str, Any]] = []  # every applied input: tick, kind, data
-        self.replayable = True
+        # The newest applied inputs (tick, kind, data); bounded: the log does not grow with
+        # the session's age (a recording starts from a snapshot, `save_state`).
+        self.inputs: deque[dict[str, Any]] = deque(maxlen=MAX_INPUT_LOG)
         self.recorder: Any = None  # telesar.recording.writer.McapRecorder while recording
         self.paused = False  # set by the runner
         self._scheduled: list[dict[str, Any]] = []  # inputs to apply at given ticks (playback)
@@ -332,12 +334,7 @@ class Session:
     def _log(self, kind: str, data: dict[str, Any]) -> None:
         """Log an applied input (call with the lock held)."""
         entry = {"tick": self.total_ticks, "kind": kind, "data": data}
-        if self.replayable:
-            if len(self.inputs) >= MAX_INPUT_LOG:
-                self.replayable = False
-                self.inputs.clear()
-            else:
-                self.inputs.append(entry)
+        self.inputs.append(entry)
         if self.recorder is not None:
             self.recorder.write("/telesar/input", self.total_ticks, entry)
 
@@ -777,22 +774,42 @@ class Session:
             out[key] = row[key][0].tolist() if len(row["t"]) else []
         return out
 
-    def start_recording(self, path: str) -> Any:
+    # -- state snapshots (research: telesar.sim.state_io) --------------------------------------
+    def save_state(self) -> bytes:
+        """The complete state as a versioned blob (`telesar.sim.state_io`)."""
+        from telesar.sim import state_io
+
+        with self.lock:
+            return state_io.save(self)
+
+    def restore_state(self, blob: bytes) -> None:
+        """Continue from a `save_state` blob of a session with the same configuration."""
+        from telesar.sim import state_io
+
+        with self.lock:
+            state_io.restore(self, blob)
+
+    def start_recording(self, path: str, **options: Any) -> Any:
         """Start recording to an MCAP file at `path`; returns the recorder. The file gets
-        the configuration, the versions and every input since the session was created, so
-        `telesar replay` can re-run it."""
+        the configuration, the versions and a snapshot of the complete state, then every
+        input and the states as they come, so `telesar replay` re-runs just the recording.
+        `options` go to the recorder (limits: `telesar.recording.writer.McapRecorder`)."""
         from telesar.recording.writer import McapRecorder
 
         with self.lock:
-            if self.recorder is not None:
+            if self.recorder is not None and not self.recorder.closed:
                 raise StateError(f"already recording to {self.recorder.path}")
-            if not self.replayable:
-                raise StateError(
-                    "the input log overflowed: this session can no longer be recorded replayably"
-                )
-            rec = McapRecorder(path, {"session": config_to_dict(self.config), "start_tick": self.total_ticks})
-            for entry in self.inputs:
-                rec.write("/telesar/input", entry["tick"], entry)
+            rec = McapRecorder(
+                path,
+                {
+                    "session": config_to_dict(self.config),
+                    "start_tick": self.total_ticks,
+                    "law": self.law.name,
+                },
+                snapshot=self.save_state(),
+                rig=self.rig,
+                **options,
+            )
             rec.write("/telesar/state", self.total_ticks, self.record_state())
             self.recorder = rec
             return rec
@@ -840,7 +857,7 @@ class Session:
                 saturated=self.saturated,
                 operator_state=self.operator_state,
                 driver=self.driver,
-                recording=None if self.recorder is None else str(self.recorder.path),
+                recording=None if self.recorder is None or self.recorder.closed else str(self.recorder.path),
                 total_ticks=self.total_ticks,
                 goal_position=self.operator.goal_p.copy(),
                 goal_wxyz=mat_to_quat(self.operator.goal_R),
