@@ -87,6 +87,33 @@ class Settings(BaseSettings):
         default=0.5, gt=0, le=100, description="Python thread switch interval [ms] (default 5 ms)"
     )
     log_level: str = Field(default="info", description="uvicorn log level")
+    # -- research: telemetry buffer and recording limits ---------------------------------------
+    telemetry_seconds: float = Field(
+        default=10.0,
+        gt=0,
+        le=3600,
+        description="telemetry buffer of a new session [s] (a session may ask for up to "
+        "max_telemetry_seconds); each second holds 1000 rows of ~110 numbers, ~0.9 MB",
+    )
+    max_telemetry_seconds: float = Field(
+        default=300.0,
+        gt=0,
+        le=3600,
+        description="longest telemetry buffer a session may ask for [s] (~0.9 MB per second "
+        "per session: 300 s = ~260 MB; 3600 s = ~3.1 GB)",
+    )
+    max_recording_seconds: float = Field(
+        default=3600.0,
+        gt=0,
+        le=7 * 24 * 3600,
+        description="a recording stops (with a `limit` event saying why) after this much sim time [s]",
+    )
+    max_recording_bytes: int = Field(
+        default=2 * 1024**3,
+        ge=1024 * 1024,
+        le=1024**4,
+        description="a recording stops (with a `limit` event saying why) at this file size [bytes]",
+    )
 
     @field_validator("token")
     @classmethod

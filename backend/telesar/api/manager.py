@@ -21,7 +21,7 @@ from telesar.api.recording_store import RecordingStore
 from telesar.api.schemas import SessionCreate
 from telesar.arms.rotation import mat_to_quat
 from telesar.config import Settings
-from telesar.errors import StateError
+from telesar.errors import ParameterError, StateError
 from telesar.sim.runner import Runner, SessionRunner
 from telesar.sim.session import Environment, Session, SessionConfig, Snapshot
 
@@ -103,7 +103,9 @@ class SessionManager:
         self.hub = hub
         self.sessions: dict[str, ManagedSession] = {}
         self.shared = Runner(batch=settings.batch_ticks, max_lag=settings.max_lag_s, mode=settings.runner)
-        self.recordings = RecordingStore(settings.recordings_dir)
+        self.recordings = RecordingStore(
+            settings.recordings_dir, settings.max_recording_seconds, settings.max_recording_bytes
+        )
         self._lock = asyncio.Lock()
         self._sweeper: asyncio.Task[None] | None = None
 
@@ -157,8 +159,21 @@ class SessionManager:
             seed=req.seed,
             axes=req.axes,
             environment=env,
+            telemetry_seconds=self._telemetry_seconds(req),
         )
         return await self.adopt(lambda: Session(config), req, session_id, default)
+
+    def _telemetry_seconds(self, req: SessionCreate) -> float:
+        """The telemetry buffer [s] a new session asks for, within the server's limit."""
+        limit = self.settings.max_telemetry_seconds
+        seconds = (
+            req.telemetry_seconds if req.telemetry_seconds is not None else self.settings.telemetry_seconds
+        )
+        if seconds > limit:
+            raise ParameterError(
+                "telemetry_seconds", f"{seconds:g} s", f"0 < telemetry_seconds <= {limit:g} s"
+            )
+        return float(seconds)
 
     async def adopt(
         self,

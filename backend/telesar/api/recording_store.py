@@ -44,13 +44,19 @@ class RecordingMeta:
     state: State = "recording"
     bytes: int = 0
     messages: int | None = None
+    seconds: float | None = None  # sim time recorded [s] (set when it stops)
+    law: str | None = None  # the law when recording started
+    scenario: str | None = None
+    note: str | None = None  # why it stopped, when not by a request (a limit)
 
 
 class RecordingStore:
     """The recordings folder and its index. Thread-safe."""
 
-    def __init__(self, root: Path) -> None:
+    def __init__(self, root: Path, max_seconds: float | None = None, max_bytes: int | None = None) -> None:
         self.root = Path(root)
+        self.max_seconds = max_seconds  # [s of sim time] per recording (None: no limit)
+        self.max_bytes = max_bytes
         self._index: dict[str, RecordingMeta] = {}
         self._active: dict[str, ManagedSession] = {}  # recording id -> its session
         self._lock = threading.Lock()
@@ -96,10 +102,38 @@ class RecordingStore:
         return self.root / meta.file
 
     def get(self, rec_id: str) -> RecordingMeta | None:
+        self.sync()
         return self._index.get(rec_id)
 
     def list(self) -> list[RecordingMeta]:
+        self.sync()
         return sorted(self._index.values(), key=lambda m: (m.started, m.id))
+
+    def sync(self) -> None:
+        """Mark complete the recordings whose recorder closed itself (a limit reached)."""
+        with self._lock:
+            for rec_id, entry in list(self._active.items()):
+                rec = entry.session.recorder
+                if rec is None or rec.closed:
+                    self._finish(entry, rec_id, rec, getattr(rec, "stop_reason", None))
+
+    def _finish(self, entry: ManagedSession, rec_id: str, rec: Any, note: str | None) -> RecordingMeta:
+        """Close the books on a stopped recording (with the lock held)."""
+        if entry.recording == rec_id:
+            entry.recording = None
+        entry.handle.invalidate()
+        self._active.pop(rec_id, None)
+        meta = self._index[rec_id]
+        meta.ended = time.time()
+        meta.state = "complete"
+        meta.note = note
+        if rec is not None:
+            meta.messages = int(rec.messages)
+            meta.seconds = float(rec.seconds)
+        with contextlib.suppress(OSError):
+            meta.bytes = self.path(meta).stat().st_size
+        self._write_sidecar(meta)
+        return meta
 
     def is_active(self, rec_id: str) -> bool:
         return rec_id in self._active
@@ -122,20 +156,41 @@ class RecordingStore:
             "started": meta.started,
             "ended": meta.ended,
             "messages": meta.messages,
+            "seconds": self._seconds(meta),
+            "law": meta.law,
+            "scenario": meta.scenario,
+            "note": meta.note,
             "url": f"/api/recordings/{meta.id}",
         }
+
+    def _seconds(self, meta: RecordingMeta) -> float | None:
+        """Sim time recorded [s]; a recording in progress: so far."""
+        entry = self._active.get(meta.id)
+        rec = None if entry is None else entry.session.recorder
+        return float(rec.seconds) if rec is not None else meta.seconds
 
     # -- start, stop, delete (blocking: call from a worker thread) -------------------------------
     def start(self, entry: ManagedSession) -> RecordingMeta:
         """Start recording `entry` (StateError if it already records)."""
+        self.sync()
         with self._lock:
             if entry.recording is not None:
                 raise StateError(f"session {entry.id!r} is already recording ({entry.recording})")
             stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
             rec_id = f"{stamp}-{secrets.token_hex(4)}"
-            meta = RecordingMeta(id=rec_id, session=entry.id, file=f"{rec_id}.mcap", started=time.time())
+            meta = RecordingMeta(
+                id=rec_id,
+                session=entry.id,
+                file=f"{rec_id}.mcap",
+                started=time.time(),
+                law=entry.session.law.name,
+                scenario=entry.session.config.scenario,
+            )
             self.root.mkdir(parents=True, exist_ok=True)
-            entry.session.start_recording(str(self.path(meta)))  # StateError: nothing is written
+            # StateError: nothing is written
+            entry.session.start_recording(
+                str(self.path(meta)), max_seconds=self.max_seconds, max_bytes=self.max_bytes
+            )
             try:
                 self._write_sidecar(meta)
             except BaseException:
@@ -156,17 +211,9 @@ class RecordingStore:
             rec_id, entry.recording = entry.recording, None
             rec = entry.session.stop_recording()
             entry.handle.invalidate()
-            if rec_id is None:
+            if rec_id is None or rec_id not in self._active:
                 return None
-            self._active.pop(rec_id, None)
-            meta = self._index[rec_id]
-            meta.ended = time.time()
-            meta.state = "complete"
-            meta.messages = None if rec is None else int(rec.messages)
-            with contextlib.suppress(OSError):
-                meta.bytes = self.path(meta).stat().st_size
-            self._write_sidecar(meta)
-            return meta
+            return self._finish(entry, rec_id, rec, getattr(rec, "stop_reason", None))
 
     def delete(self, rec_id: str) -> None:
         with self._lock:

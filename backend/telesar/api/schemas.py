@@ -86,6 +86,15 @@ class SessionCreate(_Request):
     environment: EnvironmentSpec = Field(
         default_factory=lambda: EnvironmentSpec(), description="remote-site options"
     )
+    telemetry_seconds: float | None = Field(
+        default=None,
+        gt=0,
+        le=3600,
+        allow_inf_nan=False,
+        description="telemetry buffer [s] (GET .../telemetry serves at most this much; ~0.9 MB per "
+        "second); omitted: the server's TELESAR_TELEMETRY_SECONDS; at most its "
+        "TELESAR_MAX_TELEMETRY_SECONDS",
+    )
 
 
 class ControlUpdate(_Request):
@@ -379,6 +388,15 @@ class RecordingInfo(_Response):
     started: float = Field(description="start, Unix time [s]")
     ended: float | None = Field(description="end, Unix time [s] (null while in progress)")
     messages: int | None = Field(description="MCAP messages written (null until stopped)")
+    seconds: float | None = Field(
+        default=None, description="sim time recorded [s] (so far, while in progress)"
+    )
+    law: str | None = Field(default=None, description="the control law when recording started")
+    scenario: str | None = Field(default=None, description="the session's scenario")
+    note: str | None = Field(
+        default=None,
+        description="why the recording stopped when it was not asked to (a length or size limit)",
+    )
     url: str = Field(description="download URL of the MCAP file (relative)")
 
 

@@ -7,7 +7,7 @@ naming the holder when another client holds it. E-stop never needs the lock."""
 
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import anyio.to_thread
 import numpy as np
@@ -211,13 +211,59 @@ async def get_telemetry(
         ),
     ] = 1000.0,
     fields: Annotated[str | None, Query(description="comma-separated signal names; all if omitted")] = None,
+    format: Annotated[
+        Literal["json", "csv", "parquet"],
+        Query(
+            description="json (this schema), csv or parquet (a table: one column per component, with units)"
+        ),
+    ] = "json",
 ) -> Response:
-    """The recent telemetry window as arrays, oldest row first, downsampled to `hz`."""
+    """The recent telemetry window as arrays, oldest row first, downsampled to `hz`; as
+    JSON, or as a CSV / Parquet file to download (`telesar.api.telemetry_export`)."""
+    if format != "json":
+        return await anyio.to_thread.run_sync(_telemetry_file, entry, seconds, hz, fields, format)
     body = await anyio.to_thread.run_sync(_telemetry, entry, seconds, hz, fields)
     return SafeJSONResponse(body)
 
 
+def _telemetry_file(
+    entry: ManagedSession, seconds: float, hz: float, fields: str | None, fmt: str
+) -> Response:
+    from telesar.api import telemetry_export
+
+    names, window, stride = _telemetry_window(entry, seconds, hz, fields)
+    kept = {name: window[name][::-1][::stride][::-1] for name in names}
+    rate = 1.0 / (stride * DT)
+    data = telemetry_export.to_csv(kept) if fmt == "csv" else telemetry_export.to_parquet(kept, rate)
+    name = f"telemetry-{entry.id}-t{entry.session.t:.3f}.{fmt}"
+    return Response(
+        data,
+        media_type=telemetry_export.MEDIA_TYPES[fmt],
+        headers={"content-disposition": f'attachment; filename="{name}"'},
+    )
+
+
 def _telemetry(entry: ManagedSession, seconds: float, hz: float, fields: str | None) -> dict[str, Any]:
+    names, window, stride = _telemetry_window(entry, seconds, hz, fields)
+    tl = entry.session.telemetry
+    data: dict[str, Any] = {}
+    for name in names:
+        a = window[name]
+        a = a[::-1][::stride][::-1]  # keep the newest row
+        data[name] = array(a[:, 0] if a.shape[1] == 1 else a)
+    n = len(next(iter(window.values()))) if window else 0
+    return {
+        "hz": 1.0 / (stride * DT),
+        "rows": -(-n // stride) if n else 0,
+        "fields": {name: tl.fields[name] for name in names},
+        "data": data,
+    }
+
+
+def _telemetry_window(
+    entry: ManagedSession, seconds: float, hz: float, fields: str | None
+) -> tuple[list[str], dict[str, np.ndarray], int]:
+    """Validate a telemetry request; the signals asked for, the raw window and the stride."""
     tl = entry.session.telemetry
     limit = tl.capacity * DT
     if seconds > limit + 1e-9:
@@ -243,15 +289,4 @@ def _telemetry(entry: ManagedSession, seconds: float, hz: float, fields: str | N
         )
     with entry.session.lock:
         window = tl.window(rows)
-    data: dict[str, Any] = {}
-    for name in names:
-        a = window[name]
-        a = a[::-1][::stride][::-1]  # keep the newest row
-        data[name] = array(a[:, 0] if a.shape[1] == 1 else a)
-    n = len(next(iter(window.values()))) if window else 0
-    return {
-        "hz": 1.0 / (stride * DT),
-        "rows": -(-n // stride) if n else 0,
-        "fields": {name: tl.fields[name] for name in names},
-        "data": data,
-    }
+    return names, window, stride
