@@ -1,4 +1,4 @@
-"""Command line: `telesar experiment NAME [--json]`, `telesar serve`, `telesar replay FILE`."""
+"""Command line: `telesar experiment NAME [--json] [--plot DIR]`, `telesar serve`, `telesar replay FILE`."""
 
 from __future__ import annotations
 
@@ -14,6 +14,12 @@ def _experiment(args: argparse.Namespace) -> int:
     for name in names:
         registry.get(name)  # raises with the valid names
     results = {name: registry.run(name) for name in names}
+    if args.plot:
+        from telesar.experiments import figures
+
+        for name in names:
+            for fig in figures.write(results[name], args.plot):
+                print(f"wrote {', '.join(fig['files'])}: {fig['title']}", file=sys.stderr)
     if args.json:
         out = results[names[0]] if args.name != "all" else results
         print(json.dumps(out, allow_nan=False))
@@ -70,6 +76,12 @@ def main(argv: list[str] | None = None) -> int:
     p = sub.add_parser("experiment", help="run one of the paper's experiments headless (E1..E5, all)")
     p.add_argument("name", help="E1, E2, E3, E4, E5 or all")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument(
+        "--plot",
+        metavar="DIR",
+        default=None,
+        help="also write the paper's figures as we reproduce them (PNG, SVG, and CSV of their series) to DIR",
+    )
     p.set_defaults(func=_experiment)
     p = sub.add_parser("serve", help="start the console server")
     p.add_argument("--host", default=None, help="bind address (default from TELESAR_HOST or 127.0.0.1)")

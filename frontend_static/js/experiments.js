@@ -11,6 +11,7 @@
 // becomes a uPlot plot; an array called t/time is the x axis [s].
 
 import { post } from "./api.js";
+import { showFigures } from "./figures.js";
 import { destroyPlot, linePlot, PALETTE } from "./plots.js";
 import { $, clearMessage, fmt, h, showError } from "./ui.js";
 
@@ -132,6 +133,7 @@ function showResult(result, seconds) {
     plots.append(h("figure", { class: "plot-figure" }, el, h("figcaption", {}, g.caption)));
     linePlot(el, key, { title: g.title, xLabel: g.xLabel, series: g.series, scales: g.scales, height: 190, data: g.data });
   });
+  showFigures(card, name); // the paper's figures, drawn by the server (figures.js)
 }
 
 /** Free-text fields of a result (the scripted operator motion, notes, ...). */

@@ -23,6 +23,7 @@ from fastapi.staticfiles import StaticFiles
 
 import telesar
 from telesar.api import errors, experiments, health, laws, recordings, sessions, stream, viser_relay
+from telesar.api import figures as experiment_figures
 from telesar.api.jsonutil import SafeJSONResponse
 from telesar.api.manager import DEFAULT_ID, Hub, SessionManager
 from telesar.api.schemas import SessionCreate
@@ -89,7 +90,7 @@ def create_app(
         default_response_class=SafeJSONResponse,
     )
     errors.install(app)
-    for module in (health, laws, sessions, recordings, experiments, stream, viser_relay):
+    for module in (health, laws, sessions, recordings, experiments, experiment_figures, stream, viser_relay):
         app.include_router(module.router)
     app.add_middleware(Guard, settings=settings)
     if settings.origins:  # closed by default: no CORS headers at all

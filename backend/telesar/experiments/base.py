@@ -53,12 +53,25 @@ def window(tel: dict[str, Array], t0: float, t1: float) -> Array:
     return (t >= t0) & (t < t1)
 
 
+#: Units of series by the suffix of their name (F_o_N -> N), longest suffix first.
+UNIT_SUFFIXES = (("_mm", "mm"), ("_rad", "rad"), ("_Nm", "N m"), ("_N", "N"), ("_m", "m"), ("_s", "s"))
+
+
+def unit_of(name: str) -> str:
+    """The unit of a series from its name's suffix ("" if it has none); t is [s]."""
+    if name in ("t", "time"):
+        return "s"
+    return next((u for suffix, u in UNIT_SUFFIXES if name.endswith(suffix)), "")
+
+
 def series(
     tel: dict[str, Array], names: dict[str, Callable[[dict[str, Array]], Array]], hz: float = 50.0
 ) -> dict[str, Any]:
-    """Downsampled time series for plotting: {"t": [...], name: [...]} at `hz`."""
+    """Downsampled time series for plotting: {"t": [...] (sim time [s]), name: [...],
+    "units": {"t": "s", name: unit}} at `hz`; a name ends in its unit (F_o_N)."""
     step = max(1, round(1.0 / (hz * DT)))
     out: dict[str, Any] = {"t": np.round(tel["t"][::step, 0], 4).tolist()}
     for name, fn in names.items():
         out[name] = np.round(np.asarray(fn(tel))[::step], 5).tolist()
+    out["units"] = {name: unit_of(name) for name in ("t", *names)}
     return out

@@ -39,8 +39,13 @@ def get(name: str) -> Callable[[], Result]:
 
 
 def run(name: str) -> Result:
-    """Run experiment `name` headless (deterministic) and return its result."""
-    return get(name)()
+    """Run experiment `name` headless (deterministic) and return its result (kept as the
+    latest of its experiment for the figures, `telesar.experiments.figures`)."""
+    result = get(name)()
+    from telesar.experiments import figures
+
+    figures.remember(result)
+    return result
 
 
 def format_table(result: Result) -> str:

@@ -245,6 +245,7 @@ def e3() -> Result:
 
     duration = 9.0
     metrics: dict[str, Any] = {}
+    plots: dict[str, Any] = {}
     for law in ("symmetric", "impedance"):
         out = {}
         for weight in (False, True):
@@ -259,6 +260,9 @@ def e3() -> Result:
             )
             fo = norm3(tel["F_o"])[window(tel, 1.0, duration)]
             out["with_weight_N" if weight else "without_weight_N"] = _r(float(np.max(fo)))
+            name = "F_o_with_weight_N" if weight else "F_o_without_weight_N"
+            plots.setdefault(law, {}).update(series(tel, {name: lambda d: norm3(d["F_o"])}, hz=25))
+        plots[law]["units"] = {"t": "s", "F_o_without_weight_N": "N", "F_o_with_weight_N": "N"}
         out["increase_N"] = _r(out["with_weight_N"] - out["without_weight_N"])
         metrics[law] = out
     return {
@@ -273,6 +277,7 @@ def e3() -> Result:
             f"f = {f} Hz, for {duration:g} s, without and with 0.5 kg on the virtual slave's forearm (in the controllers' "
             "model too). Metric: peak |F_o| (force-vector norm, N) over 1-9 s, the same definition for both."
         ),
+        "series": plots,
     }
 
 
