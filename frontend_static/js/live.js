@@ -3,6 +3,7 @@
 // target impedance M/B/K ...), the operator's hand goal, manual stepping and an optional
 // embedded 3D view.
 
+import { showExplanations } from "./explain.js";
 import { ApiError, get, post, put, wsUrl } from "./api.js";
 import { linePlot, RollingWindow } from "./plots.js";
 import { realtimeFactor, sessionClock, sessionStatus, sessionTime, store, viewerUrl } from "./store.js";
@@ -194,6 +195,7 @@ function onFrame(raw) {
   forces.push(t, fo, fe);
   errors.push(t, ep, er);
   setReadout(frame, { fo, fe, ep, er });
+  showExplanations(frame); // why the slave does not follow (explain.js)
   scheduleRedraw();
   // Start the operator form from the current goal (once, unless the user typed).
   if ($("#op-x").value === "" && document.activeElement?.closest("#operator-form") == null) fillOperatorFromFrame();

@@ -248,6 +248,24 @@ class RunnerStats(_Response):
     error: str | None = Field(description="why the runner paused the session (a tick raised)")
 
 
+class Explanation(_Response):
+    """One reason the slave does not follow (`telesar.sim.explain`)."""
+
+    kind: Literal["joint_limit", "torque_saturation", "reach", "wall", "speed_cap", "status"] = Field(
+        description="joint_limit: a joint within 6 deg of its stop (at the safety layer's virtual wall); torque_saturation: applied torque at "
+        "the motor limit; reach: the hand goal or the slave at the edge of its reach; wall: the slave "
+        "presses on the wall; speed_cap: the hand target at its speed cap; status: e-stop, fault, "
+        "operator watchdog or alignment"
+    )
+    message: str = Field(description="one sentence for people")
+    side: str | None = Field(default=None, description="master, slave or operator")
+    joint: str | None = Field(default=None, description="joint name (J1..J7, JT1..JT6)")
+    end: str | None = Field(default=None, description="lower/upper (limit) or positive/negative (torque)")
+    value: float | None = Field(default=None, description="the value now, in `unit`")
+    limit: float | None = Field(default=None, description="the limit it meets, in `unit`")
+    unit: str | None = Field(default=None, description="rad, N m, m, N or m/s")
+
+
 class SessionState(_Response):
     """A consistent state of one session after a tick (see the module notes for frames)."""
 
@@ -286,6 +304,10 @@ class SessionState(_Response):
     )
     total_ticks: int = Field(description="ticks of 1 ms since creation (not reset)")
     runner: RunnerStats = Field(description="pacing figures of the session's runner")
+    explanations: list[Explanation] = Field(
+        default_factory=list,
+        description="why the slave does not follow, if anything holds it back (empty: nothing does)",
+    )
 
 
 class SessionInfo(_Response):

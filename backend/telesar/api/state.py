@@ -10,6 +10,7 @@ import numpy as np
 
 from telesar.api.jsonutil import array, sanitize
 from telesar.api.manager import ManagedSession
+from telesar.sim.explain import explain
 from telesar.sim.session import ArmSnapshot, Snapshot
 
 
@@ -72,6 +73,7 @@ def state_dict(entry: ManagedSession, snap: Snapshot | None = None) -> dict[str,
         "recording": _recording(entry, s),
         "total_ticks": int(getattr(s, "total_ticks", s.tick)),
         "runner": sanitize(entry.handle.stats()),
+        "explanations": sanitize(explain(entry.session, s)),
     }
 
 

@@ -32,6 +32,7 @@ import numpy as np
 import viser
 
 from telesar.sim.session import Environment, Session, Snapshot
+from telesar.viz.explain_view import ExplainView
 from telesar.viz.gui import ControlPanel
 from telesar.viz.overlays import F_E_COLOR, F_O_COLOR, ForceArrow, Ghost
 from telesar.viz.plots import Plots
@@ -195,6 +196,7 @@ class SessionViewer:
             lambda: bool(self.controls.paused),
         )
         self.plots = Plots(server, session, self.options.plot_seconds)
+        self.explain = ExplainView(server, session, {"master": self.op_view, "slave": self.remote_view})
         cam = server.initial_camera
         cam.up = (0.0, 0.0, 1.0)
         if telesar:
@@ -392,6 +394,7 @@ class SessionViewer:
             self.op_view.poses.send(self.smoothed, p)
         if self.ghost is not None:
             self.ghost.update(snap.operator_q)
+        self.explain.update(snap)  # why the slave does not follow; joint highlights
 
 
 def sim_time_of_status(text: str) -> float | None:
