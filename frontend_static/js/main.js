@@ -3,6 +3,7 @@
 import { get } from "./api.js";
 import { initExperiments } from "./experiments.js";
 import { initLive } from "./live.js";
+import { initRecordings } from "./recordings.js";
 import { initSessions, refresh } from "./sessions.js";
 import { sessionId, store } from "./store.js";
 import { $, showError } from "./ui.js";
@@ -28,6 +29,7 @@ async function main() {
   initSessions();
   initLive();
   initExperiments();
+  initRecordings();
   health();
   setInterval(health, HEALTH_MS);
   try {

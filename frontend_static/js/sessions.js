@@ -19,7 +19,7 @@ const REFRESH_MS = 1000;
 const CONFIRM_MS = 4000;
 
 let timer = null;
-let refreshing = false;
+let inflight = null; // the refresh under way: callers await the same one
 
 export function initSessions() {
   store.on("sessions", render);
@@ -35,18 +35,24 @@ export function initSessions() {
   startAuto();
 }
 
-/** Refresh the table; errors are shown once (not every second while the server is down). */
-export async function refresh() {
-  if (refreshing) return;
-  refreshing = true;
-  try {
-    await store.refreshSessions();
-    clearMessage("sessions");
-  } catch (err) {
-    showError(err, "sessions");
-  } finally {
-    refreshing = false;
-  }
+/**
+ * Refresh the table; errors are shown once (not every second while the server is down).
+ * While a refresh (e.g. the auto-refresh) is in flight, callers get that one: `await
+ * refresh()` always returns with the list loaded.
+ */
+export function refresh() {
+  if (inflight) return inflight;
+  inflight = (async () => {
+    try {
+      await store.refreshSessions();
+      clearMessage("sessions");
+    } catch (err) {
+      showError(err, "sessions");
+    } finally {
+      inflight = null;
+    }
+  })();
+  return inflight;
 }
 
 function startAuto() {

@@ -22,7 +22,7 @@ from fastapi.responses import HTMLResponse
 from fastapi.staticfiles import StaticFiles
 
 import telesar
-from telesar.api import errors, experiments, health, laws, recordings, sessions, stream, viser_relay
+from telesar.api import docs, errors, experiments, health, laws, recordings, sessions, stream, viser_relay
 from telesar.api import figures as experiment_figures
 from telesar.api.jsonutil import SafeJSONResponse
 from telesar.api.manager import DEFAULT_ID, Hub, SessionManager
@@ -88,8 +88,11 @@ def create_app(
         "arm. SI units throughout; frames and signs in the SessionState schema.",
         lifespan=lifespan,
         default_response_class=SafeJSONResponse,
+        docs_url=None,  # served offline by telesar.api.docs
+        redoc_url=None,
     )
     errors.install(app)
+    docs.install(app)
     for module in (health, laws, sessions, recordings, experiments, experiment_figures, stream, viser_relay):
         app.include_router(module.router)
     app.add_middleware(Guard, settings=settings)
