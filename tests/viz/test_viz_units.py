@@ -97,3 +97,12 @@ def test_status_line_carries_sim_time_and_runner_stats() -> None:
         assert piece in text
     assert "RTF –" in format_status(snap, {"rtf": None}, paused=True, estop=False, rejection=None)
     assert "E-STOP" in format_status(snap, {}, paused=True, estop=True, rejection=None)
+
+
+def test_y_axes_use_readable_tick_spacings() -> None:
+    """A nearly flat force must not print the same tick label several times: the y axes
+    may only use 1-2-5 spacings from 1e-3 up."""
+    from telesar.viz.plots import Y_INCRS
+
+    assert Y_INCRS[0] == 1e-3 and all(b > a for a, b in zip(Y_INCRS, Y_INCRS[1:], strict=False))
+    assert {round(x / 10 ** np.floor(np.log10(x)), 6) for x in Y_INCRS} == {1.0, 2.0, 5.0}

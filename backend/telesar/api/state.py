@@ -23,12 +23,23 @@ def _list(v: Any) -> list[Any]:
     return array(np.asarray(v, dtype=float))
 
 
+#: Quaternion components below this magnitude are reported as 0 (a rotation matrix's
+#: rounding leaves values like -2.7e-48 that mean nothing and read badly).
+TINY = 1e-12
+
+
+def quat(q: Any) -> list[Any]:
+    """A quaternion (w, x, y, z) for JSON, with tiny components as 0."""
+    a = np.asarray(q, dtype=float)
+    return array(np.where(np.abs(a) < TINY, 0.0, a))
+
+
 def _arm(a: ArmSnapshot) -> dict[str, Any]:
     return {
         "q": array(a.q),
         "qd": array(a.qd),
         "tau": array(a.tau),
-        "wrist": {"position": array(a.position), "wxyz": array(a.wxyz)},
+        "wrist": {"position": array(a.position), "wxyz": quat(a.wxyz)},
     }
 
 
@@ -55,7 +66,7 @@ def state_dict(entry: ManagedSession, snap: Snapshot | None = None) -> dict[str,
         "tracking_error": array(s.tracking_error),
         "operator": {
             "position": array(s.target_position),
-            "wxyz": array(s.target_wxyz),
+            "wxyz": quat(s.target_wxyz),
             "swivel": _num(s.swivel),
             "theta3": None if s.theta3 is None else _num(s.theta3),
             "goal": _goal(entry, s),
@@ -83,7 +94,7 @@ def _goal(entry: ManagedSession, s: Snapshot) -> dict[str, Any]:
     wxyz = getattr(s, "goal_wxyz", None)
     if position is None or wxyz is None:
         return dict(sanitize(entry.operator_goal()))
-    return {"position": array(position), "wxyz": array(wxyz), "swivel": _num(getattr(s, "goal_swivel", 0.0))}
+    return {"position": array(position), "wxyz": quat(wxyz), "swivel": _num(getattr(s, "goal_swivel", 0.0))}
 
 
 def _recording(entry: ManagedSession, s: Snapshot) -> str | None:

@@ -17,6 +17,10 @@ from telesar.sim.session import Session
 Array = np.ndarray
 
 _FIELDS = ("t", "F_o", "F_e", "error")
+#: Tick spacings the y axes may use (1-2-5 steps from 0.001 up): on a nearly flat signal
+#: uPlot would otherwise pick a spacing below the labels' resolution and print the same
+#: label several times (e.g. "0.00" on every tick of a 1e-6 N range).
+Y_INCRS = tuple(m * 10.0**e for e in range(-3, 6) for m in (1.0, 2.0, 5.0))
 F_O_STROKE = "#ff8c00"
 F_E_STROKE = "#dc28a0"
 
@@ -97,7 +101,7 @@ class Plots:
                         ),
                         title=f"force {axis} [N]",
                         scales=scales,
-                        axes=(Axis(label="sim time [s]"), Axis(label="N")),
+                        axes=(Axis(label="sim time [s]"), Axis(label="N", incrs=Y_INCRS)),
                         height=150,
                     )
                 )
@@ -115,7 +119,7 @@ class Plots:
                 (t_series, *series),
                 title="position error X_m - X_s [mm]",
                 scales=scales,
-                axes=(Axis(label="sim time [s]"), Axis(label="mm")),
+                axes=(Axis(label="sim time [s]"), Axis(label="mm", incrs=Y_INCRS)),
                 height=170,
             )
 
