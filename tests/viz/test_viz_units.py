@@ -104,5 +104,5 @@ def test_y_axes_use_readable_tick_spacings() -> None:
     may only use 1-2-5 spacings from 1e-3 up."""
     from telesar.viz.plots import Y_INCRS
 
-    assert Y_INCRS[0] == 1e-3 and all(b > a for a, b in zip(Y_INCRS, Y_INCRS[1:], strict=False))
+    assert Y_INCRS[0] == 1e-3 and list(Y_INCRS) == sorted(set(Y_INCRS))
     assert {round(x / 10 ** np.floor(np.log10(x)), 6) for x in Y_INCRS} == {1.0, 2.0, 5.0}
