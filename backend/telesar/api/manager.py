@@ -196,9 +196,19 @@ class SessionManager:
         if self.hub is not None:
             try:
                 await anyio.to_thread.run_sync(self.hub.open, sid, session, entry.handle)
+                self._attach_recordings(entry)
             except Exception:
                 log.exception("viewer for session %s failed to open", sid)
         return entry
+
+    def _attach_recordings(self, entry: ManagedSession) -> None:
+        """Give the session's 3D viewer its Recordings folder (a viewer that has one)."""
+        from telesar.api.viewer_recordings import ViewerRecordings
+
+        viewer = getattr(self.hub, "viewer", lambda _sid: None)(entry.id)
+        attach = getattr(viewer, "attach_recordings", None)
+        if callable(attach):
+            attach(ViewerRecordings(self, entry, asyncio.get_running_loop()))
 
     def _attach(self, sid: str, session: Session, req: SessionCreate, default: bool) -> ManagedSession:
         runner: Runner | None = None

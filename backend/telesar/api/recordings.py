@@ -114,6 +114,11 @@ async def play(recording_id: str, manager: Manager) -> dict[str, Any]:
     """A new realtime session that re-enacts the recording: the recorded configuration,
     fast-forwarded to where the recording started, then the recorded inputs at their ticks
     (`telesar.recording.replay.playback_session`). Its 3D view shows the recorded run."""
+    return await start_playback(manager, recording_id)
+
+
+async def start_playback(manager: Any, recording_id: str) -> dict[str, Any]:
+    """Open the playback session of a recording (also the 3D viewer's Play); its info."""
     from telesar.api.state import info_dict
     from telesar.recording.replay import playback_session
 

@@ -36,6 +36,7 @@ from telesar.viz.explain_view import ExplainView
 from telesar.viz.gui import ControlPanel
 from telesar.viz.overlays import F_E_COLOR, F_O_COLOR, ForceArrow, Ghost
 from telesar.viz.plots import Plots
+from telesar.viz.recordings_panel import Recordings, RecordingsPanel
 from telesar.viz.scene import POSE_TOLERANCE, WorldView
 from telesar.viz.state import Synced
 from telesar.viz.target import HandTarget
@@ -197,6 +198,7 @@ class SessionViewer:
         )
         self.plots = Plots(server, session, self.options.plot_seconds)
         self.explain = ExplainView(server, session, {"master": self.op_view, "slave": self.remote_view})
+        self.recordings: RecordingsPanel | None = None  # attach_recordings
         cam = server.initial_camera
         cam.up = (0.0, 0.0, 1.0)
         if telesar:
@@ -210,6 +212,11 @@ class SessionViewer:
         self._stats_cache: dict[str, Any] = {}
         self._env_seen: dict[str, Any] | None = None
         self._apply(snap, self._read_alpha(), False)
+
+    def attach_recordings(self, provider: Recordings) -> None:
+        """Add the Recordings folder (the server's recordings, `provider`)."""
+        self.recordings = RecordingsPanel(self.server, provider, self)
+        self.submit(self.recordings.refresh)
 
     # -- lifecycle ------------------------------------------------------------------------------
     def start(self) -> SessionViewer:
@@ -395,6 +402,8 @@ class SessionViewer:
         if self.ghost is not None:
             self.ghost.update(snap.operator_q)
         self.explain.update(snap)  # why the slave does not follow; joint highlights
+        if self.recordings is not None:
+            self.recordings.maybe_refresh()
 
 
 def sim_time_of_status(text: str) -> float | None:

@@ -1,0 +1,54 @@
+"""The recordings as the 3D viewer's Recordings folder sees them (`telesar.viz.recordings_panel`):
+one session's start/stop, the list, play and delete, through the manager's store. Play
+runs on the server's event loop (it opens a new session and its viewer)."""
+
+from __future__ import annotations
+
+import asyncio
+from typing import TYPE_CHECKING, Any
+
+from telesar.errors import StateError
+
+if TYPE_CHECKING:
+    from telesar.api.manager import ManagedSession, SessionManager
+
+#: Seconds a play request may take (building the session, opening its viewer).
+PLAY_TIMEOUT = 60.0
+
+
+class ViewerRecordings:
+    """`Recordings` for the viewer of `entry` (methods block: call from a worker thread)."""
+
+    def __init__(
+        self, manager: SessionManager, entry: ManagedSession, loop: asyncio.AbstractEventLoop
+    ) -> None:
+        self.manager = manager
+        self.entry = entry
+        self.loop = loop
+        self.session_id = entry.id
+
+    def start(self) -> str:
+        return self.manager.recordings.start(self.entry).id
+
+    def stop(self) -> str | None:
+        meta = self.manager.recordings.stop(self.entry)
+        if meta is None:
+            raise StateError(f"session {self.entry.id!r} is not recording")
+        return meta.id
+
+    def list(self) -> list[dict[str, Any]]:
+        store = self.manager.recordings
+        return [store.info(m) for m in store.list()]
+
+    def play(self, rec_id: str) -> str:
+        """Open a playback session of `rec_id`; its viewer URL."""
+        from telesar.api.recordings import start_playback
+
+        future = asyncio.run_coroutine_threadsafe(start_playback(self.manager, rec_id), self.loop)
+        return str(future.result(timeout=PLAY_TIMEOUT)["viewer_url"])
+
+    def delete(self, rec_id: str) -> None:
+        try:
+            self.manager.recordings.delete(rec_id)
+        except KeyError:
+            raise StateError(f"unknown recording {rec_id!r}") from None
