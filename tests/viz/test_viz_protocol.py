@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 
 from telesar.kinematics import swivel as swivel_ik
+from telesar.sim.session import REACH
 from telesar.viz.overlays import FORCE_SCALE
 from telesar.viz.scene import site_pose
 from telesar.viz.wire import ViserClient
@@ -209,10 +210,13 @@ def test_rejected_inputs_are_shown_and_reverted(twin: Twin) -> None:
     assert twin.session.params["M"].tolist()[:3] == [6.0, 6.0, 6.0]
     assert [e for e, _ in twin.events.seen].count("control") == 0
 
-    home = np.asarray(c.nodes[TARGET].position, float)
+    # Beyond the operator's reach the gizmo is clamped onto the reachable sphere, not
+    # refused: no notification, and the gizmo comes back onto the sphere.
     c.drag_gizmo(TARGET, (1.5, 0.0, 0.0), (1.0, 0.0, 0.0, 0.0))  # |p| > 1 m
-    c.wait_for(lambda c: any("hand target" in n.get("title", "") for n in c.notifications))
-    c.wait_for(lambda c: np.allclose(c.nodes[TARGET].position, home))
+    c.wait_for(lambda c: np.allclose(c.nodes[TARGET].position, (REACH, 0.0, 0.0), atol=1e-6))
+    twin.session.step(1)
+    np.testing.assert_allclose(twin.session.operator.goal_p, (REACH, 0.0, 0.0), atol=1e-6)
+    assert not any("hand target" in n.get("title", "") for n in c.notifications)
 
 
 def test_buttons_pause_resume_reset_and_estop(twin: Twin) -> None:
@@ -330,9 +334,14 @@ def test_viewer_watches_while_another_client_holds_the_lock(twin: Twin) -> None:
     c = twin.client()
     home = np.asarray(c.nodes[TARGET].position, float)
     twin.session.attach_driver("script-1")
-    c.drag_gizmo(TARGET, home + np.array([0.0, 0.05, 0.0]), (1.0, 0.0, 0.0, 0.0))
+    # One notification per drag, however many updates it sends.
+    c.drag_gizmo(TARGET, home + np.array([0.0, 0.05, 0.0]), (1.0, 0.0, 0.0, 0.0), end=False)
+    for dy in (0.06, 0.07, 0.08):
+        c.drag_gizmo(TARGET, home + np.array([0.0, dy, 0.0]), (1.0, 0.0, 0.0, 0.0), start=False, end=False)
+    c.drag_gizmo(TARGET, home + np.array([0.0, 0.09, 0.0]), (1.0, 0.0, 0.0, 0.0), start=False)
     c.wait_for(lambda c: any("hand target" in n.get("title", "") for n in c.notifications))
     c.wait_for(lambda c: np.allclose(c.nodes[TARGET].position, home))
+    assert sum("hand target" in n.get("title", "") for n in c.notifications) == 1
     c.set_gui("law", "symmetric")
     c.wait_for(lambda c: any("control law" in n.get("title", "") for n in c.notifications))
     twin.session.step(2)

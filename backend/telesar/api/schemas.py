@@ -126,6 +126,22 @@ class OperatorUpdate(_Request):
         le=3.141592653589793,
         description="elbow swivel angle [rad], -pi..pi; omitted: keep the current goal",
     )
+    max_speed: float | None = Field(
+        default=None,
+        gt=0,
+        le=1.5,
+        allow_inf_nan=False,
+        description="fastest the hand target may move toward this goal [m/s], 0 < max_speed <= 1.5 "
+        "(the default cap); a gentle move for a large jump",
+    )
+    ramp_time: float | None = Field(
+        default=None,
+        gt=0,
+        le=60,
+        allow_inf_nan=False,
+        description="or: take this long [s] to get there (0 < ramp_time <= 60 s; sets the speed "
+        "cap to distance / ramp_time); not with max_speed",
+    )
 
 
 class LockRequest(_Request):

@@ -120,7 +120,13 @@ def set_goal(entry: ManagedSession, body: schemas.OperatorUpdate) -> None:
         goal = entry.operator_goal()
         wxyz = body.wxyz if body.wxyz is not None else goal["wxyz"]
         swivel = body.swivel if body.swivel is not None else goal["swivel"]
-        entry.session.set_operator_goal(np.asarray(body.position), np.asarray(wxyz), swivel)
+        entry.session.set_operator_goal(
+            np.asarray(body.position),
+            np.asarray(wxyz),
+            swivel,
+            max_speed=getattr(body, "max_speed", None),
+            ramp_time=getattr(body, "ramp_time", None),
+        )
 
 
 @router.get("/{session_id}/environment", response_model=schemas.Environment, responses=_404)

@@ -81,10 +81,13 @@ class Operator:
         self.w = np.zeros(3)
         self.swivel_rate = 0.0
         self.scripted = False
+        self.max_speed = MAX_TARGET_SPEED  # [m/s] cap of the target's speed toward the goal
 
-    def set_goal(self, p: Array, R: Array, swivel: float) -> None:
-        """New intended pose [m, rotation] and swivel [rad]; the filter takes it from here."""
+    def set_goal(self, p: Array, R: Array, swivel: float, max_speed: float | None = None) -> None:
+        """New intended pose [m, rotation] and swivel [rad]; the filter takes it from here,
+        the target moving at most `max_speed` [m/s] (default and ceiling MAX_TARGET_SPEED)."""
         self.goal_p, self.goal_R, self.goal_swivel = np.array(p, float), np.array(R, float), float(swivel)
+        self.max_speed = MAX_TARGET_SPEED if max_speed is None else min(float(max_speed), MAX_TARGET_SPEED)
         self.scripted = False
 
     def set_target(
@@ -124,7 +127,7 @@ class Operator:
             vi + (k * (gi - pi) - c * vi) * dt
             for gi, pi, vi in zip(self.goal_p.tolist(), self.p.tolist(), self.v.tolist(), strict=True)
         ]
-        step, capped = _cap([vi * dt for vi in v], MAX_TARGET_SPEED * dt)
+        step, capped = _cap([vi * dt for vi in v], self.max_speed * dt)
         if capped:
             v = [x / dt for x in step]
         self.v = np.array(v)

@@ -345,11 +345,20 @@ class Session:
             listener(event, data)
 
     # -- inputs (validated, then applied between two ticks) -----------------------------------
-    def set_operator_goal(self, position: Array, wxyz: Array, swivel: float = 0.0) -> None:
+    def set_operator_goal(
+        self,
+        position: Array,
+        wxyz: Array,
+        swivel: float = 0.0,
+        max_speed: float | None = None,
+        ramp_time: float | None = None,
+    ) -> None:
         """The operator's intended hand pose in the operator's shoulder frame: position [m]
         (|p| <= REACH = 0.55 m, the operator's reach), orientation as a quaternion
         (w, x, y, z) (normalised here), swivel [rad] (|swivel| <= pi). Smoothed into the 1 kHz
-        loop, at most MAX_TARGET_SPEED."""
+        loop, at most MAX_TARGET_SPEED, or `max_speed` [m/s], or the speed that covers the
+        distance from the target in `ramp_time` [s] (research: a large jump made gentle)."""
+        speed = _goal_speed(max_speed, ramp_time)
         p = _finite_vector("position", position, 3)
         # max |p_i| first: the norm of finite but huge entries would overflow.
         reach = float(np.abs(p).max())
@@ -364,9 +373,13 @@ class Session:
         sw = float(_finite_vector("swivel", [swivel], 1)[0])
         if abs(sw) > np.pi:
             raise ParameterError("swivel", f"{sw:g} rad", "-pi <= swivel <= pi rad")
-        data = {"position": p.tolist(), "wxyz": q.tolist(), "swivel": sw}
+        data: dict[str, Any] = {"position": p.tolist(), "wxyz": q.tolist(), "swivel": sw}
         with self.lock:
-            self.operator.set_goal(p, quat_to_mat(q), sw)
+            if ramp_time is not None:  # the speed that covers the distance in ramp_time
+                speed = max(float(np.linalg.norm(p - self.operator.p)) / ramp_time, 1e-4)
+            if speed is not None:
+                data["max_speed"] = speed  # logged: a replay moves the same way
+            self.operator.set_goal(p, quat_to_mat(q), sw, speed)
             self._operator_input()
             self._log("goal", data)
         self._emit("operator", data)
@@ -494,7 +507,7 @@ class Session:
     def apply_input(self, kind: str, data: dict[str, Any]) -> None:
         """Apply a logged input again (replay)."""
         if kind == "goal":
-            self.set_operator_goal(data["position"], data["wxyz"], data["swivel"])
+            self.set_operator_goal(data["position"], data["wxyz"], data["swivel"], data.get("max_speed"))
         elif kind == "target":
             self.set_operator_target(
                 data["position"], data["wxyz"], data["velocity"], data["angular_velocity"], data["swivel"]
@@ -863,6 +876,24 @@ class Session:
                 goal_wxyz=mat_to_quat(self.operator.goal_R),
                 goal_swivel=float(self.operator.goal_swivel),
             )
+
+
+def _goal_speed(max_speed: float | None, ramp_time: float | None) -> float | None:
+    """Validate a goal's optional speed [m/s] or ramp time [s] (at most one of them)."""
+    from telesar.sim.operator import MAX_TARGET_SPEED
+
+    if max_speed is not None and ramp_time is not None:
+        raise ParameterError("max_speed", "given with ramp_time", "one of max_speed or ramp_time")
+    if max_speed is not None:
+        v = float(_finite_vector("max_speed", [max_speed], 1)[0])
+        if not 0.0 < v <= MAX_TARGET_SPEED:
+            raise ParameterError("max_speed", f"{v:g} m/s", f"0 < max_speed <= {MAX_TARGET_SPEED} m/s")
+        return v
+    if ramp_time is not None:
+        r = float(_finite_vector("ramp_time", [ramp_time], 1)[0])
+        if not 0.0 < r <= 60.0:
+            raise ParameterError("ramp_time", f"{r:g} s", "0 < ramp_time <= 60 s")
+    return None
 
 
 def _task_error(side: Side, a: TaskState, b: TaskState) -> Array:

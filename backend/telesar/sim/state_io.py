@@ -82,6 +82,7 @@ _OPERATOR = (
     "scripted",
     "engaged",
     "wrench",
+    "max_speed",
 )
 _ALIGNER = ("active", "duration", "elapsed", "_x0", "_R0")
 _SAFETY = ("_tick", "pinned", "saturated")

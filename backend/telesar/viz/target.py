@@ -5,6 +5,10 @@ The browser reports a drag at most every 50 ms (~20 Hz); each report only calls
 elsewhere (REST, another viewer's script) move the gizmo, except while someone drags it.
 Poses are in the operator's shoulder frame (the operator site's root): position [m],
 orientation (w, x, y, z); the swivel slider is in degrees, the session's swivel in radians.
+
+A gizmo dragged beyond the operator's reach is clamped onto the reachable sphere
+(|p| <= REACH) rather than refused, and the gizmo snaps back onto it when the drag ends; a
+goal refused for another reason notifies a client once per drag, not once per update.
 """
 
 from __future__ import annotations
@@ -28,6 +32,24 @@ Array = np.ndarray
 class TargetActions(Protocol):
     def rejected(self, client: viser.ClientHandle | None, what: str, exc: Exception) -> None: ...
     def goal_sent(self, tick: int) -> None: ...
+
+
+def clamp_to_reach(p: Array, reach: float | None = None) -> tuple[Array, bool]:
+    """`p` [m] moved onto the sphere of radius `reach` (default the operator's REACH) if
+    it lies beyond; and whether it did."""
+    from telesar.sim.session import REACH
+
+    limit = (REACH if reach is None else reach) * (1.0 - 1e-9)
+    p = np.asarray(p, dtype=float)
+    if not np.all(np.isfinite(p)):
+        return p, False  # refused by the session with a clear message
+    scale = float(np.abs(p).max())
+    if scale <= limit / math.sqrt(3.0):
+        return p, False
+    n = float(np.linalg.norm(p / scale)) * scale  # overflow-safe norm
+    if n <= limit:
+        return p, False
+    return p * (limit / n), True
 
 
 class HandTarget:
@@ -65,6 +87,8 @@ class HandTarget:
         self._own = threading.local()
         self._incoming: tuple[Array, Array, float] | None = None
         self._accepted = (snap.target_position.copy(), snap.target_wxyz.copy(), float(snap.swivel))
+        self._notified: set[int] = set()  # clients told of a refusal during their drag
+        self.clamped = False  # the last goal was clamped onto the reachable sphere
 
     @property
     def dragging(self) -> bool:
@@ -77,6 +101,7 @@ class HandTarget:
             cid = -1 if event.client_id is None else int(event.client_id)
             if event.phase == "start":
                 self._dragging.add(cid)
+                self._notified.discard(cid)
             elif event.phase == "end":
                 self._dragging.discard(cid)
         if event.phase != "start":
@@ -97,12 +122,19 @@ class HandTarget:
             last = self._accepted
         if np.array_equal(p, last[0]) and np.array_equal(wxyz, last[1]) and swivel == last[2]:
             return
+        p, clamped = clamp_to_reach(p)
         self._own.active = True
         try:
             require_undriven(self.session)
             self.session.set_operator_goal(p, wxyz, swivel)
         except (TelesarError, ValueError) as exc:
-            self.actions.rejected(client, "hand target", exc)
+            cid = -1 if client is None else int(client.client_id)
+            with self._lock:
+                first = cid not in self._notified
+                if self._dragging:
+                    self._notified.add(cid)
+            # The status line always says it; a notification once per drag.
+            self.actions.rejected(client if first else None, "hand target", exc)
             with self._lock:
                 self._incoming = self._accepted  # put the gizmo back
             return
@@ -112,6 +144,9 @@ class HandTarget:
         with self._lock:
             self._accepted = (p, wxyz, swivel)
             self._swivel_rad = swivel
+            self.clamped = clamped
+            if clamped:
+                self._incoming = self._accepted  # onto the sphere once the drag ends
         self.actions.goal_sent(tick)
 
     # -- session events (any thread) ---------------------------------------------------------
