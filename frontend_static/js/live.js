@@ -4,6 +4,7 @@
 // embedded 3D view.
 
 import { showExplanations } from "./explain.js";
+import { showPacing } from "./pacing.js";
 import { ApiError, get, post, put, wsUrl } from "./api.js";
 import { linePlot, RollingWindow } from "./plots.js";
 import { realtimeFactor, sessionClock, sessionStatus, sessionTime, store, viewerUrl } from "./store.js";
@@ -196,6 +197,7 @@ function onFrame(raw) {
   errors.push(t, ep, er);
   setReadout(frame, { fo, fe, ep, er });
   showExplanations(frame); // why the slave does not follow (explain.js)
+  showPacing(frame); // overruns, slipped ticks, lateness, with their meaning (pacing.js)
   scheduleRedraw();
   // Start the operator form from the current goal (once, unless the user typed).
   if ($("#op-x").value === "" && document.activeElement?.closest("#operator-form") == null) fillOperatorFromFrame();

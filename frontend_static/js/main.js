@@ -3,6 +3,7 @@
 import { get } from "./api.js";
 import { initExperiments } from "./experiments.js";
 import { initLive } from "./live.js";
+import { initPacing } from "./pacing.js";
 import { initRecordings } from "./recordings.js";
 import { initSessions, refresh } from "./sessions.js";
 import { sessionId, store } from "./store.js";
@@ -30,6 +31,7 @@ async function main() {
   initLive();
   initExperiments();
   initRecordings();
+  initPacing();
   health();
   setInterval(health, HEALTH_MS);
   try {

@@ -24,6 +24,13 @@ def test_every_page_loads_offline(server: Any, new_page: Any, browser_context: A
     browser_context.external_requests.clear()
     page = new_page
     _console(page, server)
+    # The pacing figures are explained where they are shown.
+    page.wait_for_function(
+        "document.querySelector('#ro-pacing')?.textContent.includes('overruns')", timeout=15_000
+    )
+    assert "Real-time factor" in page.get_attribute("#ro-rtf >> xpath=..", "title")
+    assert "Slipped ticks" in page.get_attribute("#ro-pacing >> xpath=..", "title")
+    assert "lateness" in page.inner_text("#pacing-help summary")
     page.goto(server.url + "/docs")
     page.wait_for_selector(".swagger-ui .info .title", timeout=30_000)
     assert "telesar" in page.inner_text(".swagger-ui .info .title")

@@ -37,3 +37,9 @@ def test_joint_at_its_stop_is_listed_and_highlighted(make_twin: Callable[[str], 
     view.update(s.snapshot(), force=True)
     assert ("slave", "J6") not in view.highlighted
     assert all(tuple(h.color) == view._colors[id(h)] for h in handles)
+
+
+def test_pacing_figures_are_explained(make_twin: Callable[[str], Twin]) -> None:
+    text = make_twin("dual_master").viewer.pacing_help.content
+    for word in ("RTF", "overruns", "slipped ticks", "lateness p99", "Worry"):
+        assert word in text

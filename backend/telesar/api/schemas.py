@@ -251,15 +251,24 @@ class RunnerStats(_Response):
     mode: str = Field(description="shared: one thread steps all sessions; per_session")
     paused: bool = Field(description="the clock is stopped")
     ticks: int = Field(description="ticks stepped since creation")
-    overruns: int = Field(description="ticks that finished after their due time (total)")
-    slipped_ticks: int = Field(description="ticks dropped to catch up after > max lag (total)")
+    overruns: int = Field(
+        description="ticks that finished after their due time (total); a few per second under load are "
+        "harmless: the runner catches up within the max lag, every tick is still 1 ms of sim time"
+    )
+    slipped_ticks: int = Field(
+        description="ticks dropped to catch up after > max lag (total): the sim then stays that much behind "
+        "the wall clock; any at all means the machine was too busy (fewer sessions, or TELESAR_MAX_LAG_S)"
+    )
     window_ticks: int = Field(description="ticks in the lateness/cost window (<= 1000)")
     rtf: float | None = Field(
         description="real-time factor: sim time / wall time over the last ~2 s (manual: "
         "speed of the last step request)"
     )
     behind_ms: float | None = Field(description="how far the sim lags the wall clock now [ms]")
-    lateness_ms: Percentiles | None = Field(description="tick lateness over the window [ms]")
+    lateness_ms: Percentiles | None = Field(
+        description="tick lateness over the window [ms]; a few ms is fine for viewing and never changes the "
+        "physics (each tick is 1 ms of sim time)"
+    )
     tick_ms: TickCost | None = Field(description="tick compute time over the window [ms]")
     error: str | None = Field(description="why the runner paused the session (a tick raised)")
 

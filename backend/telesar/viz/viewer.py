@@ -35,6 +35,7 @@ from telesar.sim.session import Environment, Session, Snapshot
 from telesar.viz.explain_view import ExplainView
 from telesar.viz.gui import ControlPanel
 from telesar.viz.overlays import F_E_COLOR, F_O_COLOR, ForceArrow, Ghost
+from telesar.viz.pacing_help import add_pacing_help
 from telesar.viz.plots import Plots
 from telesar.viz.recordings_panel import Recordings, RecordingsPanel
 from telesar.viz.scene import POSE_TOLERANCE, WorldView
@@ -199,6 +200,7 @@ class SessionViewer:
         self.plots = Plots(server, session, self.options.plot_seconds)
         self.explain = ExplainView(server, session, {"master": self.op_view, "slave": self.remote_view})
         self.recordings: RecordingsPanel | None = None  # attach_recordings
+        self.pacing_help = add_pacing_help(server)
         cam = server.initial_camera
         cam.up = (0.0, 0.0, 1.0)
         if telesar:
