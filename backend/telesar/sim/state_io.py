@@ -20,6 +20,11 @@ recorder, the runner's pause flag and the attached driver (live clients, not phy
 Blob format (versioned, no pickle): a NumPy `.npz` archive whose member `meta` is UTF-8
 JSON ({"format": FORMAT, "version": VERSION, ...}) and whose other members are the arrays
 the JSON refers to by name. Python floats round-trip through JSON exactly.
+
+A session ticked by the compiled engine (issue 7: `session._engine`) keeps its state in C;
+`save` and `restore` then hand over to that engine's own blob (`telesar.engine.compiled`
+save_state/load_state, told apart by its magic), so a recording holds whichever the
+session runs on and is replayed by a session of the same configuration (same engine).
 """
 
 from __future__ import annotations
@@ -217,8 +222,16 @@ def _unframe(v: list[Any], p: _Packer) -> ChannelFrame:
 
 
 # -- the session -------------------------------------------------------------------------------
+ENGINE_MAGIC = b"TSENGINE"  # the compiled engine's blobs start with it
+
+
 def save(session: Session) -> bytes:
     """The session's complete state as a versioned blob (call with the lock held)."""
+    engine = getattr(session, "_engine", None)
+    if engine is not None:
+        from telesar.engine.compiled import save_state
+
+        return bytes(save_state(engine))
     s, p = session, _Packer()
     rig = s.rig
     blend = None
@@ -296,6 +309,20 @@ def restore(session: Session, blob: bytes) -> None:
     """Put a saved state into `session`, which must have the same scenario and axes
     (StateError otherwise; nothing changes). Call with the lock held."""
     s = session
+    engine = getattr(session, "_engine", None)
+    if blob.startswith(ENGINE_MAGIC) or engine is not None:
+        if engine is None or not blob.startswith(ENGINE_MAGIC):
+            raise StateError(
+                "the saved state is of the other engine (compiled vs python): replay it with the engine it "
+                "was recorded with (the recording's configuration names it)"
+            )
+        from telesar.engine.compiled import load_state
+
+        try:
+            load_state(engine, blob)
+        except ValueError as exc:
+            raise StateError(str(exc)) from None
+        return
     meta, p = _load(blob)
     if meta["scenario"] != s.rig.scenario or meta["axes"] != s.config.axes:
         raise StateError(
