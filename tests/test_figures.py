@@ -45,13 +45,11 @@ def test_cli_plot_writes_the_figures(tmp_path: Path, capsys: pytest.CaptureFixtu
     _non_blank(tmp_path / "E3_fig21.png")
     assert (tmp_path / "E3_fig21.svg").read_text().lstrip().startswith("<?xml")
     rows = list(csv.reader((tmp_path / "E3_fig21.csv").open()))
-    assert rows[0] == [
-        "t (s)",
-        "symmetric/F_o_without_weight_N (N)",
-        "symmetric/F_o_with_weight_N (N)",
-        "impedance/F_o_without_weight_N (N)",
-        "impedance/F_o_with_weight_N (N)",
-    ]
+    assert rows[0][0] == "t (s)" and len(rows[0]) == 5
+    for col, (law, weight) in zip(
+        rows[0][1:], [(a, b) for a in ("symmetric", "impedance") for b in ("without", "with")], strict=True
+    ):
+        assert col.startswith(f"{law}/F_o_{weight}_weight") and col.endswith(" (N)"), col
     assert len(rows) > 200 and float(rows[-1][0]) > 8.5
 
 
@@ -98,3 +96,32 @@ def test_console_routes_serve_the_latest_figures() -> None:
             figures._LAST.pop("E2", None)
         r = c.get("/api/experiments/E2/figures")
         assert r.status_code == 404 and "has not run" in r.text
+
+
+def _experiment_result_shape(result: dict[str, Any]) -> dict[str, Any]:
+    """The same result as `ExperimentResult.as_dict` shapes it: series[law] = {t, units,
+    signals} with names without their unit suffix, paper notes apart."""
+    out = dict(result)
+    series = result["series"]
+    groups = {"impedance": series} if "t" in series else series
+    out["series"] = {
+        law: {
+            "t": g["t"],
+            "units": {k.rsplit("_", 1)[0]: u for k, u in g["units"].items() if k != "t"},
+            "signals": {k.rsplit("_", 1)[0]: v for k, v in g.items() if k not in ("t", "units")},
+        }
+        for law, g in groups.items()
+    }
+    return out
+
+
+def test_figures_read_the_experiment_result_shape_too(tmp_path: Path) -> None:
+    for name, panels in (("E3", ["(a) symmetric", "(b) impedance"]), ("E4", ["Table 7"])):
+        written = figures.write(_experiment_result_shape(result(name)), tmp_path)
+        assert written[0]["panels"] == panels
+        for f in written:
+            _non_blank(tmp_path / f"{f['name']}.png")
+    rows = list(csv.reader((tmp_path / "E3_fig21.csv").open()))
+    assert rows[0][1] == "symmetric/F_o_without_weight (N)" and len(rows) > 200
+    rows = list(csv.reader((tmp_path / "E4_traces.csv").open()))
+    assert "slave_x (m)" in rows[0] and len(rows) > 200

@@ -41,9 +41,64 @@ FORMATS = ("png", "svg")
 
 @dataclass(frozen=True)
 class Line:
-    key: str  # series name in the result
+    key: str  # series name in the result (its unit suffix, e.g. F_o_N, is optional)
     label: str
     color: str | None = None  # None: by position in the palette
+
+    def find(self, signals: dict[str, Any]) -> str | None:
+        """The name this line has in `signals` (with or without its unit suffix)."""
+        base = self.key.rsplit("_", 1)[0] if unit_of(self.key) else self.key
+        return next((k for k in (self.key, base) if k in signals), None)
+
+
+@dataclass(frozen=True)
+class Run:
+    """One law's series, whatever shape the result gives them in."""
+
+    t: Array
+    signals: dict[str, Array]
+    units: dict[str, str]
+
+    def unit(self, name: str) -> str:
+        return self.units.get(name) or unit_of(name)
+
+
+def runs(result: Result) -> dict[str, Run]:
+    """The result's series by law: `series[law] = {"t", "units", "signals": {...}}`
+    (ExperimentResult), `series[law] = {"t", name: [...], "units"}`, or one flat
+    `series = {"t", name: [...]}` (law "")."""
+    series = result.get("series") or {}
+    groups = {"": series} if "t" in series else series
+    out: dict[str, Run] = {}
+    for law, g in groups.items():
+        if not isinstance(g, dict) or "t" not in g:
+            continue
+        given = g.get("signals")
+        sig: dict[str, Any] = (
+            given
+            if isinstance(given, dict)
+            else {k: v for k, v in g.items() if k not in ("t", "units", "signals") and isinstance(v, list)}
+        )
+        out[law] = Run(_array(g["t"]), {k: _array(v) for k, v in sig.items()}, dict(g.get("units") or {}))
+    return out
+
+
+def _paper_grades(result: Result, law: str) -> dict[str, Any]:
+    """The paper's Table 6 grades of a law (either result shape)."""
+    paper = result.get("paper", {})
+    t6 = paper.get("table_6", {}).get(law)
+    if isinstance(t6, dict):
+        return t6
+    own = paper.get(law)
+    return {k: v for k, v in own.items() if isinstance(v, str)} if isinstance(own, dict) else {}
+
+
+def _paper_words(result: Result, law: str) -> str | None:
+    said = result.get("paper", {}).get(law)
+    if isinstance(said, str):
+        return said
+    note = result.get("paper_notes", {}).get(law)
+    return note if isinstance(note, str) else None
 
 
 @dataclass(frozen=True)
@@ -58,7 +113,7 @@ class Figure:
 
 
 def _table6(result: Result, law: str) -> str:
-    t6 = result.get("paper", {}).get("table_6", {}).get(law, {})
+    t6 = _paper_grades(result, law)
     ours = result.get("metrics", {}).get(law, {})
     paper = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in t6.items())
     mine = (
@@ -70,7 +125,7 @@ def _table6(result: Result, law: str) -> str:
 
 
 def _words(result: Result, law: str) -> str:
-    said = result.get("paper", {}).get(law)
+    said = _paper_words(result, law)
     ours = result.get("metrics", {}).get(law, {})
     mine = (
         f"ours: |F_o| rms {ours.get('operational_force_rms_N', float('nan')):.3g} N, "
@@ -203,11 +258,14 @@ def specs(name: str) -> list[dict[str, Any]]:
 
 
 def _plot_per_law(fig_spec: Figure, result: Result) -> tuple[Any, list[str]]:
-    series = result.get("series", {})
-    laws = [law for law in series if isinstance(series[law], dict) and "t" in series[law]]
+    by_law = runs(result)
+    laws = list(by_law)
     if not laws:
         raise ValueError(f"{result.get('experiment')}: the result has no per-law series to plot")
-    arrays = {law: {ln.key: _array(series[law].get(ln.key, [])) for ln in fig_spec.lines} for law in laws}
+    arrays: dict[str, dict[str, Array]] = {}
+    for law, run in by_law.items():
+        names = {ln.key: ln.find(run.signals) for ln in fig_spec.lines}
+        arrays[law] = {key: run.signals[name] for key, name in names.items() if name is not None}
     levels = [np.array(_levels(result, law), float) for law in laws] if fig_spec.name == "E3_fig21" else []
     lo, hi = robust_limits([a for d in arrays.values() for a in d.values()])
     if levels:  # the paper's and our reference levels always show
@@ -217,11 +275,11 @@ def _plot_per_law(fig_spec: Figure, result: Result) -> tuple[Any, list[str]]:
     axes = fig.subplots(len(laws), 1, sharex=True, sharey=True, squeeze=False)
     titles: list[str] = []
     for ax, law in zip(axes[:, 0], laws, strict=True):
-        t = _array(series[law]["t"])
+        t = by_law[law].t
         beyond, peak = 0, 0.0
         for i, ln in enumerate(fig_spec.lines):
-            y = arrays[law][ln.key]
-            if y.size != t.size:
+            y = arrays[law].get(ln.key)
+            if y is None or y.size != t.size:
                 continue
             color = ln.color or _PALETTE[i % len(_PALETTE)]
             ax.plot(t, np.clip(y, lo, hi), color=color, lw=1.2, label=ln.label)
@@ -300,14 +358,21 @@ def _plot_table7(result: Result) -> tuple[Any, list[str]]:
 
 
 def _plot_traces(result: Result) -> tuple[Any, list[str]]:
-    s = result.get("series", {})
-    t = _array(s.get("t", []))
+    run = next(iter(runs(result).values()), None)
+    if run is None:
+        raise ValueError("E4: the result has no series to plot")
+    t = run.t
+
+    def trace(name: str) -> Array:
+        key = Line(f"{name}_m", name).find(run.signals)
+        return run.signals[key] if key is not None else np.full(t.size, np.nan)
+
     fig = _figure((9, 6.5))
     axes = fig.subplots(3, 1, sharex=True, squeeze=False)
     titles: list[str] = []
     for ax, k, color in zip(axes[:, 0], "xyz", _PALETTE, strict=False):
-        ax.plot(t, _array(s.get(f"master_{k}_m", [])), color=color, lw=1.2, label=f"master {k}")
-        ax.plot(t, _array(s.get(f"slave_{k}_m", [])), color=color, lw=1.2, ls="--", label=f"slave {k}")
+        ax.plot(t, trace(f"master_{k}"), color=color, lw=1.2, label=f"master {k}")
+        ax.plot(t, trace(f"slave_{k}"), color=color, lw=1.2, ls="--", label=f"slave {k}")
         titles.append(f"wrist {k}")
         ax.set_title(titles[-1], loc="left", fontsize=10, fontweight="bold")
         ax.set_ylabel(f"{k} [m]")
@@ -376,20 +441,23 @@ def series_csv(result: Result, fig_name: str) -> str:
         for k in "xyz":
             w.writerow([k, ours.get(k), paper.get(k)])
         return buf.getvalue()
-    series = result.get("series", {})
+    by_law = runs(result)
     if name == "E4":
-        keys = [k for k in series if k not in ("t", "units")]
-        w.writerow(["t (s)", *(f"{k} ({unit_of(k)})" for k in keys)])
-        for i, t in enumerate(series.get("t", [])):
-            w.writerow([t, *(series[k][i] for k in keys)])
+        run = next(iter(by_law.values()), None)
+        if run is None:
+            raise ValueError("E4: the result has no series")
+        keys = list(run.signals)
+        w.writerow(["t (s)", *(f"{k} ({run.unit(k)})" for k in keys)])
+        for i, t in enumerate(run.t.tolist()):
+            w.writerow([t, *(run.signals[k][i] for k in keys)])
         return buf.getvalue()
     spec = next((f for f in FIGURES.get(name, ()) if f.name == fig_name), None)
     if spec is None:
         raise ValueError(f"experiment {name} has no figure {fig_name!r}")
-    laws = [law for law in series if isinstance(series[law], dict) and "t" in series[law]]
-    cols = [(law, ln.key) for law in laws for ln in spec.lines if ln.key in series[law]]
-    w.writerow(["t (s)", *(f"{law}/{key} ({unit_of(key)})" for law, key in cols)])
-    t = series[laws[0]]["t"] if laws else []
+    cols = [(law, key) for law, run in by_law.items() for ln in spec.lines if (key := ln.find(run.signals))]
+    w.writerow(["t (s)", *(f"{law}/{key} ({by_law[law].unit(key)})" for law, key in cols)])
+    t = next(iter(by_law.values())).t.tolist() if by_law else []
     for i, ti in enumerate(t):
-        w.writerow([ti, *(series[law][key][i] if i < len(series[law][key]) else "" for law, key in cols)])
+        row = [by_law[law].signals[key][i] if i < by_law[law].signals[key].size else "" for law, key in cols]
+        w.writerow([ti, *row])
     return buf.getvalue()
