@@ -79,11 +79,17 @@ def body_frame(model: mujoco.MjModel, site: str, body: int) -> str:
     return f"{site}/{mujoco.mj_id2name(model, _OBJ_BODY, body) or f'body{body}'}"
 
 
-def transforms(rig: Rig, t_ns: int) -> bytes:
-    """`/tf`: every body's pose, and each site's root, as one FrameTransforms message."""
+def frame_ids(rig: Rig) -> list[list[str]]:
+    """Per world, the frame id of each body (static: compute once per recording)."""
+    return [[body_frame(w.model, site_of(w), b) for b in range(w.model.nbody)] for w in rig.worlds]
+
+
+def transforms(rig: Rig, t_ns: int, frames: list[list[str]] | None = None) -> bytes:
+    """`/tf`: every body's pose, and each site's root, as one FrameTransforms message
+    (`frames`: `frame_ids(rig)`, computed here if not given)."""
     ts = timestamp(t_ns)
     out: list[fm.FrameTransform] = []
-    for w in rig.worlds:
+    for w, frames_w in zip(rig.worlds, frames or frame_ids(rig), strict=True):
         site = site_of(w)
         ox, oy, oz = SITE_OFFSETS[site]
         out.append(
@@ -102,7 +108,7 @@ def transforms(rig: Rig, t_ns: int) -> bytes:
                 fm.FrameTransform(
                     timestamp=ts,
                     parent_frame_id=site,
-                    child_frame_id=body_frame(w.model, site, b),
+                    child_frame_id=frames_w[b],
                     translation=fm.Vector3(x=_clean(px), y=_clean(py), z=_clean(pz)),
                     rotation=fm.Quaternion(x=_clean(qx), y=_clean(qy), z=_clean(qz), w=_clean(qw)),
                 )

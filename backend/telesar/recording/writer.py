@@ -95,6 +95,7 @@ class McapRecorder:
                 topic=topic, message_encoding="json", schema_id=sid
             )
         self.rig = rig
+        self._frames = fox.frame_ids(rig) if rig is not None else []
         if rig is not None:
             sid = self._writer.register_schema(
                 name=fox.FORCES_SCHEMA["title"], encoding="jsonschema", data=_json(fox.FORCES_SCHEMA)
@@ -163,7 +164,7 @@ class McapRecorder:
     def _write_foxglove(self, t_ns: int, state: dict[str, Any]) -> None:
         rig = self.rig
         assert rig is not None
-        self._add("/tf", t_ns, fox.transforms(rig, t_ns))
+        self._add("/tf", t_ns, fox.transforms(rig, t_ns, self._frames))
         for topic, side, k in (("/joints/master", rig.master, "m"), ("/joints/slave", rig.slave, "s")):
             q = state.get(f"q_{k}") or []
             if len(q) == len(side.model.joint_names):
