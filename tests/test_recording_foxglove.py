@@ -137,6 +137,8 @@ def test_foxglove_channels_decode_against_their_schemas(tmp_path: Path) -> None:
     rec = s.start_recording(str(tmp_path / "fox.mcap"), clock=lambda: t0)
     s.set_operator_goal(s.snapshot().target_position + [0.03, 0, 0], [1, 0, 0, 0], s.operator.swivel)
     s.step(200)
+    s.set_environment(wall=False)  # the wall goes: a new /scene without it
+    s.step(10)
     s.stop_recording()
 
     with open(rec.path, "rb") as f:
@@ -184,6 +186,9 @@ def test_foxglove_channels_decode_against_their_schemas(tmp_path: Path) -> None:
     entities = decoded["/scene"][0]["entities"]
     assert {e["frame_id"] for e in entities} <= set(frames) | {"operator", "remote"}
     assert sum(len(e.get("cylinders", [])) for e in entities) >= 9
+    assert len(decoded["/scene"]) == 2
+    cubes = [sum(len(e.get("cubes", [])) for e in u["entities"]) for u in decoded["/scene"]]
+    assert cubes[1] < cubes[0]  # the wall's box is gone
     # /joints: the slave's 7 joints with position, velocity and effort (torque).
     joints = decoded["/joints/slave"][-1]["joints"]
     assert [j["name"] for j in joints] == list(s.rig.slave.model.joint_names)

@@ -5,7 +5,8 @@ Uses the message types (and their published protobuf schemas) of the `foxglove-s
   recorded state rate. Frames are `<site>/<body>`; the operator site stands at the origin,
   the remote site 1.2 m to its right (-y), as in the 3D viewer. Body poses are MuJoCo's
   xpos [m] and xquat in the site's world frame.
-- `/scene` (`foxglove.SceneUpdate`, once at the start): every visible geom of the MJCF as a
+- `/scene` (`foxglove.SceneUpdate`, at the start and after each environment change, which
+  replaces the entities by id): every visible geom of the MJCF as a
   primitive on its body's frame (capsules as a cylinder and two spheres; planes as a thin
   floor tile), so the 3D panel draws both arms moving.
 - `/joints/master`, `/joints/slave` (`foxglove.JointStates`): q [rad], qd [rad/s] and the
@@ -175,8 +176,8 @@ def scene(rig: Rig, t_ns: int) -> bytes:
             prims = by_body.setdefault(int(m.geom_bodyid[g]), {"spheres": [], "cylinders": [], "cubes": []})
             _geom_primitives(m, g, prims)
         for body, prims in sorted(by_body.items()):
-            if not any(prims.values()):
-                continue
+            # A body whose geoms are all hidden still gets its (empty) entity: it replaces
+            # the one an earlier /scene drew (the wall taken away).
             frame = body_frame(m, site, body)
             entities.append(
                 fm.SceneEntity(

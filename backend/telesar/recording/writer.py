@@ -157,6 +157,8 @@ class McapRecorder:
         self.last_tick = tick
         if topic == "/telesar/state" and self.rig is not None:
             self._write_foxglove(t_ns, payload)
+        elif topic == "/telesar/input" and payload.get("kind") == "environment" and self.rig is not None:
+            self._add("/scene", t_ns, fox.scene(self.rig, t_ns))  # the wall, weight or partner came or went
         if time.monotonic() - self._last_flush >= self.flush_interval:
             self.flush()
         self._check_limits(tick)
