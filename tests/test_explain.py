@@ -33,6 +33,9 @@ def test_joint_driven_to_its_stop_is_explained_in_the_state() -> None:
         assert r.status_code == 200, r.text
         c.post(f"/api/sessions/{sid}/step", json={"seconds": 3.0})
         state = c.get(f"/api/sessions/{sid}/state").json()
+        with c.websocket_connect(f"/api/sessions/{sid}/stream") as ws:  # the stream says it too
+            frame = ws.receive_json()
+        assert frame["explanations"] == state["explanations"]
     limits = [e for e in state["explanations"] if e["kind"] == "joint_limit"]
     assert limits, state["explanations"]
     j6 = next(e for e in limits if e["side"] == "slave" and e["joint"] == "J6")
