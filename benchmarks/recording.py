@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 from telesar.recording.replay import replay
+from telesar.recording.writer import start_recording
 from telesar.sim.session import Session, SessionConfig
 
 
@@ -60,7 +61,7 @@ def run(length: float, ages: tuple[float, float], repeats: int) -> dict[str, Any
     with tempfile.TemporaryDirectory() as tmp:
         ticks = round(length * 1000)
         plain = [_per_tick_us(s, ticks) for _ in range(repeats)]
-        rec = s.start_recording(str(Path(tmp) / "bench.mcap"))
+        rec = start_recording(s, str(Path(tmp) / "bench.mcap"))
         recording = [_per_tick_us(s, ticks) for _ in range(repeats)]
         s.stop_recording()
         out["tick_us"] = statistics.median(plain)
@@ -70,7 +71,7 @@ def run(length: float, ages: tuple[float, float], repeats: int) -> dict[str, Any
         out["replay_s"] = {}
         for age in ages:
             old = _session(age)
-            r = old.start_recording(str(Path(tmp) / f"age{age:g}.mcap"))
+            r = start_recording(old, str(Path(tmp) / f"age{age:g}.mcap"))
             old.step(ticks)
             old.stop_recording()
             t0 = time.perf_counter()

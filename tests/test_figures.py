@@ -13,7 +13,7 @@ import pytest
 from PIL import Image
 
 from telesar import cli
-from telesar.experiments import figures, registry
+from telesar.experiments import figure_data, figures, registry
 
 
 @cache
@@ -68,11 +68,8 @@ def test_e3_and_e4_figures_have_the_expected_panels(tmp_path: Path) -> None:
 
 def test_every_series_carries_t_and_units() -> None:
     for name in ("E3", "E4"):
-        s = result(name)["series"]
-        groups = [s] if "t" in s else list(s.values())
-        for g in groups:
-            assert g["units"]["t"] == "s"
-            assert all(k in g["units"] for k in g if k != "units")
+        for g in result(name)["series"].values():
+            assert len(g["t"]) > 100 and set(g["units"]) == set(g["signals"])
 
 
 def test_console_routes_serve_the_latest_figures() -> None:
@@ -81,7 +78,7 @@ def test_console_routes_serve_the_latest_figures() -> None:
     from telesar.api.app import create_app
     from telesar.config import Settings
 
-    figures.remember(result("E3"))
+    figure_data.remember(result("E3"))
     with TestClient(create_app(Settings(viewer=False, default_session=False))) as c:
         listing = c.get("/api/experiments/E3/figures").json()
         assert [f["name"] for f in listing] == ["E3_fig21"]
@@ -92,36 +89,34 @@ def test_console_routes_serve_the_latest_figures() -> None:
         r = c.get(listing[0]["csv"])
         assert r.status_code == 200 and r.text.startswith("t (s),")
         assert c.get("/api/experiments/E3/figures/nope.png").status_code == 404
-        with figures._LOCK:
-            figures._LAST.pop("E2", None)
+        with figure_data._LOCK:
+            figure_data._LAST.pop("E2", None)
         r = c.get("/api/experiments/E2/figures")
         assert r.status_code == 404 and "has not run" in r.text
 
 
-def _experiment_result_shape(result: dict[str, Any]) -> dict[str, Any]:
-    """The same result as `ExperimentResult.as_dict` shapes it: series[law] = {t, units,
-    signals} with names without their unit suffix, paper notes apart."""
+def _flat_shape(result: dict[str, Any]) -> dict[str, Any]:
+    """The same result in the older flat shape: series[law] = {t, name_unit: [...],
+    units}, Table 6 grades under paper.table_6 (figures read both)."""
     out = dict(result)
-    series = result["series"]
-    groups = {"impedance": series} if "t" in series else series
     out["series"] = {
         law: {
             "t": g["t"],
-            "units": {k.rsplit("_", 1)[0]: u for k, u in g["units"].items() if k != "t"},
-            "signals": {k.rsplit("_", 1)[0]: v for k, v in g.items() if k not in ("t", "units")},
+            **{f"{k}_{g['units'][k]}": v for k, v in g["signals"].items()},
+            "units": {"t": "s", **{f"{k}_{u}": u for k, u in g["units"].items()}},
         }
-        for law, g in groups.items()
+        for law, g in result["series"].items()
     }
     return out
 
 
-def test_figures_read_the_experiment_result_shape_too(tmp_path: Path) -> None:
+def test_figures_read_the_flat_shape_too(tmp_path: Path) -> None:
     for name, panels in (("E3", ["(a) symmetric", "(b) impedance"]), ("E4", ["Table 7"])):
-        written = figures.write(_experiment_result_shape(result(name)), tmp_path)
+        written = figures.write(_flat_shape(result(name)), tmp_path)
         assert written[0]["panels"] == panels
         for f in written:
             _non_blank(tmp_path / f"{f['name']}.png")
     rows = list(csv.reader((tmp_path / "E3_fig21.csv").open()))
-    assert rows[0][1] == "symmetric/F_o_without_weight (N)" and len(rows) > 200
+    assert rows[0][1] == "symmetric/F_o_without_weight_N (N)" and len(rows) > 200
     rows = list(csv.reader((tmp_path / "E4_traces.csv").open()))
-    assert "slave_x (m)" in rows[0] and len(rows) > 200
+    assert "slave_x_m (m)" in rows[0] and len(rows) > 200

@@ -12,6 +12,7 @@ from telesar.api.app import create_app
 from telesar.config import Settings
 from telesar.errors import ParameterError
 from telesar.recording.replay import replay
+from telesar.recording.writer import start_recording
 from telesar.sim.session import Session, SessionConfig
 
 JUMP = np.array([0.18, 0.0, 0.0])  # [m], as in the issue: F_e peaks of 156-325 N at the wall
@@ -61,7 +62,7 @@ def test_speed_arguments_are_checked() -> None:
 def test_a_ramped_goal_replays_exactly(tmp_path: Path) -> None:
     s = Session(SessionConfig(scenario="telesar"))
     s.step(500)
-    rec = s.start_recording(str(tmp_path / "ramp.mcap"))
+    rec = start_recording(s, str(tmp_path / "ramp.mcap"))
     s.set_operator_goal(s.operator.goal_p + JUMP / 2, [1, 0, 0, 0], s.operator.swivel, ramp_time=0.5)
     s.step(800)
     s.stop_recording()

@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 from mcap.reader import make_reader
 
+from telesar.recording.writer import start_recording
 from telesar.sim.session import Session, SessionConfig
 
 # -- a minimal protobuf reader driven by a FileDescriptorSet ------------------------------------
@@ -134,7 +135,7 @@ def test_foxglove_channels_decode_against_their_schemas(tmp_path: Path) -> None:
     s = Session(SessionConfig(scenario="telesar"))
     s.step(100)
     t0 = 1_800_000_000.0  # the wall clock when recording starts [s]
-    rec = s.start_recording(str(tmp_path / "fox.mcap"), clock=lambda: t0)
+    rec = start_recording(s, str(tmp_path / "fox.mcap"), clock=lambda: t0)
     s.set_operator_goal(s.snapshot().target_position + [0.03, 0, 0], [1, 0, 0, 0], s.operator.swivel)
     s.step(200)
     s.set_environment(wall=False)  # the wall goes: a new /scene without it
@@ -200,7 +201,7 @@ def test_foxglove_channels_decode_against_their_schemas(tmp_path: Path) -> None:
 
 def test_length_limit_stops_the_recording_with_a_reason(tmp_path: Path) -> None:
     s = Session(SessionConfig(scenario="dual_master"))
-    rec = s.start_recording(str(tmp_path / "short.mcap"), max_seconds=0.2)
+    rec = start_recording(s, str(tmp_path / "short.mcap"), max_seconds=0.2)
     s.step(500)
     assert rec.closed and rec.stop_reason is not None and "0.2 s" in rec.stop_reason
     assert s.snapshot().recording is None

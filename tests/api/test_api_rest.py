@@ -41,6 +41,13 @@ NULLABLE = {
     "error",
     "driver",
     "recording",
+    # explanations: the fields that do not apply to an item's kind (a status has no joint)
+    "side",
+    "joint",
+    "end",
+    "value",
+    "limit",
+    "unit",
 }
 
 

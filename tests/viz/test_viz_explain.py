@@ -17,7 +17,7 @@ if TYPE_CHECKING:
 
 def test_joint_at_its_stop_is_listed_and_highlighted(make_twin: Callable[[str], Twin]) -> None:
     twin = make_twin("telesar")
-    s, view = twin.session, twin.viewer.explain
+    s, view = twin.session, twin.viewer.insight.explain
     s.step(4000)
     view.update(s.snapshot(), force=True)
     assert view.text.content == NOTHING and view.highlighted == {}
@@ -40,6 +40,6 @@ def test_joint_at_its_stop_is_listed_and_highlighted(make_twin: Callable[[str], 
 
 
 def test_pacing_figures_are_explained(make_twin: Callable[[str], Twin]) -> None:
-    text = make_twin("dual_master").viewer.pacing_help.content
+    text = make_twin("dual_master").viewer.insight.pacing_help.content
     for word in ("RTF", "overruns", "slipped ticks", "lateness p99", "Worry"):
         assert word in text

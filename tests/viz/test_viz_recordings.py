@@ -37,7 +37,7 @@ def test_viewer_recordings_folder(tmp_path: Path) -> None:
         sid = c.post("/api/sessions", json={"clock": "manual"}).json()["id"]
         manager = c.app.state.manager  # type: ignore[attr-defined]
         viewer = manager.hub.viewer(sid)
-        panel = viewer.recordings
+        panel = viewer.insight.recordings
         assert panel is not None and panel.provider.session_id == sid
 
         _click(panel._on_start)

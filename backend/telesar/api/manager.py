@@ -1,5 +1,6 @@
 """The session manager: creates and deletes sessions and attaches them to the runner, the
-viewer hub, the control lock and the recordings folder."""
+viewer hub, the control lock and the recordings folder; starts and stops recordings (the
+folder, `RecordingStore`, only keeps the files and their index)."""
 
 from __future__ import annotations
 
@@ -11,34 +12,27 @@ import time
 import uuid
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import PurePath
 from typing import Any, Protocol
 
 import anyio.to_thread
 import numpy as np
 
 from telesar.api.driving import ControlLock
-from telesar.api.recording_store import RecordingStore
-from telesar.api.schemas import SessionCreate
-from telesar.arms.rotation import mat_to_quat
+from telesar.api.recording_store import RecordingMeta, RecordingStore
+from telesar.api.schemas import OperatorUpdate, SessionCreate
 from telesar.config import Settings
 from telesar.errors import ParameterError, StateError
+from telesar.recording.writer import McapRecorder, start_recording
+from telesar.sim.config import Environment, SessionConfig
+from telesar.sim.controls import Controls
 from telesar.sim.runner import Runner, SessionRunner
-from telesar.sim.session import Environment, Session, SessionConfig, Snapshot
+from telesar.sim.session import Session
+from telesar.sim.snapshot import Snapshot
 
 log = logging.getLogger("telesar.api")
 
 DEFAULT_ID = "default"
-
-
-class Controls(Protocol):
-    """What a viewer may do to its session (provided by `SessionRunner`)."""
-
-    @property
-    def paused(self) -> bool: ...
-    def pause(self) -> None: ...
-    def resume(self) -> None: ...
-    def reset(self) -> None: ...
-    def stats(self) -> dict[str, Any]: ...
 
 
 class Hub(Protocol):
@@ -63,36 +57,49 @@ class ManagedSession:
     default: bool = False
     lock: threading.Lock = field(default_factory=threading.Lock)  # serialises edits
     driving: ControlLock = field(init=False)  # the control lock (telesar.api.driving)
-    recording: str | None = None  # id of the recording in progress (telesar.api.recordings)
     lease_timeout: float = 10.0  # [s] a REST control lease lasts without a write
     frame: tuple[Snapshot, bool, str] | None = None  # last stream frame: (snapshot, paused, JSON)
 
     def __post_init__(self) -> None:
-        self.driving = ControlLock(self, self.lease_timeout)
+        self.driving = ControlLock(self.id, self.lease_timeout, self._driver_changed)
+
+    def _driver_changed(self, holder: str | None) -> None:
+        """The control lock changed hands: the holder drives the session (None: nobody;
+        the master holds)."""
+        if holder is None:
+            self.session.detach_driver()
+        else:
+            self.session.attach_driver(holder)
+        self.handle.invalidate()  # attach_driver emits no event
 
     @property
     def clock(self) -> str:
         return self.handle.clock
 
+    @property
+    def recording(self) -> str | None:
+        """The id of the recording in progress (the stem of its file), or None. The
+        session's recorder is the only record of it."""
+        path = self.session.recording_path
+        return None if path is None else PurePath(path).stem
+
     def snapshot(self) -> Snapshot:
         return self.handle.snapshot()
 
-    def control(self) -> dict[str, Any]:
-        """The law and parameters in effect."""
-        with self.session.lock:
-            s = self.session
-            return {"law": s.law.name, "params": {k: v.tolist() for k, v in s.params.items()}}
-
-    def operator_goal(self) -> dict[str, Any]:
-        """The operator's goal (from REST, a stream or the viewer): position [m], wxyz,
-        swivel [rad]."""
-        with self.session.lock:
-            op = self.session.operator
-            return {
-                "position": np.asarray(op.goal_p, float).tolist(),
-                "wxyz": mat_to_quat(op.goal_R).tolist(),
-                "swivel": float(op.goal_swivel),
-            }
+    def set_goal(self, body: OperatorUpdate) -> None:
+        """Give the session the operator goal `body`; omitted wxyz / swivel keep the current
+        goal's (ParameterError: nothing changes)."""
+        with self.lock:
+            goal = self.session.operator_goal()
+            wxyz = body.wxyz if body.wxyz is not None else goal["wxyz"]
+            swivel = body.swivel if body.swivel is not None else goal["swivel"]
+            self.session.set_operator_goal(
+                np.asarray(body.position),
+                np.asarray(wxyz),
+                swivel,
+                max_speed=body.max_speed,
+                ramp_time=body.ramp_time,
+            )
 
 
 class SessionManager:
@@ -106,6 +113,7 @@ class SessionManager:
         self.recordings = RecordingStore(
             settings.recordings_dir, settings.max_recording_seconds, settings.max_recording_bytes
         )
+        self._recording_lock = threading.Lock()  # serialises starting and stopping recordings
         self._lock = asyncio.Lock()
         self._sweeper: asyncio.Task[None] | None = None
 
@@ -206,7 +214,7 @@ class SessionManager:
         from telesar.api.viewer_recordings import ViewerRecordings
 
         viewer = getattr(self.hub, "viewer", lambda _sid: None)(entry.id)
-        attach = getattr(viewer, "attach_recordings", None)
+        attach = getattr(getattr(viewer, "insight", None), "attach_recordings", None)
         if callable(attach):
             attach(ViewerRecordings(self, entry, asyncio.get_running_loop()))
 
@@ -235,7 +243,7 @@ class SessionManager:
             return
         self._detach(entry)
         try:  # nothing recorded is lost: the recording is closed with its summary
-            await anyio.to_thread.run_sync(self.recordings.stop, entry)
+            await anyio.to_thread.run_sync(self.stop_recording, entry)
         except Exception:
             log.exception("recording of session %s failed to close", session_id)
         if self.hub is not None:
@@ -243,6 +251,86 @@ class SessionManager:
                 await anyio.to_thread.run_sync(self.hub.close, session_id)
             except Exception:
                 log.exception("viewer for session %s failed to close", session_id)
+
+    # -- recordings (blocking: call from a worker thread) -------------------------------------
+    def start_recording(self, entry: ManagedSession) -> RecordingMeta:
+        """Record `entry` to a new file in the recordings folder (StateError if it records
+        already; OSError if the folder is not writable: nothing is left behind)."""
+        with self._recording_lock:
+            if entry.recording is not None:
+                raise StateError(f"session {entry.id!r} is already recording ({entry.recording})")
+            store = self.recordings
+            self._sync_recordings()
+            meta = store.new(entry.id, entry.session.law.name, entry.session.config.scenario)
+            path = store.path(meta)
+            start_recording(entry.session, path, max_seconds=store.max_seconds, max_bytes=store.max_bytes)
+            try:
+                store.add(meta)
+            except BaseException:
+                entry.session.stop_recording()
+                with contextlib.suppress(OSError):
+                    path.unlink()
+                raise
+            entry.handle.invalidate()
+            return meta
+
+    def stop_recording(self, entry: ManagedSession) -> RecordingMeta | None:
+        """Stop and close `entry`'s recording; its meta, or None if it recorded nothing
+        the folder knows of (a recording started another way is closed all the same)."""
+        with self._recording_lock:
+            rec = entry.session.stop_recording()
+            entry.handle.invalidate()
+            if rec is None:
+                return None
+            return self._finish(rec)
+
+    async def play_recording(self, rec_id: str) -> ManagedSession:
+        """A new realtime session that re-enacts recording `rec_id` from its start snapshot
+        (`telesar.recording.replay.playback_session`). KeyError: unknown recording;
+        FileNotFoundError: its file is gone; ValueError: it cannot be played back."""
+        from telesar.recording import reader
+        from telesar.recording.replay import playback_session
+
+        meta = self.recordings.get(rec_id)
+        if meta is None:
+            raise KeyError(rec_id)
+        path = self.recordings.path(meta)
+        if not path.exists():
+            raise FileNotFoundError(path)
+        try:
+            cfg = reader.read(path).config["session"]
+        except KeyError as exc:
+            raise ValueError(f"no {exc} in its configuration") from None
+        req = SessionCreate(scenario=cfg["scenario"], law=cfg["law"], seed=cfg["seed"], axes=cfg["axes"])
+        return await self.adopt(lambda: playback_session(path), req)
+
+    def _finish(self, rec: Any) -> RecordingMeta | None:
+        """The index's record of a closed recorder (its sim time and why it stopped)."""
+        return self.recordings.finish(
+            PurePath(rec.path).stem,
+            int(rec.messages),
+            getattr(rec, "seconds", None),
+            getattr(rec, "stop_reason", None),
+        )
+
+    def sync_recordings(self) -> None:
+        """Bring the recordings index up to date: the sim time of those in progress, and
+        those whose recorder stopped by itself at a limit marked complete with the reason
+        (blocking: call from a worker thread or a route)."""
+        with self._recording_lock:
+            self._sync_recordings()
+
+    def _sync_recordings(self) -> None:
+        for entry in list(self.sessions.values()):
+            rec = entry.session.recorder
+            if not isinstance(rec, McapRecorder):
+                continue
+            if rec.closed:
+                entry.session.stop_recording()  # detach (closing again is a no-op)
+                entry.handle.invalidate()
+                self._finish(rec)
+            else:
+                self.recordings.progress(PurePath(rec.path).stem, float(rec.seconds))
 
     def _detach(self, entry: ManagedSession) -> None:
         if entry.runner is not None:

@@ -1,5 +1,6 @@
 """The recordings folder: MCAP files of sessions under `<data_dir>/recordings/`, indexed
-by JSON sidecars (the routes are in `telesar.api.recordings`).
+by JSON sidecars (the routes are in `telesar.api.routes.recordings`; the manager starts
+and stops recordings, this module only keeps the files and their index).
 
 Each recording `ID.mcap` has a JSON sidecar `ID.json` (written atomically: a temporary
 file, then a rename), so the list survives restarts. A recording still marked in progress
@@ -20,12 +21,9 @@ import threading
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Literal
+from typing import Any, Literal
 
 from telesar.errors import StateError
-
-if TYPE_CHECKING:
-    from telesar.api.manager import ManagedSession
 
 log = logging.getLogger("telesar.api")
 
@@ -44,7 +42,7 @@ class RecordingMeta:
     state: State = "recording"
     bytes: int = 0
     messages: int | None = None
-    seconds: float | None = None  # sim time recorded [s] (set when it stops)
+    seconds: float | None = None  # sim time recorded [s] (so far, while in progress)
     law: str | None = None  # the law when recording started
     scenario: str | None = None
     note: str | None = None  # why it stopped, when not by a request (a limit)
@@ -58,7 +56,6 @@ class RecordingStore:
         self.max_seconds = max_seconds  # [s of sim time] per recording (None: no limit)
         self.max_bytes = max_bytes
         self._index: dict[str, RecordingMeta] = {}
-        self._active: dict[str, ManagedSession] = {}  # recording id -> its session
         self._lock = threading.Lock()
 
     # -- the index --------------------------------------------------------------------------
@@ -102,41 +99,14 @@ class RecordingStore:
         return self.root / meta.file
 
     def get(self, rec_id: str) -> RecordingMeta | None:
-        self.sync()
         return self._index.get(rec_id)
 
     def list(self) -> list[RecordingMeta]:
-        self.sync()
         return sorted(self._index.values(), key=lambda m: (m.started, m.id))
 
-    def sync(self) -> None:
-        """Mark complete the recordings whose recorder closed itself (a limit reached)."""
-        with self._lock:
-            for rec_id, entry in list(self._active.items()):
-                rec = entry.session.recorder
-                if rec is None or rec.closed:
-                    self._finish(entry, rec_id, rec, getattr(rec, "stop_reason", None))
-
-    def _finish(self, entry: ManagedSession, rec_id: str, rec: Any, note: str | None) -> RecordingMeta:
-        """Close the books on a stopped recording (with the lock held)."""
-        if entry.recording == rec_id:
-            entry.recording = None
-        entry.handle.invalidate()
-        self._active.pop(rec_id, None)
-        meta = self._index[rec_id]
-        meta.ended = time.time()
-        meta.state = "complete"
-        meta.note = note
-        if rec is not None:
-            meta.messages = int(rec.messages)
-            meta.seconds = float(rec.seconds)
-        with contextlib.suppress(OSError):
-            meta.bytes = self.path(meta).stat().st_size
-        self._write_sidecar(meta)
-        return meta
-
     def is_active(self, rec_id: str) -> bool:
-        return rec_id in self._active
+        meta = self._index.get(rec_id)
+        return meta is not None and meta.state == "recording"
 
     def size(self, meta: RecordingMeta) -> int:
         """Bytes on disk now (a recording in progress grows)."""
@@ -156,71 +126,66 @@ class RecordingStore:
             "started": meta.started,
             "ended": meta.ended,
             "messages": meta.messages,
-            "seconds": self._seconds(meta),
+            "seconds": meta.seconds,
             "law": meta.law,
             "scenario": meta.scenario,
             "note": meta.note,
             "url": f"/api/recordings/{meta.id}",
         }
 
-    def _seconds(self, meta: RecordingMeta) -> float | None:
-        """Sim time recorded [s]; a recording in progress: so far."""
-        entry = self._active.get(meta.id)
-        rec = None if entry is None else entry.session.recorder
-        return float(rec.seconds) if rec is not None else meta.seconds
+    # -- new, add, finish, delete (blocking: call from a worker thread) --------------------------
+    def new(self, session_id: str, law: str | None = None, scenario: str | None = None) -> RecordingMeta:
+        """The meta of a new recording of `session_id` (not in the index until `add`); the
+        folder exists afterwards."""
+        stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
+        rec_id = f"{stamp}-{secrets.token_hex(4)}"
+        self.root.mkdir(parents=True, exist_ok=True)
+        return RecordingMeta(
+            id=rec_id,
+            session=session_id,
+            file=f"{rec_id}.mcap",
+            started=time.time(),
+            law=law,
+            scenario=scenario,
+        )
 
-    # -- start, stop, delete (blocking: call from a worker thread) -------------------------------
-    def start(self, entry: ManagedSession) -> RecordingMeta:
-        """Start recording `entry` (StateError if it already records)."""
-        self.sync()
+    def add(self, meta: RecordingMeta) -> None:
+        """Index a recording that has started (its sidecar is written first)."""
         with self._lock:
-            if entry.recording is not None:
-                raise StateError(f"session {entry.id!r} is already recording ({entry.recording})")
-            stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
-            rec_id = f"{stamp}-{secrets.token_hex(4)}"
-            meta = RecordingMeta(
-                id=rec_id,
-                session=entry.id,
-                file=f"{rec_id}.mcap",
-                started=time.time(),
-                law=entry.session.law.name,
-                scenario=entry.session.config.scenario,
-            )
-            self.root.mkdir(parents=True, exist_ok=True)
-            # StateError: nothing is written
-            entry.session.start_recording(
-                str(self.path(meta)), max_seconds=self.max_seconds, max_bytes=self.max_bytes
-            )
-            try:
-                self._write_sidecar(meta)
-            except BaseException:
-                entry.session.stop_recording()
-                with contextlib.suppress(OSError):
-                    self.path(meta).unlink()
-                raise
-            entry.recording = rec_id
-            self._index[rec_id] = meta
-            self._active[rec_id] = entry
-            entry.handle.invalidate()
-            return meta
+            self._write_sidecar(meta)
+            self._index[meta.id] = meta
 
-    def stop(self, entry: ManagedSession) -> RecordingMeta | None:
-        """Stop and close `entry`'s recording; its meta, or None if it recorded nothing
-        through the store (a recording started another way is closed all the same)."""
+    def progress(self, rec_id: str, seconds: float) -> None:
+        """The sim time [s] a recording in progress holds so far (shown in the list)."""
+        meta = self._index.get(rec_id)
+        if meta is not None and meta.state == "recording":
+            meta.seconds = seconds
+
+    def finish(
+        self, rec_id: str, messages: int | None, seconds: float | None = None, note: str | None = None
+    ) -> RecordingMeta | None:
+        """Mark a recording whose file was closed complete (`note`: why, if it stopped by
+        itself at a limit); None if `rec_id` is not one of the folder's."""
         with self._lock:
-            rec_id, entry.recording = entry.recording, None
-            rec = entry.session.stop_recording()
-            entry.handle.invalidate()
-            if rec_id is None or rec_id not in self._active:
+            meta = self._index.get(rec_id)
+            if meta is None:
                 return None
-            return self._finish(entry, rec_id, rec, getattr(rec, "stop_reason", None))
+            meta.ended = time.time()
+            meta.state = "complete"
+            meta.messages = messages
+            meta.seconds = seconds if seconds is not None else meta.seconds
+            meta.note = note
+            with contextlib.suppress(OSError):
+                meta.bytes = self.path(meta).stat().st_size
+            self._write_sidecar(meta)
+            return meta
 
     def delete(self, rec_id: str) -> None:
         with self._lock:
             meta = self._index.get(rec_id)
             if meta is None:
                 raise KeyError(rec_id)
-            if rec_id in self._active:
+            if meta.state == "recording":
                 raise StateError(
                     f"recording {rec_id!r} is in progress (session {meta.session!r}); stop it first"
                 )

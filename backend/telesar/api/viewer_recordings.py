@@ -28,24 +28,29 @@ class ViewerRecordings:
         self.session_id = entry.id
 
     def start(self) -> str:
-        return self.manager.recordings.start(self.entry).id
+        return self.manager.start_recording(self.entry).id
 
     def stop(self) -> str | None:
-        meta = self.manager.recordings.stop(self.entry)
+        meta = self.manager.stop_recording(self.entry)
         if meta is None:
             raise StateError(f"session {self.entry.id!r} is not recording")
         return meta.id
 
     def list(self) -> list[dict[str, Any]]:
+        self.manager.sync_recordings()
         store = self.manager.recordings
         return [store.info(m) for m in store.list()]
 
     def play(self, rec_id: str) -> str:
         """Open a playback session of `rec_id`; its viewer URL."""
-        from telesar.api.recordings import start_playback
-
-        future = asyncio.run_coroutine_threadsafe(start_playback(self.manager, rec_id), self.loop)
-        return str(future.result(timeout=PLAY_TIMEOUT)["viewer_url"])
+        future = asyncio.run_coroutine_threadsafe(self.manager.play_recording(rec_id), self.loop)
+        try:
+            entry = future.result(timeout=PLAY_TIMEOUT)
+        except KeyError:
+            raise StateError(f"unknown recording {rec_id!r}") from None
+        except FileNotFoundError:
+            raise StateError(f"the file of recording {rec_id!r} is gone") from None
+        return f"/viewer/{entry.id}/"
 
     def delete(self, rec_id: str) -> None:
         try:

@@ -11,14 +11,14 @@ percentiles of every plotted sample of the figure, widened by 10 % (and to inclu
 a short contact spike does not squash the rest; samples beyond the limits are clipped at
 the axis and counted in the panel ("n samples beyond the axis, |peak| X").
 
-`remember(result)` keeps the latest result of each experiment (the console's figures).
+`remember(result)` keeps the latest result of each experiment (the console's figures);
+reading the results: `telesar.experiments.figure_data`.
 """
 
 from __future__ import annotations
 
 import csv
 import io
-import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -26,10 +26,15 @@ from typing import Any
 
 import numpy as np
 
-from telesar.experiments.base import unit_of
+from telesar.experiments.figure_data import (
+    Result,
+    paper_grades,
+    paper_words,
+    runs,
+    unit_of,
+)
 
 Array = np.ndarray
-Result = dict[str, Any]
 
 #: Percentile [%] of the plotted samples that sets each end of a shared y-scale.
 ROBUST_PERCENTILE = 99.0
@@ -52,56 +57,6 @@ class Line:
 
 
 @dataclass(frozen=True)
-class Run:
-    """One law's series, whatever shape the result gives them in."""
-
-    t: Array
-    signals: dict[str, Array]
-    units: dict[str, str]
-
-    def unit(self, name: str) -> str:
-        return self.units.get(name) or unit_of(name)
-
-
-def runs(result: Result) -> dict[str, Run]:
-    """The result's series by law: `series[law] = {"t", "units", "signals": {...}}`
-    (ExperimentResult), `series[law] = {"t", name: [...], "units"}`, or one flat
-    `series = {"t", name: [...]}` (law "")."""
-    series = result.get("series") or {}
-    groups = {"": series} if "t" in series else series
-    out: dict[str, Run] = {}
-    for law, g in groups.items():
-        if not isinstance(g, dict) or "t" not in g:
-            continue
-        given = g.get("signals")
-        sig: dict[str, Any] = (
-            given
-            if isinstance(given, dict)
-            else {k: v for k, v in g.items() if k not in ("t", "units", "signals") and isinstance(v, list)}
-        )
-        out[law] = Run(_array(g["t"]), {k: _array(v) for k, v in sig.items()}, dict(g.get("units") or {}))
-    return out
-
-
-def _paper_grades(result: Result, law: str) -> dict[str, Any]:
-    """The paper's Table 6 grades of a law (either result shape)."""
-    paper = result.get("paper", {})
-    t6 = paper.get("table_6", {}).get(law)
-    if isinstance(t6, dict):
-        return t6
-    own = paper.get(law)
-    return {k: v for k, v in own.items() if isinstance(v, str)} if isinstance(own, dict) else {}
-
-
-def _paper_words(result: Result, law: str) -> str | None:
-    said = result.get("paper", {}).get(law)
-    if isinstance(said, str):
-        return said
-    note = result.get("paper_notes", {}).get(law)
-    return note if isinstance(note, str) else None
-
-
-@dataclass(frozen=True)
 class Figure:
     """A per-law figure: one panel per law, the same lines in each."""
 
@@ -113,7 +68,7 @@ class Figure:
 
 
 def _table6(result: Result, law: str) -> str:
-    t6 = _paper_grades(result, law)
+    t6 = paper_grades(result, law)
     ours = result.get("metrics", {}).get(law, {})
     paper = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in t6.items())
     mine = (
@@ -125,7 +80,7 @@ def _table6(result: Result, law: str) -> str:
 
 
 def _words(result: Result, law: str) -> str:
-    said = _paper_words(result, law)
+    said = paper_words(result, law)
     ours = result.get("metrics", {}).get(law, {})
     mine = (
         f"ours: |F_o| rms {ours.get('operational_force_rms_N', float('nan')):.3g} N, "
@@ -196,22 +151,6 @@ FIGURES: dict[str, tuple[Figure, ...]] = {
 }
 
 
-# -- the latest results (the console's figures) --------------------------------------------------
-_LAST: dict[str, Result] = {}
-_LOCK = threading.Lock()
-
-
-def remember(result: Result) -> None:
-    """Keep `result` as the latest of its experiment."""
-    with _LOCK:
-        _LAST[str(result.get("experiment"))] = result
-
-
-def last(name: str) -> Result | None:
-    with _LOCK:
-        return _LAST.get(name)
-
-
 # -- scales ---------------------------------------------------------------------------------------
 def robust_limits(values: list[Array], percentile: float = ROBUST_PERCENTILE) -> tuple[float, float]:
     """Shared y limits: the (100 - p)th and pth percentiles of all finite samples, widened
@@ -224,10 +163,6 @@ def robust_limits(values: list[Array], percentile: float = ROBUST_PERCENTILE) ->
     lo, hi = min(lo, 0.0), max(hi, 0.0)
     pad = 0.1 * (hi - lo) or 0.1 * max(abs(hi), 1.0)
     return lo - pad, hi + pad
-
-
-def _array(v: Any) -> Array:
-    return np.array([np.nan if x is None else x for x in v], dtype=float)
 
 
 # -- figures --------------------------------------------------------------------------------------

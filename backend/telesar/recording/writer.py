@@ -36,6 +36,9 @@ if TYPE_CHECKING:
     from telesar.sim.rig import Rig
 
 
+if TYPE_CHECKING:
+    from telesar.sim.session import Session
+
 Array = np.ndarray
 
 
@@ -220,3 +223,15 @@ class McapRecorder:
         if self.last_tick is None or self.first_tick is None:
             return 0.0
         return (self.last_tick - self.first_tick) * 0.001
+
+
+def start_recording(session: Session, path: str | Path, **options: Any) -> McapRecorder:
+    """Record `session` to a new MCAP file at `path` (`Session.start_recording`), from a
+    snapshot of its state, with the Foxglove channels of its rig; `options`: the limits
+    (`max_seconds`, `max_bytes`) and `clock`. Stop with `session.stop_recording()`."""
+
+    def open_recorder(header: dict[str, Any]) -> McapRecorder:
+        snapshot = header.pop("snapshot", None)
+        return McapRecorder(path, header, snapshot=snapshot, rig=session.rig, **options)
+
+    return session.start_recording(open_recorder)

@@ -25,7 +25,8 @@ from telesar.sim.operator import MAX_TARGET_SPEED
 from telesar.sim.safety import WALL_MARGIN
 
 if TYPE_CHECKING:
-    from telesar.sim.session import Session, Snapshot
+    from telesar.sim.session import Session
+    from telesar.sim.snapshot import Snapshot
 
 #: Distance [rad] from a hard stop within which a joint counts as at its limit.
 LIMIT_MARGIN = WALL_MARGIN + math.radians(1.0)
@@ -101,7 +102,7 @@ def saturation(
 
 def explain(session: Session, snap: Snapshot) -> list[dict[str, Any]]:
     """Everything in `snap` that keeps the slave from following the operator."""
-    from telesar.sim.session import REACH
+    from telesar.sim.inputs import REACH
 
     rig = session.rig
     out: list[dict[str, Any]] = []

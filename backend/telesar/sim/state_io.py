@@ -70,10 +70,11 @@ _SESSION = (
     "phi_measured",
     "operator_q",
     "_operator_q",
-    "operator_state",
-    "_driver_seen",
     "_blend_left",
 )
+#: The operator watchdog's state and the tick of the last operator input (its driver is a
+#: live client, not state: a replay applies the logged freeze/damp inputs instead).
+_WATCHDOG = ("state", "seen")
 _OPERATOR = (
     "goal_p",
     "goal_R",
@@ -136,7 +137,7 @@ def _attrs(obj: Any, names: tuple[str, ...], p: _Packer) -> dict[str, Any]:
 
 def _set_attrs(obj: Any, saved: dict[str, Any], p: _Packer) -> None:
     """Set attributes; arrays of the same shape are written in place, because other
-    objects may hold views of them (the session's `_watch` holds `_good`, for example)."""
+    objects may hold views of them (the state guard watches live MjData views, for example)."""
     for name, packed in saved.items():
         value = p.unpack(packed)
         old = getattr(obj, name, None)
@@ -246,7 +247,8 @@ def save(session: Session) -> bytes:
         "params": p.pack(dict(s.params)),
         "environment": dict(s.env.__dict__),
         "session": _attrs(s, _SESSION, p),
-        "good": [[p.pack(q), p.pack(v)] for q, v in s._good],
+        "watchdog": _attrs(s.watchdog, _WATCHDOG, p),
+        "good": [[p.pack(w[4]), p.pack(w[5])] for w in s.guard._watch],  # the last finite state
         "blend_from": blend,
         "rng": s.rng.bit_generator.state,
         "operator": _attrs(s.operator, _OPERATOR, p),
@@ -337,10 +339,10 @@ def restore(session: Session, blob: bytes) -> None:
     if blend is not None and any(b["class"] not in classes for b in blend):
         raise StateError(f"unknown controller class in the saved state: {[b['class'] for b in blend]}")
 
-    from telesar.sim.session import Environment
+    from telesar.sim.config import Environment
 
     s.env = Environment(**meta["environment"])
-    s._apply_environment()
+    s.rig.apply_environment(s.env)
     s.law = law
     s.params = {k: np.asarray(v, float) for k, v in p.unpack(meta["params"]).items()}
     s.controllers = s._make_controllers(law, s.params)
@@ -354,8 +356,9 @@ def restore(session: Session, blob: bytes) -> None:
         )
         s._blend_from = (m, sl)
     _set_attrs(s, meta["session"], p)
-    for (gq, gv), (q, v) in zip(s._good, meta["good"], strict=True):
-        gq[...], gv[...] = p.unpack(q), p.unpack(v)
+    _set_attrs(s.watchdog, meta["watchdog"], p)
+    for watch, (q, v) in zip(s.guard._watch, meta["good"], strict=True):
+        watch[4][...], watch[5][...] = p.unpack(q), p.unpack(v)
     s.rng.bit_generator.state = meta["rng"]
     _set_attrs(s.operator, meta["operator"], p)
     _set_attrs(s.aligner, meta["aligner"], p)

@@ -16,7 +16,8 @@ from telesar.sim.explain import explain
 
 if TYPE_CHECKING:
     from telesar.sim.rig import Side
-    from telesar.sim.session import Session, Snapshot
+    from telesar.sim.session import Session
+    from telesar.sim.snapshot import Snapshot
     from telesar.viz.scene import WorldView
 
 REFRESH_HZ = 5.0

@@ -22,7 +22,8 @@ import numpy as np
 import viser
 
 from telesar.errors import TelesarError
-from telesar.sim.session import Session, Snapshot
+from telesar.sim.session import Session
+from telesar.sim.snapshot import Snapshot
 from telesar.viz.gui import set_value
 from telesar.viz.state import require_undriven
 
@@ -37,7 +38,7 @@ class TargetActions(Protocol):
 def clamp_to_reach(p: Array, reach: float | None = None) -> tuple[Array, bool]:
     """`p` [m] moved onto the sphere of radius `reach` (default the operator's REACH) if
     it lies beyond; and whether it did."""
-    from telesar.sim.session import REACH
+    from telesar.sim.inputs import REACH
 
     limit = (REACH if reach is None else reach) * (1.0 - 1e-9)
     p = np.asarray(p, dtype=float)

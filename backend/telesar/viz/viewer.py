@@ -26,18 +26,19 @@ from collections import deque
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any
 
 import numpy as np
 import viser
 
-from telesar.sim.session import Environment, Session, Snapshot
-from telesar.viz.explain_view import ExplainView
+from telesar.sim.config import Environment
+from telesar.sim.controls import Controls
+from telesar.sim.session import Session
+from telesar.sim.snapshot import Snapshot
 from telesar.viz.gui import ControlPanel
+from telesar.viz.insight import Insight
 from telesar.viz.overlays import F_E_COLOR, F_O_COLOR, ForceArrow, Ghost
-from telesar.viz.pacing_help import add_pacing_help
 from telesar.viz.plots import Plots
-from telesar.viz.recordings_panel import Recordings, RecordingsPanel
 from telesar.viz.scene import POSE_TOLERANCE, WorldView
 from telesar.viz.state import Synced
 from telesar.viz.target import HandTarget
@@ -57,17 +58,6 @@ ALPHA_REFRESH = 1.0
 STATS_INTERVAL = 0.25
 #: How long [s] a rejected input stays in the status line.
 REJECTION_SHOWN = 10.0
-
-
-class Controls(Protocol):
-    """The runner-side controls of a session (provided by the server)."""
-
-    def pause(self) -> None: ...
-    def resume(self) -> None: ...
-    def reset(self) -> None: ...
-    @property
-    def paused(self) -> bool: ...
-    def stats(self) -> dict[str, Any]: ...
 
 
 @dataclass(frozen=True)
@@ -198,9 +188,7 @@ class SessionViewer:
             lambda: bool(self.controls.paused),
         )
         self.plots = Plots(server, session, self.options.plot_seconds)
-        self.explain = ExplainView(server, session, {"master": self.op_view, "slave": self.remote_view})
-        self.recordings: RecordingsPanel | None = None  # attach_recordings
-        self.pacing_help = add_pacing_help(server)
+        self.insight = Insight(server, session, {"master": self.op_view, "slave": self.remote_view}, self)
         cam = server.initial_camera
         cam.up = (0.0, 0.0, 1.0)
         if telesar:
@@ -214,11 +202,6 @@ class SessionViewer:
         self._stats_cache: dict[str, Any] = {}
         self._env_seen: dict[str, Any] | None = None
         self._apply(snap, self._read_alpha(), False)
-
-    def attach_recordings(self, provider: Recordings) -> None:
-        """Add the Recordings folder (the server's recordings, `provider`)."""
-        self.recordings = RecordingsPanel(self.server, provider, self)
-        self.submit(self.recordings.refresh)
 
     # -- lifecycle ------------------------------------------------------------------------------
     def start(self) -> SessionViewer:
@@ -322,8 +305,7 @@ class SessionViewer:
             next_frame = max(start + period, last + MIN_FRAME_INTERVAL)
 
     def _read_alpha(self) -> list[np.ndarray]:
-        with self.session.lock:
-            return [v.model.geom_rgba[:, 3].copy() for v in self.views]
+        return self.session.geom_alphas()  # the views are in `Rig.worlds` order
 
     def frame(self) -> None:
         """Take a snapshot and send one frame (the frame thread calls this at `fps`)."""
@@ -403,9 +385,7 @@ class SessionViewer:
             self.op_view.poses.send(self.smoothed, p)
         if self.ghost is not None:
             self.ghost.update(snap.operator_q)
-        self.explain.update(snap)  # why the slave does not follow; joint highlights
-        if self.recordings is not None:
-            self.recordings.maybe_refresh()
+        self.insight.update(snap)  # explanations, joint highlights, recordings
 
 
 def sim_time_of_status(text: str) -> float | None:

@@ -10,7 +10,6 @@ from __future__ import annotations
 from typing import Annotated, Any, Literal
 
 import anyio.to_thread
-import numpy as np
 from fastapi import APIRouter, Query, Response
 
 from telesar.api import schemas
@@ -93,7 +92,7 @@ async def release_lock(
 @router.get("/{session_id}/control", response_model=schemas.ControlState, responses=_404)
 async def get_control(entry: Entry) -> dict[str, Any]:
     """The law and parameters in effect."""
-    return entry.control()
+    return entry.session.control_state()
 
 
 @router.put("/{session_id}/control", response_model=schemas.ControlState, responses={**_404, **_422, **_LOCK})
@@ -110,23 +109,8 @@ async def put_control(entry: Driven, body: schemas.ControlUpdate) -> dict[str, A
 async def put_operator(entry: Driven, body: schemas.OperatorUpdate) -> dict[str, Any]:
     """Set the operator's intended hand pose (operator shoulder frame); the hand moves there
     smoothly and drags the master grip. Omitted wxyz / swivel keep the current goal's."""
-    set_goal(entry, body)
-    return entry.operator_goal()
-
-
-def set_goal(entry: ManagedSession, body: schemas.OperatorUpdate) -> None:
-    """Give the session the operator goal `body` (ParameterError: nothing changes)."""
-    with entry.lock:
-        goal = entry.operator_goal()
-        wxyz = body.wxyz if body.wxyz is not None else goal["wxyz"]
-        swivel = body.swivel if body.swivel is not None else goal["swivel"]
-        entry.session.set_operator_goal(
-            np.asarray(body.position),
-            np.asarray(wxyz),
-            swivel,
-            max_speed=getattr(body, "max_speed", None),
-            ramp_time=getattr(body, "ramp_time", None),
-        )
+    entry.set_goal(body)
+    return entry.session.operator_goal()
 
 
 @router.get("/{session_id}/environment", response_model=schemas.Environment, responses=_404)
@@ -268,7 +252,7 @@ def _telemetry(entry: ManagedSession, seconds: float, hz: float, fields: str | N
 
 def _telemetry_window(
     entry: ManagedSession, seconds: float, hz: float, fields: str | None
-) -> tuple[list[str], dict[str, np.ndarray], int]:
+) -> tuple[list[str], dict[str, Any], int]:
     """Validate a telemetry request; the signals asked for, the raw window and the stride."""
     tl = entry.session.telemetry
     limit = tl.capacity * DT
@@ -293,6 +277,5 @@ def _telemetry_window(
             f"{values} values requested (ask for fewer seconds, a lower hz or fewer fields)",
             f"at most {MAX_TELEMETRY_VALUES} values",
         )
-    with entry.session.lock:
-        window = tl.window(rows)
+    window = entry.session.telemetry_window(rows)
     return names, window, stride

@@ -25,9 +25,9 @@ _404: dict[int | str, dict[str, Any]] = {
 
 
 def _result(name: str) -> dict[str, Any]:
-    from telesar.experiments import figures
+    from telesar.experiments import figure_data
 
-    result = figures.last(name)
+    result = figure_data.last(name)
     if result is None:
         raise HTTPException(
             404, f"experiment {name!r} has not run in this server yet (POST /api/experiments/{name})"

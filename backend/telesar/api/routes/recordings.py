@@ -1,4 +1,5 @@
-"""Routes of the recordings (the folder and its index: `telesar.api.recording_store`).
+"""Routes of the recordings (the folder and its index: `telesar.api.recording_store`;
+starting and stopping: `SessionManager.start_recording` / `stop_recording`).
 
 POST /api/sessions/{id}/recording {"action": "start" | "stop"} starts or stops a session's
 recording and returns it (its `id`); GET /api/recordings lists them (id, session, bytes,
@@ -21,8 +22,8 @@ from fastapi.responses import Response, StreamingResponse
 from telesar.api import schemas
 from telesar.api.deps import Entry, Manager
 from telesar.api.errors import StrictJSONRoute
+from telesar.api.state import info_dict
 from telesar.errors import StateError
-from telesar.recording import reader
 
 router = APIRouter(tags=["recordings"], route_class=StrictJSONRoute)
 log = logging.getLogger("telesar.api")
@@ -58,14 +59,14 @@ async def recording(entry: Entry, manager: Manager, body: schemas.RecordingActio
     store = manager.recordings
     if body.action == "start":
         try:
-            meta = await anyio.to_thread.run_sync(store.start, entry)
+            meta = await anyio.to_thread.run_sync(manager.start_recording, entry)
         except OSError as exc:
             log.error("cannot start a recording in %s: %r", store.root, exc)
             raise HTTPException(
                 503, f"cannot write a recording in the data folder ({exc.strerror or type(exc).__name__})"
             ) from None
     else:
-        stopped = await anyio.to_thread.run_sync(store.stop, entry) if entry.recording else None
+        stopped = await anyio.to_thread.run_sync(manager.stop_recording, entry) if entry.recording else None
         if stopped is None:
             raise StateError(f"session {entry.id!r} is not recording")
         meta = stopped
@@ -74,8 +75,10 @@ async def recording(entry: Entry, manager: Manager, body: schemas.RecordingActio
 
 @router.get("/api/recordings", response_model=list[schemas.RecordingInfo])
 async def list_recordings(manager: Manager) -> list[dict[str, Any]]:
-    """Every recording in the data folder, oldest first."""
+    """Every recording in the data folder, oldest first (one that stopped by itself at a
+    length or size limit is complete, with a `note` saying which)."""
     store = manager.recordings
+    await anyio.to_thread.run_sync(manager.sync_recordings)
     return [store.info(m) for m in store.list()]
 
 
@@ -114,26 +117,14 @@ async def play(recording_id: str, manager: Manager) -> dict[str, Any]:
     """A new realtime session that re-enacts the recording: the recorded configuration,
     fast-forwarded to where the recording started, then the recorded inputs at their ticks
     (`telesar.recording.replay.playback_session`). Its 3D view shows the recorded run."""
-    return await start_playback(manager, recording_id)
-
-
-async def start_playback(manager: Any, recording_id: str) -> dict[str, Any]:
-    """Open the playback session of a recording (also the 3D viewer's Play); its info."""
-    from telesar.api.state import info_dict
-    from telesar.recording.replay import playback_session
-
-    meta = manager.recordings.get(recording_id)
-    if meta is None:
-        raise _unknown(recording_id)
-    path = manager.recordings.path(meta)
-    if not path.exists():
-        raise HTTPException(404, f"the file of recording {recording_id!r} is gone")
     try:
-        cfg = reader.read(path).config["session"]
-    except (ValueError, KeyError) as exc:
+        entry = await manager.play_recording(recording_id)
+    except KeyError:
+        raise _unknown(recording_id) from None
+    except FileNotFoundError:
+        raise HTTPException(404, f"the file of recording {recording_id!r} is gone") from None
+    except ValueError as exc:
         raise HTTPException(409, f"recording {recording_id!r} cannot be played back: {exc}") from None
-    req = schemas.SessionCreate(scenario=cfg["scenario"], law=cfg["law"], seed=cfg["seed"], axes=cfg["axes"])
-    entry = await manager.adopt(lambda: playback_session(path), req)
     return info_dict(entry)
 
 
