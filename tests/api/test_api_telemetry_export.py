@@ -113,3 +113,13 @@ def test_recording_limit_is_reported(tmp_path: object) -> None:
         # A new recording may start at once.
         assert c.post(f"/api/sessions/{sid}/recording", json={"action": "start"}).status_code == 200
         assert c.post(f"/api/sessions/{sid}/recording", json={"action": "stop"}).status_code == 200
+
+
+def test_empty_windows_are_tables_without_rows(client: TestClient) -> None:
+    sid = client.post("/api/sessions", json={"clock": "manual"}).json()["id"]  # no tick yet
+    for fmt in ("csv", "parquet"):
+        r = client.get(f"/api/sessions/{sid}/telemetry", params={"format": fmt})
+        assert r.status_code == 200, r.text
+    assert client.get(f"/api/sessions/{sid}/telemetry", params={"format": "csv"}).text.startswith("t (s),")
+    r = client.get(f"/api/sessions/{sid}/telemetry", params={"format": "parquet"})
+    assert pq.read_table(io.BytesIO(r.content)).num_rows == 0

@@ -59,7 +59,7 @@ def columns(window: dict[str, Array]) -> list[tuple[str, str, Array]]:
     """(column name, unit, values) of every component of every signal."""
     out = []
     for name, a in window.items():
-        a = a.reshape(len(a), -1)
+        a = a if a.ndim == 2 else a.reshape(-1, 1)  # (rows, width), also with no rows
         width = a.shape[1]
         for i in range(width):
             col = name if width == 1 else f"{name}[{i}]"

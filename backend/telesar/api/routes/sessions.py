@@ -188,7 +188,18 @@ async def get_state(entry: Entry) -> dict[str, Any]:
     return state_dict(entry)
 
 
-@router.get("/{session_id}/telemetry", response_model=schemas.Telemetry, responses={**_404, **_422})
+@router.get(
+    "/{session_id}/telemetry",
+    response_model=schemas.Telemetry,
+    responses={
+        **_404,
+        **_422,
+        200: {
+            "content": {"text/csv": {}, "application/vnd.apache.parquet": {}},
+            "description": "the window: JSON, or a CSV / Parquet table (format=csv|parquet)",
+        },
+    },
+)
 async def get_telemetry(
     entry: Entry,
     seconds: Annotated[
