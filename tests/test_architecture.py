@@ -30,6 +30,7 @@ LAYERS = {
     "kinematics": 2,
     "control": 2,
     "sim": 3,
+    "engine": 3,  # the compiled tick: a second engine of the sim layer (issue 7)
     "recording": 4,
     "experiments": 4,
     "viz": 4,

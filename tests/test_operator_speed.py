@@ -10,6 +10,7 @@ from fastapi.testclient import TestClient
 
 from telesar.api.app import create_app
 from telesar.config import Settings
+from telesar.engine import available as engine_available
 from telesar.errors import ParameterError
 from telesar.recording.replay import replay
 from telesar.recording.writer import start_recording
@@ -20,7 +21,7 @@ JUMP = np.array([0.18, 0.0, 0.0])  # [m], as in the issue: F_e peaks of 156-325 
 
 def _jump(**speed: float) -> tuple[float, float, Session]:
     """Peak target speed [m/s] and peak |F_o| [N] of an 18 cm goal jump."""
-    s = Session(SessionConfig(scenario="telesar"))
+    s = Session(SessionConfig(scenario="telesar", engine="python"))
     s.step(3000)
     s.set_operator_goal(s.operator.goal_p + JUMP, [1, 0, 0, 0], s.operator.swivel, **speed)
     v_peak = 0.0
@@ -42,7 +43,7 @@ def test_ramp_time_and_max_speed_slow_the_hand() -> None:
 
 
 def test_speed_arguments_are_checked() -> None:
-    s = Session(SessionConfig(scenario="dual_master"))
+    s = Session(SessionConfig(scenario="dual_master", engine="python"))
     goal = s.operator.goal_p
     with pytest.raises(ParameterError, match="max_speed"):
         s.set_operator_goal(goal, [1, 0, 0, 0], 0.0, max_speed=2.0)
@@ -51,7 +52,7 @@ def test_speed_arguments_are_checked() -> None:
     with pytest.raises(ParameterError, match="one of max_speed or ramp_time"):
         s.set_operator_goal(goal, [1, 0, 0, 0], 0.0, max_speed=0.1, ramp_time=1.0)
     with TestClient(create_app(Settings(viewer=False, default_session=False))) as c:
-        sid = c.post("/api/sessions", json={"clock": "manual"}).json()["id"]
+        sid = c.post("/api/sessions", json={"clock": "manual", "engine": "python"}).json()["id"]
         for body, field in (({"max_speed": 3}, "max_speed"), ({"ramp_time": -1}, "ramp_time")):
             r = c.put(f"/api/sessions/{sid}/operator", json={"position": [0.3, 0, -0.2], **body})
             assert r.status_code == 422 and field in r.text
@@ -60,10 +61,17 @@ def test_speed_arguments_are_checked() -> None:
 
 
 def test_a_ramped_goal_replays_exactly(tmp_path: Path) -> None:
-    s = Session(SessionConfig(scenario="telesar"))
+    s = Session(SessionConfig(scenario="telesar", engine="python"))
     s.step(500)
     rec = start_recording(s, str(tmp_path / "ramp.mcap"))
     s.set_operator_goal(s.operator.goal_p + JUMP / 2, [1, 0, 0, 0], s.operator.swivel, ramp_time=0.5)
     s.step(800)
     s.stop_recording()
     assert replay(rec.path).max_deviation == 0.0
+
+
+@pytest.mark.skipif(not engine_available(), reason="the compiled engine is not built here")
+def test_compiled_engine_refuses_a_speed_with_a_clear_message() -> None:
+    s = Session(SessionConfig(scenario="dual_master", engine="compiled"))
+    with pytest.raises(ParameterError, match="engine='python'"):
+        s.set_operator_goal(s.operator.goal_p, [1, 0, 0, 0], 0.0, ramp_time=1.0)

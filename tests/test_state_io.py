@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -25,7 +27,14 @@ def _busy(s: Session) -> None:
     assert s._blend_from is not None
 
 
-@pytest.mark.parametrize("config", [NOISY, SessionConfig(scenario="dual_master", seed=1)])
+@pytest.mark.parametrize(
+    "config",
+    [
+        replace(NOISY, engine="python"),
+        SessionConfig(scenario="dual_master", seed=1, engine="python"),
+        NOISY,  # the default engine (compiled where built: its own blob, handed over)
+    ],
+)
 def test_restored_session_continues_bit_for_bit(config: SessionConfig) -> None:
     a = Session(config)
     _busy(a)
@@ -52,12 +61,12 @@ def test_faulted_and_estopped_states_survive() -> None:
 
 
 def test_blob_is_versioned_and_checked() -> None:
-    a = Session(SessionConfig(scenario="dual_master"))
+    a = Session(SessionConfig(scenario="dual_master", engine="python"))
     blob = a.save_state()
     head = state_io.describe(blob)
     assert head["format"] == state_io.FORMAT and head["version"] == state_io.VERSION
     assert head["scenario"] == "dual_master" and head["bytes"] == len(blob)
-    other = Session(SessionConfig(scenario="telesar"))
+    other = Session(SessionConfig(scenario="telesar", engine="python"))
     with pytest.raises(StateError, match="scenario 'dual_master'"):
         other.restore_state(blob)
     with pytest.raises(StateError, match="not a telesar session state"):

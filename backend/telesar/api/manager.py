@@ -11,7 +11,7 @@ import threading
 import time
 import uuid
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import PurePath
 from typing import Any, Protocol
 
@@ -169,6 +169,8 @@ class SessionManager:
             environment=env,
             telemetry_seconds=self._telemetry_seconds(req),
         )
+        if req.engine is not None:
+            config = replace(config, engine=req.engine)
         return await self.adopt(lambda: Session(config), req, session_id, default)
 
     def _telemetry_seconds(self, req: SessionCreate) -> float:

@@ -98,6 +98,10 @@ class SessionCreate(_Request):
         "second); omitted: the server's TELESAR_TELEMETRY_SECONDS; at most its "
         "TELESAR_MAX_TELEMETRY_SECONDS",
     )
+    engine: Literal["compiled", "python"] | None = Field(
+        default=None,
+        description="the tick's engine: compiled (C, the default where it is built) or python (the reference)",
+    )
 
 
 class ControlUpdate(_Request):
@@ -332,6 +336,7 @@ class SessionState(_Response):
     )
     total_ticks: int = Field(description="ticks of 1 ms since creation (not reset)")
     runner: RunnerStats = Field(description="pacing figures of the session's runner")
+    engine: str = Field(description="the tick's engine: compiled (C) or python (the reference)")
     explanations: list[Explanation] = Field(
         default_factory=list,
         description="why the slave does not follow, if anything holds it back (empty: nothing does)",
@@ -355,6 +360,7 @@ class SessionInfo(_Response):
     default: bool = Field(description="the session created at start-up")
     viewer_url: str = Field(description="the 3D viewer of this session (relative URL)")
     stream_url: str = Field(description="WebSocket of state frames (relative URL, ?hz=1..60)")
+    engine: str = Field(description="the tick's engine: compiled (C) or python (the reference)")
 
 
 class ControlState(_Response):

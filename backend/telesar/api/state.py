@@ -89,6 +89,7 @@ def state_dict(entry: ManagedSession, snap: Snapshot | None = None) -> dict[str,
         "total_ticks": s.total_ticks,
         "runner": sanitize(entry.handle.stats()),
         "explanations": sanitize(explain(entry.session, s)),
+        "engine": entry.session.config.engine,
     }
 
 
@@ -110,4 +111,5 @@ def info_dict(entry: ManagedSession) -> dict[str, Any]:
         "default": entry.default,
         "viewer_url": f"/viewer/{entry.id}/",
         "stream_url": f"/api/sessions/{entry.id}/stream",
+        "engine": s.config.engine,
     }

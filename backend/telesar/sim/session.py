@@ -37,7 +37,7 @@ from telesar.kinematics import swivel as swivel_ik
 from telesar.kinematics.accelerometer import ElbowAccelerometer
 from telesar.sim.align import Aligner
 from telesar.sim.channel import Channel
-from telesar.sim.config import Environment, SessionConfig, config_to_dict
+from telesar.sim.config import ENGINES, Environment, SessionConfig, config_to_dict
 from telesar.sim.inputs import environment_with, goal_speed, hand_position, swivel_angle, unit_quaternion
 from telesar.sim.journal import InputJournal, R, Recorder
 from telesar.sim.operator import Operator
@@ -109,6 +109,8 @@ class Session:
         self.paused = False  # set by the runner
         self.watchdog = OperatorWatchdog(config.operator_timeout, DT)
         self._reset_state()
+        # -- engine (issue 7): the compiled tick's C state, built from the objects above.
+        self._engine: Any = _make_engine(self)
 
     def _safety_layer(self, side: Side, tip_speed: float) -> SafetyLayer:
         frame = (
@@ -249,6 +251,13 @@ class Session:
         loop, at most MAX_TARGET_SPEED, or `max_speed` [m/s], or the speed that covers the
         distance from the target in `ramp_time` [s] (research: a large jump made gentle)."""
         speed = goal_speed(max_speed, ramp_time)
+        if (speed is not None or ramp_time is not None) and self._engine is not None:
+            # The C tick's hand target has the fixed MAX_TARGET_SPEED cap (issue 7's engine).
+            raise ParameterError(
+                "max_speed" if ramp_time is None else "ramp_time",
+                "the compiled engine's hand target moves at its fixed 1.5 m/s cap",
+                "a session created with engine='python' for a slower move",
+            )
         p, q, sw = hand_position(position), unit_quaternion(wxyz), swivel_angle(swivel)
         data: dict[str, Any] = {"position": p.tolist(), "wxyz": q.tolist(), "swivel": sw}
         with self.lock:
@@ -429,6 +438,12 @@ class Session:
     def step(self, n: int = 1) -> None:
         """Advance n ticks of 1 ms."""
         with self.lock:
+            # -- engine dispatch (issue 7): the compiled engine runs the same tick in C.
+            if self._engine is not None:
+                from telesar.engine.batch import step_many
+
+                step_many([self], n)
+                return
             for _ in range(n):
                 self._tick()
 
@@ -655,3 +670,28 @@ class Session:
                 goal_wxyz=mat_to_quat(self.operator.goal_R),
                 goal_swivel=float(self.operator.goal_swivel),
             )
+
+
+# -- engine selection (issue 7) ---------------------------------------------------------------
+def _make_engine(session: Session) -> Any:
+    """The compiled engine of a session (None for engine="python"); a clear error if the
+    compiled engine was asked for and cannot load here."""
+    name = session.config.engine
+    if name not in ENGINES:
+        raise ParameterError("engine", f"{name!r} is not an engine", " or ".join(ENGINES))
+    if name == "python":
+        return None
+    from telesar.engine.library import EngineUnavailableError, unavailable_reason
+
+    reason = unavailable_reason()
+    if reason is not None:
+        raise ParameterError("engine", reason, "python") from EngineUnavailableError(reason)
+    return compiled_engine(session)
+
+
+def compiled_engine(session: Session) -> Any:
+    """A compiled engine over a session's objects (whatever its own engine: tests mirror a
+    Python-engine session's state with one)."""
+    from telesar.engine.compiled import CompiledEngine
+
+    return CompiledEngine(session, hold_damping=HOLD_DAMPING, blend_time=BLEND_TIME)

@@ -22,7 +22,7 @@ JSON ({"format": FORMAT, "version": VERSION, ...}) and whose other members are t
 the JSON refers to by name. Python floats round-trip through JSON exactly.
 
 A session ticked by the compiled engine (issue 7: `session._engine`) keeps its state in C;
-`save` and `restore` then hand over to that engine's own blob (`telesar.engine.compiled`
+`save` and `restore` then hand over to that engine's own blob (`telesar.engine.state_io`
 save_state/load_state, told apart by its magic), so a recording holds whichever the
 session runs on and is replayed by a session of the same configuration (same engine).
 """
@@ -230,7 +230,7 @@ def save(session: Session) -> bytes:
     """The session's complete state as a versioned blob (call with the lock held)."""
     engine = getattr(session, "_engine", None)
     if engine is not None:
-        from telesar.engine.compiled import save_state
+        from telesar.engine.state_io import save_state
 
         return bytes(save_state(engine))
     s, p = session, _Packer()
@@ -318,7 +318,7 @@ def restore(session: Session, blob: bytes) -> None:
                 "the saved state is of the other engine (compiled vs python): replay it with the engine it "
                 "was recorded with (the recording's configuration names it)"
             )
-        from telesar.engine.compiled import load_state
+        from telesar.engine.state_io import load_state
 
         try:
             load_state(engine, blob)
