@@ -90,7 +90,7 @@ class Settings(BaseSettings):
     # -- research: telemetry buffer and recording limits ---------------------------------------
     telemetry_seconds: float = Field(
         default=10.0,
-        gt=0,
+        ge=0.1,
         le=3600,
         description="telemetry buffer of a new session [s] (a session may ask for up to "
         "max_telemetry_seconds); each second holds 1000 rows of ~110 numbers, ~0.9 MB",

@@ -88,7 +88,7 @@ def test_no_server_errors(case: schemathesis.Case, fuzz_server: str, fuzz_sessio
             case.body,
             response.text,
         )
-        assert "Traceback" not in response.text
+        assert b"Traceback" not in response.content  # bytes: a Parquet download is binary
         if not viewer_off:
             case.validate_response(response, checks=CHECKS)
     finally:

@@ -123,3 +123,8 @@ def test_empty_windows_are_tables_without_rows(client: TestClient) -> None:
     assert client.get(f"/api/sessions/{sid}/telemetry", params={"format": "csv"}).text.startswith("t (s),")
     r = client.get(f"/api/sessions/{sid}/telemetry", params={"format": "parquet"})
     assert pq.read_table(io.BytesIO(r.content)).num_rows == 0
+
+
+def test_tiny_buffers_are_refused(client: TestClient) -> None:
+    r = client.post("/api/sessions", json={"clock": "manual", "telemetry_seconds": 1e-5})
+    assert r.status_code == 422 and "telemetry_seconds" in r.text

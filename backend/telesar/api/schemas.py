@@ -91,10 +91,10 @@ class SessionCreate(_Request):
     )
     telemetry_seconds: float | None = Field(
         default=None,
-        gt=0,
+        ge=0.1,
         le=3600,
         allow_inf_nan=False,
-        description="telemetry buffer [s] (GET .../telemetry serves at most this much; ~0.9 MB per "
+        description="telemetry buffer [s], 0.1..3600 (GET .../telemetry serves at most this much; ~0.9 MB per "
         "second); omitted: the server's TELESAR_TELEMETRY_SECONDS; at most its "
         "TELESAR_MAX_TELEMETRY_SECONDS",
     )

@@ -95,7 +95,7 @@ class Session:
             rng=self.rng, noise_std=config.accel_noise, bias=config.accel_bias
         )
         self.channel = Channel(config.channel_delay_ticks)
-        self.telemetry = Telemetry(session_fields(self.rig), int(config.telemetry_seconds / DT))
+        self.telemetry = Telemetry(session_fields(self.rig), max(1, int(config.telemetry_seconds / DT)))
         self._row = SessionRow(self.telemetry, self.rig)
         self.safety = tuple(
             self._safety_layer(side, speed)
