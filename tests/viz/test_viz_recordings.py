@@ -5,6 +5,7 @@ delete, through the folder's own button callbacks."""
 from __future__ import annotations
 
 import asyncio
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -28,7 +29,11 @@ def _until(fn: Callable[[], Any], what: str, timeout: float = 20.0) -> Any:
 
 
 def _click(handler: Callable[[Any], Any]) -> None:
-    asyncio.run(handler(SimpleNamespace(client=None)))
+    """Run a button's async callback as viser would, on a loop of its own (a thread: the
+    test process may already run a loop, e.g. Playwright's)."""
+    t = threading.Thread(target=lambda: asyncio.run(handler(SimpleNamespace(client=None))))
+    t.start()
+    t.join(10)
 
 
 def test_viewer_recordings_folder(tmp_path: Path) -> None:
