@@ -33,6 +33,15 @@ def _busy(s: Session) -> None:
         replace(NOISY, engine="python"),
         SessionConfig(scenario="dual_master", seed=1, engine="python"),
         NOISY,  # the default engine (compiled where built: its own blob, handed over)
+        # a jittery lossy network and a passivity tool (issue 10): their state is saved too
+        SessionConfig(
+            scenario="dual_master",
+            seed=2,
+            engine="python",
+            law="symmetric",
+            network={"delay_ms": 20.0, "jitter_ms": 5.0, "loss": 0.05},
+            passivity={"tool": "tdpa"},
+        ),
     ],
 )
 def test_restored_session_continues_bit_for_bit(config: SessionConfig) -> None:

@@ -5,6 +5,7 @@ import { initExperiments } from "./experiments.js";
 import { initLive } from "./live.js";
 import { initPacing } from "./pacing.js";
 import { initRecordings } from "./recordings.js";
+import { initNetwork } from "./network.js";
 import { initSessions, refresh } from "./sessions.js";
 import { sessionId, store } from "./store.js";
 import { $, showError } from "./ui.js";
@@ -29,6 +30,7 @@ async function health() {
 async function main() {
   initSessions();
   initLive();
+  initNetwork();
   initExperiments();
   initRecordings();
   initPacing();

@@ -48,6 +48,9 @@ NULLABLE = {
     "value",
     "limit",
     "unit",
+    "worker",  # the runner's, for realtime sessions of a pool only
+    "priority",
+    "late_ticks",
 }
 
 

@@ -25,7 +25,17 @@ import telesar
 from telesar.api import docs, errors
 from telesar.api.jsonutil import SafeJSONResponse
 from telesar.api.manager import DEFAULT_ID, Hub, SessionManager
-from telesar.api.routes import experiments, figures, health, laws, recordings, sessions, stream, viewer
+from telesar.api.routes import (
+    experiments,
+    figures,
+    health,
+    laws,
+    network,
+    recordings,
+    sessions,
+    stream,
+    viewer,
+)
 from telesar.api.schemas import SessionCreate
 from telesar.api.security import CLIENT_HEADER, Guard
 from telesar.config import Settings, get_settings
@@ -93,7 +103,7 @@ def create_app(
     )
     errors.install(app)
     docs.install(app)
-    for module in (health, laws, sessions, recordings, experiments, figures, stream, viewer):
+    for module in (health, laws, sessions, network, recordings, experiments, figures, stream, viewer):
         app.include_router(module.router)
     app.add_middleware(Guard, settings=settings)
     if settings.origins:  # closed by default: no CORS headers at all

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import gc
 import logging
 import threading
 import time
@@ -26,7 +27,8 @@ from telesar.errors import ParameterError, StateError
 from telesar.recording.writer import McapRecorder, start_recording
 from telesar.sim.config import Environment, SessionConfig
 from telesar.sim.controls import Controls
-from telesar.sim.runner import Runner, SessionRunner
+from telesar.sim.priority import raise_server_priority
+from telesar.sim.runner import Runner, RunnerPool, SessionRunner
 from telesar.sim.session import Session
 from telesar.sim.snapshot import Snapshot
 
@@ -84,7 +86,8 @@ class ManagedSession:
         return None if path is None else PurePath(path).stem
 
     def snapshot(self) -> Snapshot:
-        return self.handle.snapshot()
+        """The shared snapshot, without waiting for the runner (an event loop calls this)."""
+        return self.handle.snapshot(wait=0.0)
 
     def set_goal(self, body: OperatorUpdate) -> None:
         """Give the session the operator goal `body`; omitted wxyz / swivel keep the current
@@ -102,6 +105,15 @@ class ManagedSession:
             )
 
 
+def _freeze_heap() -> None:
+    """Move every object alive now (modules, the app, models: ~100k objects) out of the
+    garbage collector's scans (`gc.freeze`). A full collection of them holds the GIL for
+    ~100-200 ms, long enough to stall the runner past its lag limit; sessions made later
+    stay collectable (a few hundred tracked objects each)."""
+    gc.collect()
+    gc.freeze()
+
+
 class SessionManager:
     """All sessions of the process."""
 
@@ -109,17 +121,29 @@ class SessionManager:
         self.settings = settings
         self.hub = hub
         self.sessions: dict[str, ManagedSession] = {}
-        self.shared = Runner(batch=settings.batch_ticks, max_lag=settings.max_lag_s, mode=settings.runner)
+        self.shared = RunnerPool(  # the stepping workers (threads) of the "shared" mode
+            settings.runner_workers,
+            batch=settings.batch_ticks,
+            max_lag=settings.max_lag_s,
+            mode=settings.runner,
+            priority=settings.runner_priority,
+        )
         self.recordings = RecordingStore(
             settings.recordings_dir, settings.max_recording_seconds, settings.max_recording_bytes
         )
         self._recording_lock = threading.Lock()  # serialises starting and stopping recordings
         self._lock = asyncio.Lock()
         self._sweeper: asyncio.Task[None] | None = None
+        self._frozen = False  # heap frozen after the first session
+        self.priority: str | None = None  # granted to the server's threads at start
 
     def start(self) -> None:
         """Start the runner, read the recordings index and (inside an event loop) the task
         that expires idle control leases."""
+        _freeze_heap()
+        # Before the runner threads start: the threads started from here inherit it.
+        self.priority = raise_server_priority(self.settings.server_priority, self.settings.server_nice)
+        log.info("server threads: %s", self.priority)
         if self.settings.runner == "shared":
             self.shared.start()
         try:
@@ -141,7 +165,7 @@ class SessionManager:
 
     def runners(self) -> list[Runner]:
         if self.settings.runner == "shared":
-            return [self.shared]
+            return list(self.shared.workers)
         return [e.runner for e in self.sessions.values() if e.runner is not None]
 
     def load(self) -> float:
@@ -203,6 +227,9 @@ class SessionManager:
             session = await anyio.to_thread.run_sync(build)
             entry = self._attach(sid, session, req, default)
             self.sessions[sid] = entry
+            if not self._frozen:  # the first session imported the models and the viewer
+                _freeze_heap()
+                self._frozen = True
         if self.hub is not None:
             try:
                 await anyio.to_thread.run_sync(self.hub.open, sid, session, entry.handle)
@@ -232,6 +259,7 @@ class SessionManager:
                 batch=self.settings.batch_ticks,
                 max_lag=self.settings.max_lag_s,
                 mode="per_session",
+                priority=self.settings.runner_priority,
             )
             handle = runner.add(session, "realtime")
             runner.start()

@@ -89,6 +89,9 @@ def state_dict(entry: ManagedSession, snap: Snapshot | None = None) -> dict[str,
         "total_ticks": s.total_ticks,
         "runner": sanitize(entry.handle.stats()),
         "explanations": sanitize(explain(entry.session, s)),
+        # network and passivity (issue 10): settings, delay applied, packets lost; energy meters
+        "network": sanitize(s.network),
+        "passivity": sanitize(s.passivity),
         "engine": entry.session.config.engine,
     }
 

@@ -8,7 +8,7 @@ from collections.abc import Callable
 from typing import Any
 
 from telesar.errors import UnknownNameError
-from telesar.experiments import figure_data, scenarios
+from telesar.experiments import figure_data, scenarios, stability
 from telesar.experiments.result import ExperimentResult
 
 Result = dict[str, Any]
@@ -19,6 +19,7 @@ EXPERIMENTS: dict[str, Callable[[], ExperimentResult]] = {
     "E3": scenarios.e3,
     "E4": scenarios.e4,
     "E5": scenarios.e5,
+    "E7": stability.e7,  # issue 10: the stability map under delay
 }
 
 

@@ -17,9 +17,11 @@ What is saved:
 Not saved: the telemetry ring buffer (an output; it restarts empty), listeners, the
 recorder, the runner's pause flag and the attached driver (live clients, not physics).
 
-Blob format (versioned, no pickle): a NumPy `.npz` archive whose member `meta` is UTF-8
-JSON ({"format": FORMAT, "version": VERSION, ...}) and whose other members are the arrays
-the JSON refers to by name. Python floats round-trip through JSON exactly.
+Blob format (versioned): a NumPy `.npz` archive whose member `meta` is UTF-8 JSON
+({"format": FORMAT, "version": VERSION, ...}) and whose other members are the arrays the
+JSON refers to by name (Python floats round-trip through JSON exactly); the network channel
+and the passivity tools go in as pickles read back by an unpickler that admits only
+telesar's and numpy's classes.
 
 A session ticked by the compiled engine (issue 7: `session._engine`) keeps its state in C;
 `save` and `restore` then hand over to that engine's own blob (`telesar.engine.state_io`
@@ -32,15 +34,14 @@ from __future__ import annotations
 import contextlib
 import io
 import json
-from collections import deque
+import pickle
 from typing import TYPE_CHECKING, Any
 
 import mujoco
 import numpy as np
 
 from telesar.control import registry
-from telesar.control.base import ChannelFrame, SideController
-from telesar.control.task import TaskPose
+from telesar.control.base import SideController
 from telesar.errors import StateError
 
 if TYPE_CHECKING:
@@ -51,7 +52,8 @@ Array = np.ndarray
 
 FORMAT = "telesar.session_state"
 #: Bumped when the layout of the blob changes; `restore` refuses other versions.
-VERSION = 1
+#: 2: the network channel and the passivity tools (issue 10).
+VERSION = 2
 
 _SPEC = int(mujoco.mjtState.mjSTATE_INTEGRATION)
 
@@ -213,13 +215,21 @@ def _class_path(c: SideController) -> str:
     return f"{type(c).__module__}.{type(c).__qualname__}"
 
 
-def _frame(f: ChannelFrame, p: _Packer) -> list[Any]:
-    return [p.pack(f.pose.x), p.pack(f.pose.R), p.pack(f.xd), p.pack(f.force), f.theta3, f.theta3d]
+class _Unpickler(pickle.Unpickler):
+    """Admits only the classes of telesar, numpy and a few builtin containers."""
+
+    SAFE = ("telesar.", "numpy", "collections", "copyreg", "_codecs")
+
+    def find_class(self, module: str, name: str) -> Any:
+        if module.startswith(self.SAFE) or (
+            module == "builtins" and name in ("set", "frozenset", "slice", "complex")
+        ):
+            return super().find_class(module, name)
+        raise StateError(f"the saved state holds a {module}.{name}, which it may not")
 
 
-def _unframe(v: list[Any], p: _Packer) -> ChannelFrame:
-    x, R, xd, force, theta3, theta3d = (p.unpack(i) for i in v)
-    return ChannelFrame(TaskPose(x, R), xd, force, theta3, theta3d)
+def _unpickle(data: bytes) -> Any:
+    return _Unpickler(io.BytesIO(data)).load()
 
 
 # -- the session -------------------------------------------------------------------------------
@@ -262,10 +272,11 @@ def save(session: Session) -> bytes:
             }
             for side in (rig.master, rig.slave)
         ],
-        "channel": {
-            "to_slave": [_frame(f, p) for f in s.channel._to_slave],
-            "to_master": [_frame(f, p) for f in s.channel._to_master],
-        },
+        # The channel (network model: frames in flight, loss and delay schedule, its rng) and
+        # the passivity tools (issue 10) are plain Python objects of telesar and numpy:
+        # pickled, and read back by an unpickler that admits only those modules.
+        "channel": p.pack(np.frombuffer(pickle.dumps(s.channel.__dict__), np.uint8)),
+        "passivity": p.pack(np.frombuffer(pickle.dumps(s.passivity.__dict__), np.uint8)),
         "worlds": [_save_world(w, p) for w in rig.worlds],
     }
     buf = io.BytesIO()
@@ -368,9 +379,8 @@ def restore(session: Session, blob: bytes) -> None:
         side.ft.filter.y[...] = p.unpack(ft["y"])
         side.ft.filter.primed = bool(ft["primed"])
         side.ft.last_true = p.unpack(ft["last_true"])
-    ch = meta["channel"]
-    s.channel._to_slave = deque(_unframe(f, p) for f in ch["to_slave"])
-    s.channel._to_master = deque(_unframe(f, p) for f in ch["to_master"])
+    s.channel.__dict__.update(_unpickle(p.unpack(meta["channel"]).tobytes()))
+    s.passivity.__dict__.update(_unpickle(p.unpack(meta["passivity"]).tobytes()))
     for w, saved in zip(s.rig.worlds, meta["worlds"], strict=True):
         _restore_world(w, saved, p)
     s.telemetry.clear()

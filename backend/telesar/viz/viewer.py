@@ -298,7 +298,7 @@ class SessionViewer:
                     time.sleep(0.0002)
             start = time.perf_counter()
             try:
-                self.frame()
+                self.frame(respond)
             except Exception:
                 log.exception("viewer frame failed")
             last = time.perf_counter()
@@ -307,10 +307,11 @@ class SessionViewer:
     def _read_alpha(self) -> list[np.ndarray]:
         return self.session.geom_alphas()  # the views are in `Rig.worlds` order
 
-    def frame(self) -> None:
-        """Take a snapshot and send one frame (the frame thread calls this at `fps`)."""
+    def frame(self, min_tick: int | None = None) -> None:
+        """Send one frame of the shared snapshot, taken at tick `min_tick` or later (the
+        frame thread calls this at `fps`)."""
         t0 = time.perf_counter()
-        snap = self.session.snapshot()
+        snap = self.controls.snapshot(min_tick=min_tick)
         with self._lock:
             reset, self._reset_seen = self._reset_seen, False
         now = time.monotonic()
@@ -360,6 +361,7 @@ class SessionViewer:
             if environment is not None:
                 self.panel.show_environment(environment)
             self.panel.show_run_state(paused, snap.status == "estopped")
+            self.panel.network.show(snap)  # network readout (issue 10)
             if plots:
                 self.plots.push()
 

@@ -36,11 +36,12 @@ from telesar.api.deps import get_manager, get_settings
 from telesar.api.driving import CLIENT_PATTERN, Lease, LockHeldError
 from telesar.api.jsonutil import dumps, loads_strict
 from telesar.api.manager import ManagedSession, SessionManager
-from telesar.api.schemas import OperatorUpdate
+from telesar.api.schemas import NetworkUpdate, OperatorUpdate
 from telesar.api.security import TokenBucket
 from telesar.api.state import state_dict
 from telesar.config import Settings
 from telesar.errors import TelesarError
+from telesar.sim.runner import PREFETCH
 
 router = APIRouter(tags=["stream"])
 log = logging.getLogger("telesar.api")
@@ -51,10 +52,10 @@ _GONE = (WebSocketDisconnect, ConnectionError, RuntimeError, ConnectionClosed)
 MAX_HZ = 60.0
 DEFAULT_HZ = 30.0
 _CLIENT = re.compile(CLIENT_PATTERN)
-_KEYS = {"hz", "operator", "takeover", "release"}
+_KEYS = {"hz", "operator", "takeover", "release", "network"}
 USAGE = (
     'expected a JSON object: {"hz": N}, {"operator": {"position": [x, y, z], "wxyz": [4], '
-    '"swivel": s}, "takeover": false} and/or {"release": true}'
+    '"swivel": s}, "takeover": false}, {"network": {network settings}} and/or {"release": true}'
 )
 
 
@@ -128,6 +129,8 @@ class _Stream:
             if self.manager.get(self.entry.id) is not self.entry:
                 await self.ws.close(4410, "session deleted")
                 return
+            self.entry.handle.prefetch()  # the worker takes the snapshot: no wait below
+            await asyncio.sleep(PREFETCH)
             await self.send(_frame(self.entry))
             next_at += 1.0 / self.hz
             now = loop.time()
@@ -188,6 +191,11 @@ class _Stream:
         elif takeover:
             raise BadMessageError(
                 422, 'takeover goes with an operator goal: {"operator": {...}, "takeover": true}'
+            )
+        if "network" in msg:  # network settings (telesar.api.routes.network), under the control lock
+            self.entry.driving.check(self.client, self.lease.token if self.lease is not None else None)
+            self.entry.session.set_network(
+                NetworkUpdate.model_validate(msg["network"]).model_dump(exclude_none=True)
             )
         if release and self.lease is not None:
             self.entry.driving.release(self.lease)
