@@ -10,6 +10,15 @@ import { $, clearMessage, fmt, h, showError, showMessage } from "./ui.js";
 const REFRESH_MS = 2000;
 let list = [];
 let loading = null;
+let confirming = null; // id of the recording whose Delete waits for its second click
+
+function confirmButton(button, id) {
+  if (confirming === id) {
+    button.classList.add("confirming");
+    button.textContent = "Confirm";
+  }
+  return button;
+}
 
 export function initRecordings() {
   $("#rec-start").addEventListener("click", () => action("start"));
@@ -91,7 +100,7 @@ function row(r) {
       { class: "actions" },
       h("a", { class: "btn btn-small", href: r.url.replace(/^\//, ""), download: `${r.id}.mcap`, dataset: { action: "download", id: r.id } }, "Download"),
       btn("Play", () => play(r), { title: "a new realtime session re-enacts the recording; its 3D view opens" }),
-      btn("Delete", (e) => remove(r, e.currentTarget), { class: "btn-danger", title: "click twice to delete" }),
+      confirmButton(btn("Delete", (e) => remove(r, e.currentTarget), { class: "btn-danger", title: "click twice to delete" }), r.id),
     ),
   );
 }
@@ -113,15 +122,18 @@ async function play(r) {
 }
 
 async function remove(r, button) {
-  if (!button.classList.contains("confirming")) {
+  // The first click asks for a second one within 4 s; kept across list refreshes.
+  if (confirming !== r.id) {
+    confirming = r.id;
     button.classList.add("confirming");
     button.textContent = "Confirm";
     setTimeout(() => {
-      button.classList.remove("confirming");
-      button.textContent = "Delete";
+      if (confirming === r.id) confirming = null;
+      render();
     }, 4000);
     return;
   }
+  confirming = null;
   try {
     await del(`api/recordings/${encodeURIComponent(r.id)}`);
   } catch (err) {
