@@ -1,4 +1,4 @@
-"""Experiments E1-E5: the metric contract, the paper's orderings, the CLI."""
+"""Experiments E1-E6: the metric contract, the paper's orderings, the CLI."""
 
 from __future__ import annotations
 
@@ -31,7 +31,7 @@ def _finite(d: dict[str, Any]) -> None:
 
 
 def test_names() -> None:
-    assert registry.names() == ["E1", "E2", "E3", "E4", "E5", "E7"]
+    assert registry.names() == ["E1", "E2", "E3", "E4", "E5", "E6", "E7"]
 
 
 def test_e1_table6_orderings() -> None:
@@ -55,6 +55,22 @@ def test_e1_table6_orderings() -> None:
     # eq 5 in the contact phase: F_o = F_e within 5% for the impedance law.
     assert m["impedance"]["force_presentation_error"] < 0.05
     assert r["ranking"] == r["paper"]["ranking"]
+
+
+def test_e6_head_follows_and_stereo_is_within_1px() -> None:
+    """E6: the head tracks the scripted look within a few degrees, lags by about the input
+    period plus the controller's response, and the stereo pair has disparity f b / Z."""
+    r = result("E6")
+    m = r["metrics"]
+    assert set(m) >= {"head_tracking_rms_deg", "head_lag_ms", "stereo_max_error_px"}
+    assert r["units"]["head_lag_ms"] == "ms"
+    assert 0.0 < m["head_tracking_rms_deg"] < 3.0
+    assert 5.0 <= m["head_lag_ms"] <= 60.0
+    assert m["stereo_max_error_px"] <= 1.0
+    assert set(m["stereo_disparity_px"]) == {"b54mm_z0.5m", "b54mm_z1m", "b74mm_z0.5m", "b74mm_z1m"}
+    for case, d in m["stereo_disparity_px"].items():
+        assert abs(d - m["stereo_expected_px"][case]) <= 1.0
+    assert set(r["series"]["head"]["signals"]) == {"yaw_input", "yaw_head", "pitch_input", "pitch_head"}
 
 
 def test_e3_weight_matters_for_symmetric_not_impedance() -> None:
@@ -118,7 +134,7 @@ def test_cli_all_is_keyed_by_name(
     )
     assert cli.main(["experiment", "all", "--json"]) == 0
     obj = json.loads(capsys.readouterr().out)
-    assert sorted(obj) == ["E1", "E2", "E3", "E4", "E5", "E7"]
+    assert sorted(obj) == ["E1", "E2", "E3", "E4", "E5", "E6", "E7"]
     assert obj["E2"]["experiment"] == "E2"
 
 

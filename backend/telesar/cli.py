@@ -98,8 +98,8 @@ def _sweep(args: argparse.Namespace) -> int:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="telesar", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
-    p = sub.add_parser("experiment", help="run one of the experiments headless (E1..E5, E7, all)")
-    p.add_argument("name", help="E1, E2, E3, E4, E5, E7 or all")
+    p = sub.add_parser("experiment", help="run one of the experiments headless (E1..E7, all)")
+    p.add_argument("name", help="E1, E2, E3, E4, E5, E6, E7 or all")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument(
         "--plot",

@@ -36,9 +36,11 @@ from telesar.api.routes import (
     stream,
     viewer,
 )
+from telesar.api.routes import head as head_routes  # issue 9: robot head, eyes, scene
 from telesar.api.schemas import SessionCreate
 from telesar.api.security import CLIENT_HEADER, Guard
 from telesar.config import Settings, get_settings
+from telesar.sim.eyes import close_shared as close_eye_renderer
 
 log = logging.getLogger("telesar.api")
 
@@ -89,6 +91,7 @@ def create_app(
             yield
         finally:
             await manager.close()
+            await asyncio.to_thread(close_eye_renderer)  # frees the GL context, if one was made
             sys.setswitchinterval(switch_interval)
 
     app = FastAPI(
@@ -105,6 +108,7 @@ def create_app(
     docs.install(app)
     for module in (health, laws, sessions, network, recordings, experiments, figures, stream, viewer):
         app.include_router(module.router)
+    app.include_router(head_routes.router)
     app.add_middleware(Guard, settings=settings)
     if settings.origins:  # closed by default: no CORS headers at all
         app.add_middleware(

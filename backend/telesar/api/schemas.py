@@ -23,6 +23,8 @@ from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from telesar.api.head_schemas import HeadState
+
 Vec3 = list[float]
 
 #: Largest quaternion entry accepted before normalisation (bigger ones overflow the norm).
@@ -166,6 +168,14 @@ class RecordingAction(_Request):
     """Start or stop the session's recording."""
 
     action: Literal["start", "stop"] = Field(description="start a new recording, or stop the one in progress")
+    eyes_hz: float | None = Field(
+        default=None,
+        gt=0,
+        le=10,
+        description="start only: also record both eyes' images (JPEG, /telesar/eyes/*) at this rate [Hz], 0 < hz <= 10",
+    )
+    eyes_width: int = Field(default=320, ge=16, le=1280, description="eye image width [px]")
+    eyes_height: int = Field(default=240, ge=16, le=960, description="eye image height [px]")
 
 
 class StepRequest(_Request):
@@ -361,6 +371,7 @@ class SessionState(_Response):
         default_factory=list,
         description="why the slave does not follow, if anything holds it back (empty: nothing does)",
     )
+    head: HeadState | None = Field(default=None, description="the robot head (telesar scenario), else null")
 
 
 class SessionInfo(_Response):

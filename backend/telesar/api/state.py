@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from telesar.api.head_schemas import head_dict
 from telesar.api.jsonutil import array, sanitize
 from telesar.api.manager import ManagedSession
 from telesar.sim.explain import explain
@@ -93,6 +94,7 @@ def state_dict(entry: ManagedSession, snap: Snapshot | None = None) -> dict[str,
         "network": sanitize(s.network),
         "passivity": sanitize(s.passivity),
         "engine": entry.session.config.engine,
+        "head": head_dict(s.head),
     }
 
 

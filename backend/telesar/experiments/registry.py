@@ -1,4 +1,4 @@
-"""The paper's experiments E1-E5 (section 4.3), listed explicitly (as
+"""The paper's experiments E1-E5 (section 4.3) and E6 (the stereo head), listed explicitly (as
 `telesar.control.registry` lists the laws): `run(name)` returns the JSON-ready
 `ExperimentResult.as_dict()`."""
 
@@ -8,7 +8,7 @@ from collections.abc import Callable
 from typing import Any
 
 from telesar.errors import UnknownNameError
-from telesar.experiments import figure_data, scenarios, stability
+from telesar.experiments import figure_data, head, scenarios, stability
 from telesar.experiments.result import ExperimentResult
 
 Result = dict[str, Any]
@@ -19,6 +19,7 @@ EXPERIMENTS: dict[str, Callable[[], ExperimentResult]] = {
     "E3": scenarios.e3,
     "E4": scenarios.e4,
     "E5": scenarios.e5,
+    "E6": head.e6,  # issue 9: the stereo head
     "E7": stability.e7,  # issue 10: the stability map under delay
 }
 

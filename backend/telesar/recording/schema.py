@@ -30,7 +30,7 @@ TOPICS: dict[str, dict[str, Any]] = {
     "/telesar/state": {
         "title": "telesar.State",
         "description": "Both arms' joint states [rad, rad/s], applied torques [N m], wrist poses [m], F_o and F_e "
-        "[N, N m] (see telesar.sim.snapshot for frames and signs).",
+        "[N, N m] (see telesar.sim.snapshot for frames and signs), the head's pan and tilt q_head [rad].",
         "type": "object",
         "properties": {
             "tick": {"type": "integer"},
@@ -46,7 +46,27 @@ TOPICS: dict[str, dict[str, Any]] = {
             "x_s": _VEC,
             "F_o": _VEC,
             "F_e": _VEC,
+            "q_head": _VEC,
         },
+    },
+    # Issue 9: the robot's eyes, when a recording asks for them (telesar.recording.eyes).
+    **{
+        f"/telesar/eyes/{eye}": {
+            "title": "foxglove.CompressedImage",
+            "description": f"The {eye} eye of the robot head (MuJoCo offscreen), JPEG, base64 in JSON.",
+            "type": "object",
+            "properties": {
+                "tick": {"type": "integer"},
+                "timestamp": {
+                    "type": "object",
+                    "properties": {"sec": {"type": "integer"}, "nsec": {"type": "integer"}},
+                },
+                "frame_id": {"type": "string"},
+                "format": {"type": "string"},
+                "data": {"type": "string", "contentEncoding": "base64"},
+            },
+        }
+        for eye in ("left", "right")
     },
     "/telesar/event": {
         "title": "telesar.Event",

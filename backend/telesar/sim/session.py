@@ -39,6 +39,8 @@ from telesar.kinematics.accelerometer import ElbowAccelerometer
 from telesar.sim.align import Aligner
 from telesar.sim.channel import Channel
 from telesar.sim.config import ENGINES, Environment, SessionConfig, config_to_dict
+from telesar.sim.eyes import EyeState
+from telesar.sim.head import Head, validate_input
 from telesar.sim.inputs import environment_with, goal_speed, hand_position, swivel_angle, unit_quaternion
 from telesar.sim.journal import InputJournal, R, Recorder
 from telesar.sim.network import NetworkSettings, update_settings
@@ -69,6 +71,9 @@ MASTER_TIP_SPEED = 2.0
 #: watchdog has frozen the target and the inputs still do not come back.
 HOLD_DAMPING = 0.02
 STATUSES = ("running", "aligning", "paused", "faulted", "estopped")
+#: Period [ticks of 1 ms] of the head servo's rate command (issue 9): 100 Hz, set at
+#: total_ticks multiples of it, so a run does not depend on how its ticks are batched.
+HEAD_PERIOD = 10
 
 _PI = math.pi
 _TWO_PI = 2.0 * math.pi
@@ -120,6 +125,7 @@ class Session:
         self.journal = InputJournal()
         self.paused = False  # set by the runner
         self.watchdog = OperatorWatchdog(config.operator_timeout, DT)
+        self.head = Head.attach(self.rig.remote)  # issue 9: the stereo head, if the scene has one
         self._reset_state()
         # -- engine (issue 7): the compiled tick's C state, built from the objects above.
         self._engine: Any = _make_engine(self)
@@ -167,6 +173,8 @@ class Session:
         self.watchdog.reset(self.total_ticks)
         self.rig.apply_environment(self.env)
         self._hold_at_rest()
+        if self.head is not None:
+            self.head.reset()
         self._start_alignment()
 
     def _hold_at_rest(self) -> None:
@@ -353,6 +361,7 @@ class Session:
         with self.lock:
             if not self.estopped:
                 self.estopped = True
+                self.command_head(force=True)  # the head brakes now, not at its next period
                 self._log("estop", {"source": source})
                 self.journal.event(self.total_ticks, "estop", source)
         self._emit("estop", {"source": source})
@@ -405,6 +414,8 @@ class Session:
             self.set_passivity(data)
         elif kind == "reset":
             self.reset()
+        elif kind == "head":
+            self.set_head(**{k: v for k, v in data.items() if k in ("yaw", "pitch", "baseline", "seq")})
         elif kind == "freeze":
             with self.lock:
                 if self.watchdog.state == "active":
@@ -418,8 +429,28 @@ class Session:
             raise ParameterError(
                 "kind",
                 f"unknown input kind {kind!r}",
-                "goal, target, control, environment, estop, reset, freeze, damp, network, passivity",
+                "goal, target, control, environment, estop, reset, freeze, damp, network, passivity, head",
             )
+
+    # -- the head (issue 9: telesar.sim.head) ---------------------------------------------------
+    def set_head(
+        self,
+        yaw: object = None,
+        pitch: object = None,
+        wxyz: object = None,
+        baseline: object = None,
+        seq: object = None,
+    ) -> dict[str, Any]:
+        """The operator's head orientation (wxyz, or yaw / pitch [rad]; roll is dropped) and/or
+        the camera baseline [m]; refused (StateError) under e-stop or fault."""
+        if self.head is None:
+            raise StateError(f"scenario {self.rig.scenario!r} has no robot head")
+        data = validate_input(yaw, pitch, wxyz, baseline, seq)
+        with self.lock:
+            self.head.apply(data, self.estopped or self.fault is not None)
+            self._log("head", data)
+        self._emit("head", data)
+        return data
 
     def reset(self) -> None:
         """Back to the home pose, time 0, faults and e-stop cleared, noise reseeded; law,
@@ -463,14 +494,44 @@ class Session:
     def step(self, n: int = 1) -> None:
         """Advance n ticks of 1 ms."""
         with self.lock:
-            # -- engine dispatch (issue 7): the compiled engine runs the same tick in C.
-            if self._engine is not None:
-                from telesar.engine.batch import step_many
+            left = n
+            while left > 0:  # in chunks that end at the head's command period boundaries
+                k = self.head_chunk(left)
+                self.command_head()
+                self._advance(k)
+                self.check_head()
+                left -= k
 
-                step_many([self], n)
-                return
-            for _ in range(n):
-                self._tick()
+    # -- the head (issue 9): its servo is in the MJCF, so either engine steps it; its rate
+    # command is set every HEAD_PERIOD ticks, at multiples of total_ticks, whatever the
+    # stepping calls (`step`, the runner's batches through `telesar.engine.step_compiled`).
+    def head_chunk(self, n: int) -> int:
+        """How many of the next n ticks run before the head's next command boundary."""
+        if self.head is None:
+            return n
+        return min(n, HEAD_PERIOD - self.total_ticks % HEAD_PERIOD)
+
+    def command_head(self, force: bool = False) -> None:
+        """At a command boundary (or when `force`d: the e-stop brakes at once), set the head
+        servo's rate for the next period (call with the lock held)."""
+        if self.head is not None and (force or self.total_ticks % HEAD_PERIOD == 0):
+            self.head.command(HEAD_PERIOD, self.estopped or self.fault is not None, DT)
+
+    def check_head(self) -> None:
+        """Fault the session if the head runs away (after a stepping call)."""
+        reason = None if self.head is None or self.fault is not None else self.head.check()
+        if reason:
+            self._trip(reason)
+
+    def _advance(self, n: int) -> None:
+        # -- engine dispatch (issue 7): the compiled engine runs the same tick in C.
+        if self._engine is not None:
+            from telesar.engine.batch import step_many
+
+            step_many([self], n)
+            return
+        for _ in range(n):
+            self._tick()
 
     def schedule(self, inputs: list[dict[str, Any]]) -> None:
         """Apply logged inputs ({"tick", "kind", "data"}) when `total_ticks` reaches their
@@ -574,6 +635,7 @@ class Session:
         out: dict[str, Any] = {"tick": self.total_ticks, "t": self.t, "status": self.status}
         for key in ("q_m", "qd_m", "tau_m", "q_s", "qd_s", "tau_s", "x_m", "x_s", "F_o", "F_e"):
             out[key] = row[key][0].tolist() if len(row["t"]) else []
+        out["q_head"] = [] if self.head is None else self.head.q().tolist()  # pan, tilt [rad]
         return out
 
     # -- state snapshots (research: telesar.sim.state_io) --------------------------------------
@@ -660,6 +722,13 @@ class Session:
         with self.lock:
             return [w.model.geom_rgba[:, 3].copy() for w in self.rig.worlds]
 
+    def eye_state(self) -> EyeState:
+        """A copy of what the robot's eye images depend on (`telesar.sim.eyes`), to render
+        off the lock; also the remote scene's geom colours (rgba) as of now."""
+        with self.lock:
+            w = self.rig.remote
+            return EyeState.capture(w.model, w.data)
+
     def snapshot(self) -> Snapshot:
         """A consistent copy of the state (call from any thread)."""
         with self.lock:
@@ -701,6 +770,7 @@ class Session:
                 goal_swivel=float(self.operator.goal_swivel),
                 network=self.network_state(),
                 passivity=self.passivity_state(),
+                head=None if self.head is None else self.head.snapshot(),
             )
 
     # -- network and passivity (inputs, state, telemetry) ------------------------------------------

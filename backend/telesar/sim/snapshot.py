@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from telesar.sim.config import Environment
+from telesar.sim.head import HeadSnapshot
 
 Array = np.ndarray
 
@@ -65,3 +66,4 @@ class Snapshot:
     # packets sent and lost; the passivity tool and its energy meters [J]
     network: dict[str, Any]
     passivity: dict[str, Any]
+    head: HeadSnapshot | None = None  # the robot head (telesar.sim.head); None without one

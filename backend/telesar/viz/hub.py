@@ -46,6 +46,7 @@ class ViewerHub:
             server = viser.ViserServer(host=self.host, port=0, label=f"telesar {session_id}", verbose=False)
             try:
                 viewer = SessionViewer(server, session, controls, self.options).start()
+                viewer.head_view.link(session_id)  # the HMD page of this session
             except BaseException:
                 server.stop()
                 raise
@@ -58,6 +59,7 @@ class ViewerHub:
             entry = self._entries.pop(session_id, None)
         if entry is not None:
             entry.viewer.stop()
+            entry.viewer.head_view.stop()  # issue 9: its eye-image thread
             entry.server.stop()
 
     def port_of(self, session_id: str) -> int | None:
@@ -80,4 +82,5 @@ class ViewerHub:
             entries, self._entries = list(self._entries.values()), {}
         for entry in entries:
             entry.viewer.stop()
+            entry.viewer.head_view.stop()  # issue 9: its eye-image thread
             entry.server.stop()

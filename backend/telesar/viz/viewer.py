@@ -12,6 +12,9 @@ also reconciles law, parameters and environment from the snapshot.
 After a gizmo update the frame thread renders as soon as the session has ticked far enough
 for the slave to respond (`RESPONSE_TICKS`), so a drag is answered within a few ms, not up
 to a frame period later.
+
+(long because one frame thread applies every panel of the viewer in one atomic frame: the
+scene, the GUI, the plots, the head and the researcher panels of `telesar.viz.insight`)
 """
 
 from __future__ import annotations
@@ -36,6 +39,7 @@ from telesar.sim.controls import Controls
 from telesar.sim.session import Session
 from telesar.sim.snapshot import Snapshot
 from telesar.viz.gui import ControlPanel
+from telesar.viz.head import HeadView
 from telesar.viz.insight import Insight
 from telesar.viz.overlays import F_E_COLOR, F_O_COLOR, ForceArrow, Ghost
 from telesar.viz.plots import Plots
@@ -189,6 +193,7 @@ class SessionViewer:
         )
         self.plots = Plots(server, session, self.options.plot_seconds)
         self.insight = Insight(server, session, {"master": self.op_view, "slave": self.remote_view}, self)
+        self.head_view = HeadView(server, session, self.remote_view)  # issue 9: frusta, eye images, eye view
         cam = server.initial_camera
         cam.up = (0.0, 0.0, 1.0)
         if telesar:
@@ -388,6 +393,7 @@ class SessionViewer:
         if self.ghost is not None:
             self.ghost.update(snap.operator_q)
         self.insight.update(snap)  # explanations, joint highlights, recordings
+        self.head_view.update(snap.head)
 
 
 def sim_time_of_status(text: str) -> float | None:
