@@ -240,3 +240,26 @@ def test_head_inputs_are_recorded_and_replay_exactly(tmp_path) -> None:
     assert data.states[-1]["q_head"] == pytest.approx([-0.2, 0.5], abs=0.02)
     report = replay(rec.path)
     assert report.deviation["q_head"] == 0.0 and report.max_deviation == 0.0
+
+
+@pytest.mark.parametrize("engine", ["python", "compiled"])
+def test_saved_state_carries_the_moving_head(engine) -> None:
+    """A session saved while its head turns continues bit for bit after a restore (a
+    recording starts from such a snapshot)."""
+    from telesar import engine as engines
+
+    if engine == "compiled" and not engines.available():
+        pytest.skip(f"compiled engine unavailable: {engines.unavailable_reason()}")
+    s = Session(SessionConfig(engine=engine))
+    s.step(50)
+    s.set_head(yaw=0.8, pitch=0.3, baseline=0.07)
+    s.step(37)  # mid-motion, off a command boundary
+    blob = s.save_state()
+    s.step(300)
+    after = (s.snapshot().head.q, s.rig.remote.data.qpos.copy())
+    other = Session(SessionConfig(engine=engine))
+    other.restore_state(blob)
+    assert other.head is not None and other.head.baseline == 0.07
+    other.step(300)
+    np.testing.assert_array_equal(other.snapshot().head.q, after[0])
+    np.testing.assert_array_equal(other.rig.remote.data.qpos, after[1])

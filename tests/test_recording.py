@@ -176,3 +176,41 @@ def test_recorder_flushes_on_its_injected_clock(tmp_path: Path) -> None:
     rec.write("/telesar/event", 3, {"tick": 3, "kind": "x", "reason": "y"})
     assert rec.bytes > size  # due: the chunk went to the file
     rec.close()
+
+
+def test_late_recording_replays_from_its_snapshot(tmp_path: Path) -> None:
+    """A recording started late in a long session carries the state at its start: replay
+    and playback simulate only the recording's own ticks, and replay matches bit for bit."""
+    s = Session(SessionConfig(scenario="telesar", seed=5, ft_noise=(0.05, 0.002)))
+    s.set_operator_goal(s.snapshot().target_position + [0.03, 0, 0], [1, 0, 0, 0], s.operator.swivel)
+    s.step(3000)  # the session's age before recording: none of it is re-simulated
+    start = s.total_ticks
+    rec = start_recording(s, str(tmp_path / "late.mcap"))
+    s.set_control("impedance", {"K": [30.0] * 3 + [0.3] * 3})
+    s.step(400)
+    s.stop_recording()
+
+    data = reader.read(rec.path)
+    assert data.snapshot is not None and min(m["tick"] for m in data.inputs) >= start
+    seen: list[tuple[int, int]] = []
+    report = replay(rec.path, progress=lambda done, total: seen.append((done, total)))
+    assert report.ticks == 400 and seen[-1] == (400, 400)
+    assert report.max_deviation == 0.0, report.deviation
+
+    from telesar.recording.replay import playback_session
+
+    play = playback_session(rec.path)
+    assert play.total_ticks == start  # restored, not fast-forwarded
+
+
+def test_input_log_is_bounded() -> None:
+    from telesar.sim.journal import InputJournal
+
+    journal = InputJournal(cap=3)
+    for tick in range(10):
+        journal.log(tick, "reset", {})
+    assert [m["tick"] for m in journal.entries] == [7, 8, 9]
+    s = Session(SessionConfig(scenario="dual_master"))
+    for _ in range(5):
+        s.reset()
+    assert [m["kind"] for m in s.inputs] == ["reset"] * 5

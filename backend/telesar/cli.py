@@ -1,5 +1,5 @@
-"""Command line: `telesar experiment NAME [--json]`, `telesar serve`, `telesar replay FILE`,
-`telesar sweep SPEC`."""
+"""Command line: `telesar experiment NAME [--json] [--plot DIR]`, `telesar serve`,
+`telesar replay FILE`, `telesar sweep SPEC`."""
 
 from __future__ import annotations
 
@@ -14,6 +14,12 @@ def _experiment(args: argparse.Namespace) -> int:
 
     names = registry.names() if args.name == "all" else [args.name]
     results = run_many(names)  # raises with the valid names; one process per core
+    if args.plot:
+        from telesar.experiments import figures
+
+        for name in names:
+            for fig in figures.write(results[name], args.plot):
+                print(f"wrote {', '.join(fig['files'])}: {fig['title']}", file=sys.stderr)
     if args.json:
         out = results[names[0]] if args.name != "all" else results
         print(json.dumps(out, allow_nan=False))
@@ -32,12 +38,26 @@ def _serve(args: argparse.Namespace) -> int:
 
 
 def _replay(args: argparse.Namespace) -> int:
+    import time
+
     from telesar.recording import checks
     from telesar.recording.replay import replay
 
+    t0 = [time.monotonic()]
+
+    def progress(done: int, total: int) -> None:
+        # At most one line a second on stderr (stdout keeps the report / the JSON).
+        if done == total or time.monotonic() - t0[0] >= 1.0:
+            t0[0] = time.monotonic()
+            print(
+                f"replay: {done}/{total} ticks ({100 * done / max(total, 1):.0f} %)",
+                file=sys.stderr,
+                flush=True,
+            )
+
     try:  # every bad file: one line and the exit code of its class (telesar.recording.checks)
         checks.load(args.file, max_ticks=int(args.max_seconds * 1000))
-        report = replay(args.file)
+        report = replay(args.file, progress=None if args.quiet else progress)
     except checks.RecordingError as exc:
         print(f"telesar: {exc}", file=sys.stderr)
         return exc.code
@@ -91,6 +111,12 @@ def main(argv: list[str] | None = None) -> int:
     p = sub.add_parser("experiment", help="run one of the experiments headless (E1..E7, all)")
     p.add_argument("name", help="E1, E2, E3, E4, E5, E6, E7 or all")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument(
+        "--plot",
+        metavar="DIR",
+        default=None,
+        help="also write the paper's figures as we reproduce them (PNG, SVG, and CSV of their series) to DIR",
+    )
     p.set_defaults(func=_experiment)
     p = sub.add_parser("serve", help="start the console server")
     p.add_argument("--host", default=None, help="bind address (default from TELESAR_HOST or 127.0.0.1)")
@@ -99,6 +125,7 @@ def main(argv: list[str] | None = None) -> int:
     p = sub.add_parser("replay", help="re-run an MCAP recording headless and report the deviation")
     p.add_argument("file", help="a .mcap recording")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.add_argument(
         "--tolerance",
         type=float,

@@ -10,6 +10,7 @@
 // one plot per law and pair of units, t [s] on the x axis.
 
 import { api, post } from "./api.js";
+import { showFigures } from "./figures.js";
 import { destroyPlot, linePlot, PALETTE } from "./plots.js";
 import { $, clearMessage, fmt, h, showError } from "./ui.js";
 
@@ -151,6 +152,7 @@ function showResult(result, seconds) {
     box.append(h("figure", { class: "plot-figure" }, el, h("figcaption", {}, g.caption)));
     linePlot(el, key, { title: g.title, xLabel: g.xLabel, series: g.series, scales: g.scales, height: 190, data: g.data });
   });
+  showFigures(card, name); // the paper's figures, drawn by the server (figures.js)
 }
 
 /** The protocol (the scripted operator motion, the metric definitions). */

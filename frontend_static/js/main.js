@@ -3,6 +3,8 @@
 import { get } from "./api.js";
 import { initExperiments } from "./experiments.js";
 import { initLive } from "./live.js";
+import { initPacing } from "./pacing.js";
+import { initRecordings } from "./recordings.js";
 import { initNetwork } from "./network.js";
 import { initSessions, refresh } from "./sessions.js";
 import { sessionId, store } from "./store.js";
@@ -30,6 +32,8 @@ async function main() {
   initLive();
   initNetwork();
   initExperiments();
+  initRecordings();
+  initPacing();
   health();
   setInterval(health, HEALTH_MS);
   try {

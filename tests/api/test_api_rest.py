@@ -42,6 +42,13 @@ NULLABLE = {
     "error",
     "driver",
     "recording",
+    # explanations: the fields that do not apply to an item's kind (a status has no joint)
+    "side",
+    "joint",
+    "end",
+    "value",
+    "limit",
+    "unit",
     "worker",  # the runner's, for realtime sessions of a pool only
     "priority",
     "late_ticks",

@@ -22,7 +22,7 @@ from fastapi.responses import HTMLResponse
 from fastapi.staticfiles import StaticFiles
 
 import telesar
-from telesar.api import errors, playback
+from telesar.api import docs, errors, playback
 from telesar.api.jsonutil import SafeJSONResponse
 from telesar.api.limits import redact_access_logs
 from telesar.api.manager import DEFAULT_ID, Hub, SessionManager
@@ -30,6 +30,7 @@ from telesar.api.origin import OriginGuard
 from telesar.api.routes import (
     experiment_jobs,
     experiments,
+    figures,
     health,
     laws,
     network,
@@ -108,9 +109,23 @@ def create_app(
         "arm. SI units throughout; frames and signs in the SessionState schema.",
         lifespan=lifespan,
         default_response_class=SafeJSONResponse,
+        docs_url=None,  # served offline by telesar.api.docs
+        redoc_url=None,
     )
     errors.install(app)
-    for module in (health, laws, sessions, network, recordings, experiments, experiment_jobs, stream, viewer):
+    docs.install(app)
+    for module in (
+        health,
+        laws,
+        sessions,
+        network,
+        recordings,
+        experiments,
+        experiment_jobs,
+        figures,
+        stream,
+        viewer,
+    ):
         app.include_router(module.router)
     app.include_router(head_routes.router)
     writes = RateLimiter(settings.rate_limit, settings.rate_burst) if settings.rate_limit > 0 else None

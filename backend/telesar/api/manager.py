@@ -14,19 +14,18 @@ import uuid
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import PurePath
-from typing import Protocol
+from typing import Any, Protocol
 
 import anyio.to_thread
 import numpy as np
 
 from telesar.api import memory
 from telesar.api.driving import ControlLock
-from telesar.api.recording_limits import over_limit
 from telesar.api.recording_store import RecordingMeta, RecordingStore
 from telesar.api.schemas import OperatorUpdate, SessionCreate
 from telesar.config import Settings
-from telesar.errors import StateError
-from telesar.recording.writer import McapRecorder
+from telesar.errors import ParameterError, StateError
+from telesar.recording.writer import McapRecorder, start_recording
 from telesar.sim.config import Environment, SessionConfig
 from telesar.sim.controls import Controls
 from telesar.sim.priority import raise_server_priority
@@ -98,7 +97,13 @@ class ManagedSession:
             goal = self.session.operator_goal()
             wxyz = body.wxyz if body.wxyz is not None else goal["wxyz"]
             swivel = body.swivel if body.swivel is not None else goal["swivel"]
-            self.session.set_operator_goal(np.asarray(body.position), np.asarray(wxyz), swivel)
+            self.session.set_operator_goal(
+                np.asarray(body.position),
+                np.asarray(wxyz),
+                swivel,
+                max_speed=body.max_speed,
+                ramp_time=body.ramp_time,
+            )
 
 
 def _freeze_heap() -> None:
@@ -124,7 +129,9 @@ class SessionManager:
             mode=settings.runner,
             priority=settings.runner_priority,
         )
-        self.recordings = RecordingStore(settings.recordings_dir)
+        self.recordings = RecordingStore(
+            settings.recordings_dir, settings.max_recording_seconds, settings.max_recording_bytes
+        )
         self._recording_lock = threading.Lock()  # serialises starting and stopping recordings
         self._starting: set[str] = set()  # ids of sessions whose recording is starting
         self._lock = asyncio.Lock()
@@ -158,12 +165,6 @@ class SessionManager:
                     entry.driving.expire()
                 except Exception:
                     log.exception("control lock of session %s", entry.id)
-            for entry in over_limit(self.recordings, list(self.sessions.values()), self.settings):
-                log.warning("recording of session %s reached its size or length limit: stopped", entry.id)
-                try:
-                    await anyio.to_thread.run_sync(self.stop_recording, entry)
-                except Exception:
-                    log.exception("recording of session %s failed to close", entry.id)
 
     def runners(self) -> list[Runner]:
         if self.settings.runner == "shared":
@@ -193,10 +194,23 @@ class SessionManager:
             seed=req.seed,
             axes=req.axes,
             environment=env,
+            telemetry_seconds=self._telemetry_seconds(req),
         )
         if req.engine is not None:
             config = replace(config, engine=req.engine)
         return await self.adopt(lambda: Session(config), req, session_id, default)
+
+    def _telemetry_seconds(self, req: SessionCreate) -> float:
+        """The telemetry buffer [s] a new session asks for, within the server's limit."""
+        limit = self.settings.max_telemetry_seconds
+        seconds = (
+            req.telemetry_seconds if req.telemetry_seconds is not None else self.settings.telemetry_seconds
+        )
+        if seconds > limit:
+            raise ParameterError(
+                "telemetry_seconds", f"{seconds:g} s", f"0 < telemetry_seconds <= {limit:g} s"
+            )
+        return float(seconds)
 
     async def adopt(
         self,
@@ -229,9 +243,19 @@ class SessionManager:
                 from telesar.api.viewer_lock import ViewerControls  # (imports this module)
 
                 await anyio.to_thread.run_sync(self.hub.open, sid, session, ViewerControls(entry))
+                self._attach_recordings(entry)
             except Exception:
                 log.exception("viewer for session %s failed to open", sid)
         return entry
+
+    def _attach_recordings(self, entry: ManagedSession) -> None:
+        """Give the session's 3D viewer its Recordings folder (a viewer that has one)."""
+        from telesar.api.viewer_recordings import ViewerRecordings
+
+        viewer = getattr(self.hub, "viewer", lambda _sid: None)(entry.id)
+        attach = getattr(getattr(viewer, "insight", None), "attach_recordings", None)
+        if callable(attach):
+            attach(ViewerRecordings(self, entry, asyncio.get_running_loop()))
 
     def _attach(self, sid: str, session: Session, req: SessionCreate, default: bool) -> ManagedSession:
         runner: Runner | None = None
@@ -283,9 +307,10 @@ class SessionManager:
             self._starting.add(entry.id)
         try:
             store = self.recordings
-            meta = store.new(entry.id)
+            self._sync_recordings()
+            meta = store.new(entry.id, entry.session.law.name, entry.session.config.scenario)
             path = store.path(meta)
-            entry.session.start_recording(lambda header: McapRecorder(path, header))
+            start_recording(entry.session, path, max_seconds=store.max_seconds, max_bytes=store.max_bytes)
             try:
                 store.add(meta)
             except BaseException:
@@ -309,7 +334,55 @@ class SessionManager:
             entry.handle.invalidate()
             if rec is None:
                 return None
-            return self.recordings.finish(PurePath(rec.path).stem, int(rec.messages))
+            return self._finish(rec)
+
+    async def play_recording(self, rec_id: str) -> ManagedSession:
+        """A new realtime session that re-enacts recording `rec_id` from its start snapshot
+        (`telesar.recording.replay.playback_session`). KeyError: unknown recording;
+        FileNotFoundError: its file is gone; ValueError: it cannot be played back."""
+        from telesar.recording import reader
+        from telesar.recording.replay import playback_session
+
+        meta = self.recordings.get(rec_id)
+        if meta is None:
+            raise KeyError(rec_id)
+        path = self.recordings.path(meta)
+        if not path.exists():
+            raise FileNotFoundError(path)
+        try:
+            cfg = reader.read(path).config["session"]
+        except KeyError as exc:
+            raise ValueError(f"no {exc} in its configuration") from None
+        req = SessionCreate(scenario=cfg["scenario"], law=cfg["law"], seed=cfg["seed"], axes=cfg["axes"])
+        return await self.adopt(lambda: playback_session(path), req)
+
+    def _finish(self, rec: Any) -> RecordingMeta | None:
+        """The index's record of a closed recorder (its sim time and why it stopped)."""
+        return self.recordings.finish(
+            PurePath(rec.path).stem,
+            int(rec.messages),
+            getattr(rec, "seconds", None),
+            getattr(rec, "stop_reason", None),
+        )
+
+    def sync_recordings(self) -> None:
+        """Bring the recordings index up to date: the sim time of those in progress, and
+        those whose recorder stopped by itself at a limit marked complete with the reason
+        (blocking: call from a worker thread or a route)."""
+        with self._recording_lock:
+            self._sync_recordings()
+
+    def _sync_recordings(self) -> None:
+        for entry in list(self.sessions.values()):
+            rec = entry.session.recorder
+            if not isinstance(rec, McapRecorder):
+                continue
+            if rec.closed:
+                entry.session.stop_recording()  # detach (closing again is a no-op)
+                entry.handle.invalidate()
+                self._finish(rec)
+            else:
+                self.recordings.progress(PurePath(rec.path).stem, float(rec.seconds))
 
     def _detach(self, entry: ManagedSession) -> None:
         if entry.runner is not None:

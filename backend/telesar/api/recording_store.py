@@ -42,13 +42,19 @@ class RecordingMeta:
     state: State = "recording"
     bytes: int = 0
     messages: int | None = None
+    seconds: float | None = None  # sim time recorded [s] (so far, while in progress)
+    law: str | None = None  # the law when recording started
+    scenario: str | None = None
+    note: str | None = None  # why it stopped, when not by a request (a limit)
 
 
 class RecordingStore:
     """The recordings folder and its index. Thread-safe."""
 
-    def __init__(self, root: Path) -> None:
+    def __init__(self, root: Path, max_seconds: float | None = None, max_bytes: int | None = None) -> None:
         self.root = Path(root)
+        self.max_seconds = max_seconds  # [s of sim time] per recording (None: no limit)
+        self.max_bytes = max_bytes
         self._index: dict[str, RecordingMeta] = {}
         self._lock = threading.Lock()
 
@@ -120,17 +126,28 @@ class RecordingStore:
             "started": meta.started,
             "ended": meta.ended,
             "messages": meta.messages,
+            "seconds": meta.seconds,
+            "law": meta.law,
+            "scenario": meta.scenario,
+            "note": meta.note,
             "url": f"/api/recordings/{meta.id}",
         }
 
     # -- new, add, finish, delete (blocking: call from a worker thread) --------------------------
-    def new(self, session_id: str) -> RecordingMeta:
+    def new(self, session_id: str, law: str | None = None, scenario: str | None = None) -> RecordingMeta:
         """The meta of a new recording of `session_id` (not in the index until `add`); the
         folder exists afterwards."""
         stamp = time.strftime("%Y%m%dT%H%M%SZ", time.gmtime())
         rec_id = f"{stamp}-{secrets.token_hex(4)}"
         self.root.mkdir(parents=True, exist_ok=True)
-        return RecordingMeta(id=rec_id, session=session_id, file=f"{rec_id}.mcap", started=time.time())
+        return RecordingMeta(
+            id=rec_id,
+            session=session_id,
+            file=f"{rec_id}.mcap",
+            started=time.time(),
+            law=law,
+            scenario=scenario,
+        )
 
     def add(self, meta: RecordingMeta) -> None:
         """Index a recording that has started (its sidecar is written first)."""
@@ -138,9 +155,17 @@ class RecordingStore:
             self._write_sidecar(meta)
             self._index[meta.id] = meta
 
-    def finish(self, rec_id: str, messages: int | None) -> RecordingMeta | None:
-        """Mark a recording whose file was closed complete; None if `rec_id` is not one of
-        the folder's."""
+    def progress(self, rec_id: str, seconds: float) -> None:
+        """The sim time [s] a recording in progress holds so far (shown in the list)."""
+        meta = self._index.get(rec_id)
+        if meta is not None and meta.state == "recording":
+            meta.seconds = seconds
+
+    def finish(
+        self, rec_id: str, messages: int | None, seconds: float | None = None, note: str | None = None
+    ) -> RecordingMeta | None:
+        """Mark a recording whose file was closed complete (`note`: why, if it stopped by
+        itself at a limit); None if `rec_id` is not one of the folder's."""
         with self._lock:
             meta = self._index.get(rec_id)
             if meta is None:
@@ -148,6 +173,8 @@ class RecordingStore:
             meta.ended = time.time()
             meta.state = "complete"
             meta.messages = messages
+            meta.seconds = seconds if seconds is not None else meta.seconds
+            meta.note = note
             with contextlib.suppress(OSError):
                 meta.bytes = self.path(meta).stat().st_size
             self._write_sidecar(meta)

@@ -91,6 +91,15 @@ class SessionCreate(_Request):
     environment: EnvironmentSpec = Field(
         default_factory=lambda: EnvironmentSpec(), description="remote-site options"
     )
+    telemetry_seconds: float | None = Field(
+        default=None,
+        ge=0.1,
+        le=3600,
+        allow_inf_nan=False,
+        description="telemetry buffer [s], 0.1..3600 (GET .../telemetry serves at most this much; ~0.9 MB per "
+        "second); omitted: the server's TELESAR_TELEMETRY_SECONDS; at most its "
+        "TELESAR_MAX_TELEMETRY_SECONDS",
+    )
     engine: Literal["compiled", "python"] | None = Field(
         default=None,
         description="the tick's engine: compiled (C, the default where it is built) or python (the reference)",
@@ -125,6 +134,22 @@ class OperatorUpdate(_Request):
         ge=-3.141592653589793,
         le=3.141592653589793,
         description="elbow swivel angle [rad], -pi..pi; omitted: keep the current goal",
+    )
+    max_speed: float | None = Field(
+        default=None,
+        gt=0,
+        le=1.5,
+        allow_inf_nan=False,
+        description="fastest the hand target may move toward this goal [m/s], 0 < max_speed <= 1.5 "
+        "(the default cap); a gentle move for a large jump",
+    )
+    ramp_time: float | None = Field(
+        default=None,
+        gt=0,
+        le=60,
+        allow_inf_nan=False,
+        description="or: take this long [s] to get there (0 < ramp_time <= 60 s; sets the speed "
+        "cap to distance / ramp_time); not with max_speed",
     )
 
 
@@ -243,15 +268,24 @@ class RunnerStats(_Response):
     mode: str = Field(description="shared: one thread steps all sessions; per_session")
     paused: bool = Field(description="the clock is stopped")
     ticks: int = Field(description="ticks stepped since creation")
-    overruns: int = Field(description="ticks that finished after their due time (total)")
-    slipped_ticks: int = Field(description="ticks dropped to catch up after > max lag (total)")
+    overruns: int = Field(
+        description="ticks that finished after their due time (total); a few per second under load are "
+        "harmless: the runner catches up within the max lag, every tick is still 1 ms of sim time"
+    )
+    slipped_ticks: int = Field(
+        description="ticks dropped to catch up after > max lag (total): the sim then stays that much behind "
+        "the wall clock; any at all means the machine was too busy (fewer sessions, or TELESAR_MAX_LAG_S)"
+    )
     window_ticks: int = Field(description="ticks in the lateness/cost window (<= 1000)")
     rtf: float | None = Field(
         description="real-time factor: sim time / wall time over the last ~2 s (manual: "
         "speed of the last step request)"
     )
     behind_ms: float | None = Field(description="how far the sim lags the wall clock now [ms]")
-    lateness_ms: Percentiles | None = Field(description="tick lateness over the window [ms]")
+    lateness_ms: Percentiles | None = Field(
+        description="tick lateness over the window [ms]; a few ms is fine for viewing and never changes the "
+        "physics (each tick is 1 ms of sim time)"
+    )
     tick_ms: TickCost | None = Field(description="tick compute time over the window [ms]")
     error: str | None = Field(description="why the runner paused the session (a tick raised)")
     worker: int | None = Field(default=None, description="index of the stepping worker (shared mode)")
@@ -266,6 +300,24 @@ class RunnerStats(_Response):
         "0, 0.25, 0.5, 1, 1.5, 2, 3, 5, 10, 20, 50, 100 (keys); differences over a span give the "
         "exact share of its ticks within each bound",
     )
+
+
+class Explanation(_Response):
+    """One reason the slave does not follow (`telesar.sim.explain`)."""
+
+    kind: Literal["joint_limit", "torque_saturation", "reach", "wall", "speed_cap", "status"] = Field(
+        description="joint_limit: a joint within 6 deg of its stop (at the safety layer's virtual wall); torque_saturation: applied torque at "
+        "the motor limit; reach: the hand goal or the slave at the edge of its reach; wall: the slave "
+        "presses on the wall; speed_cap: the hand target at its speed cap; status: e-stop, fault, "
+        "operator watchdog or alignment"
+    )
+    message: str = Field(description="one sentence for people")
+    side: str | None = Field(default=None, description="master, slave or operator")
+    joint: str | None = Field(default=None, description="joint name (J1..J7, JT1..JT6)")
+    end: str | None = Field(default=None, description="lower/upper (limit) or positive/negative (torque)")
+    value: float | None = Field(default=None, description="the value now, in `unit`")
+    limit: float | None = Field(default=None, description="the limit it meets, in `unit`")
+    unit: str | None = Field(default=None, description="rad, N m, m, N or m/s")
 
 
 class SessionState(_Response):
@@ -315,6 +367,10 @@ class SessionState(_Response):
         default=None, description="passivity tool and energy meters [J] (GET .../passivity)"
     )
     engine: str = Field(description="the tick's engine: compiled (C) or python (the reference)")
+    explanations: list[Explanation] = Field(
+        default_factory=list,
+        description="why the slave does not follow, if anything holds it back (empty: nothing does)",
+    )
     head: HeadState | None = Field(default=None, description="the robot head (telesar scenario), else null")
 
 
@@ -420,6 +476,15 @@ class RecordingInfo(_Response):
     started: float = Field(description="start, Unix time [s]")
     ended: float | None = Field(description="end, Unix time [s] (null while in progress)")
     messages: int | None = Field(description="MCAP messages written (null until stopped)")
+    seconds: float | None = Field(
+        default=None, description="sim time recorded [s] (so far, while in progress)"
+    )
+    law: str | None = Field(default=None, description="the control law when recording started")
+    scenario: str | None = Field(default=None, description="the session's scenario")
+    note: str | None = Field(
+        default=None,
+        description="why the recording stopped when it was not asked to (a length or size limit)",
+    )
     url: str = Field(description="download URL of the MCAP file (relative)")
 
 

@@ -11,6 +11,7 @@ import numpy as np
 from telesar.api.head_schemas import head_dict
 from telesar.api.jsonutil import array, sanitize
 from telesar.api.manager import ManagedSession
+from telesar.sim.explain import explain
 from telesar.sim.snapshot import ArmSnapshot, Snapshot
 
 
@@ -23,12 +24,23 @@ def _list(v: Any) -> list[Any]:
     return array(np.asarray(v, dtype=float))
 
 
+#: Quaternion components below this magnitude are reported as 0 (a rotation matrix's
+#: rounding leaves values like -2.7e-48 that mean nothing and read badly).
+TINY = 1e-12
+
+
+def quat(q: Any) -> list[Any]:
+    """A quaternion (w, x, y, z) for JSON, with tiny components as 0."""
+    a = np.asarray(q, dtype=float)
+    return array(np.where(np.abs(a) < TINY, 0.0, a))
+
+
 def _arm(a: ArmSnapshot) -> dict[str, Any]:
     return {
         "q": array(a.q),
         "qd": array(a.qd),
         "tau": array(a.tau),
-        "wrist": {"position": array(a.position), "wxyz": array(a.wxyz)},
+        "wrist": {"position": array(a.position), "wxyz": quat(a.wxyz)},
     }
 
 
@@ -55,12 +67,12 @@ def state_dict(entry: ManagedSession, snap: Snapshot | None = None) -> dict[str,
         "tracking_error": array(s.tracking_error),
         "operator": {
             "position": array(s.target_position),
-            "wxyz": array(s.target_wxyz),
+            "wxyz": quat(s.target_wxyz),
             "swivel": _num(s.swivel),
             "theta3": None if s.theta3 is None else _num(s.theta3),
             "goal": {
                 "position": array(s.goal_position),
-                "wxyz": array(s.goal_wxyz),
+                "wxyz": quat(s.goal_wxyz),
                 "swivel": _num(s.goal_swivel),
             },
             "q": None if s.operator_q is None else array(s.operator_q),
@@ -77,6 +89,7 @@ def state_dict(entry: ManagedSession, snap: Snapshot | None = None) -> dict[str,
         "recording": None if s.recording is None else PurePath(s.recording).stem,
         "total_ticks": s.total_ticks,
         "runner": sanitize(entry.handle.stats()),
+        "explanations": sanitize(explain(entry.session, s)),
         # network and passivity (issue 10): settings, delay applied, packets lost; energy meters
         "network": sanitize(s.network),
         "passivity": sanitize(s.passivity),

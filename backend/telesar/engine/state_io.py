@@ -61,6 +61,7 @@ def save_state(engine: CompiledEngine) -> bytes:
         "fault": s.fault,
         "operator_state": s.operator_state,
         "driver_seen": s.watchdog.seen - s.total_ticks,
+        "head": None if s.head is None else s.head.state(),  # issue 9: its servo is in the MJCF
     }
     text = json.dumps(head).encode()
     return b"".join([_BLOB_MAGIC, len(text).to_bytes(8, "little"), text, raw, engine.ring.tobytes(), *worlds])
@@ -94,6 +95,8 @@ def load_state(engine: CompiledEngine, blob: bytes) -> None:
     law = registry.load(head["law"])
     s.law, s.params = law, law.validate(head["params"])
     s.controllers = s._make_controllers(law, s.params)
+    if s.head is not None and head.get("head") is not None:
+        s.head.set_state(head["head"])
     if head["blend"] is None:
         s._blend_from = None
     else:

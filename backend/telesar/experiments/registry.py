@@ -8,7 +8,7 @@ from collections.abc import Callable
 from typing import Any
 
 from telesar.errors import UnknownNameError
-from telesar.experiments import head, scenarios, stability
+from telesar.experiments import figure_data, head, scenarios, stability
 from telesar.experiments.result import ExperimentResult
 
 Result = dict[str, Any]
@@ -37,5 +37,8 @@ def get(name: str) -> Callable[[], ExperimentResult]:
 
 def run(name: str) -> Result:
     """Run experiment `name` headless (deterministic) and return its result as JSON-ready
-    data (`ExperimentResult.as_dict`)."""
-    return get(name)().as_dict()
+    data (`ExperimentResult.as_dict`), kept as the latest of its experiment for the figures
+    (`telesar.experiments.figures`)."""
+    result = get(name)().as_dict()
+    figure_data.remember(result)
+    return result

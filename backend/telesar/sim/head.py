@@ -24,6 +24,7 @@ stops and the head holds still there (a brake); inputs are refused until reset.
 from __future__ import annotations
 
 import math
+from typing import Any
 from dataclasses import dataclass
 
 import mujoco
@@ -169,6 +170,27 @@ class Head:
         self.seq = 0
         self.hold: Array | None = None
         self.set_baseline(self.baseline)
+
+    def state(self) -> dict[str, Any]:
+        """The controller's state, JSON-ready (a session's saved state carries it; the
+        servo's set-points and rates are in the world's MjData)."""
+        return {
+            "target": self.target.tolist(),
+            "velocity": self.velocity.tolist(),
+            "clamped": self.clamped,
+            "seq": self.seq,
+            "hold": None if self.hold is None else self.hold.tolist(),
+            "baseline": self.baseline,
+        }
+
+    def set_state(self, saved: dict[str, Any]) -> None:
+        """Restore `state()` (the cameras move to the saved baseline)."""
+        self.target = np.array(saved["target"], float)
+        self.velocity = np.array(saved["velocity"], float)
+        self.clamped = bool(saved["clamped"])
+        self.seq = int(saved["seq"])
+        self.hold = None if saved["hold"] is None else np.array(saved["hold"], float)
+        self.set_baseline(float(saved["baseline"]))
 
     # -- reads ------------------------------------------------------------------------------
     def q(self) -> Array:

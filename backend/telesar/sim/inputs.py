@@ -56,6 +56,26 @@ def swivel_angle(swivel: object) -> float:
     return sw
 
 
+def goal_speed(max_speed: object | None, ramp_time: object | None) -> float | None:
+    """A goal's optional speed cap [m/s] (0 < max_speed <= MAX_TARGET_SPEED), or None; a
+    `ramp_time` [s] (0 < ramp_time <= 60 s) is only checked here (the session turns it
+    into the speed that covers the distance in that time). At most one of the two."""
+    from telesar.sim.operator import MAX_TARGET_SPEED
+
+    if max_speed is not None and ramp_time is not None:
+        raise ParameterError("max_speed", "given with ramp_time", "one of max_speed or ramp_time")
+    if max_speed is not None:
+        v = float(finite_array("max_speed", [max_speed], 1)[0])
+        if not 0.0 < v <= MAX_TARGET_SPEED:
+            raise ParameterError("max_speed", f"{v:g} m/s", f"0 < max_speed <= {MAX_TARGET_SPEED} m/s")
+        return v
+    if ramp_time is not None:
+        r = float(finite_array("ramp_time", [ramp_time], 1)[0])
+        if not 0.0 < r <= 60.0:
+            raise ParameterError("ramp_time", f"{r:g} s", "0 < ramp_time <= 60 s")
+    return None
+
+
 def environment_with(env: Environment, changes: dict[str, Any]) -> Environment:
     """A copy of `env` with `changes` (None values are skipped; unknown names refused)."""
     out = replace(env)

@@ -1,6 +1,8 @@
-"""A session's input journal: every applied input with the tick it took effect at (which
-makes a run replayable), the inputs scheduled for later ticks (a recording played back)
-and the recorder the inputs, states and events go to while recording.
+"""A session's input journal: the newest applied inputs with the tick they took effect at
+(bounded: a recording starts from a snapshot of the session's state and needs only the
+inputs since, so the log does not grow with the session's age), the inputs scheduled for
+later ticks (a recording played back) and the recorder the inputs, states and events go to
+while recording.
 
 The recorder is given by the caller (`Recorder`, e.g. `telesar.recording.writer.McapRecorder`),
 so the simulation never depends on how or where a recording is stored.
@@ -8,13 +10,13 @@ so the simulation never depends on how or where a recording is stored.
 
 from __future__ import annotations
 
+from collections import deque
 from typing import Any, Protocol, TypeVar
 
 from telesar.errors import StateError
 
-#: Input-log length beyond which a session stops logging (and can no longer be recorded
-#: replayably): ~0.75 KB an entry, so <= ~190 MB, 3.5 h of a gizmo at 20 Hz.
-MAX_INPUT_LOG = 250_000
+#: The newest inputs the log keeps (for tests and debugging; ~0.75 KB an entry).
+MAX_INPUT_LOG = 10_000
 
 INPUT_TOPIC = "/telesar/input"
 STATE_TOPIC = "/telesar/state"
@@ -38,14 +40,12 @@ _NONE: tuple[dict[str, Any], ...] = ()
 
 
 class InputJournal:
-    """The input log (at most `cap` entries: past that it is dropped and the session is no
-    longer `replayable`), the scheduled inputs and the recorder. Not thread-safe: the
-    session calls it with its lock held."""
+    """The input log (the newest `cap` entries), the scheduled inputs and the recorder. Not
+    thread-safe: the session calls it with its lock held."""
 
     def __init__(self, cap: int = MAX_INPUT_LOG) -> None:
         self.cap = cap
-        self.entries: list[dict[str, Any]] = []  # every applied input: tick, kind, data
-        self.replayable = True
+        self.entries: deque[dict[str, Any]] = deque(maxlen=cap)  # tick, kind, data
         self.recorder: Recorder | None = None
         self._scheduled: list[dict[str, Any]] = []  # newest tick first
 
@@ -53,12 +53,7 @@ class InputJournal:
     def log(self, tick: int, kind: str, data: dict[str, Any]) -> None:
         """Log an input applied at `tick` (and record it, while recording)."""
         entry = {"tick": tick, "kind": kind, "data": data}
-        if self.replayable:
-            if len(self.entries) >= self.cap:
-                self.replayable = False
-                self.entries.clear()
-            else:
-                self.entries.append(entry)
+        self.entries.append(entry)
         if self.recorder is not None:
             self.recorder.write(INPUT_TOPIC, tick, entry)
 
@@ -79,17 +74,15 @@ class InputJournal:
 
     # -- the recorder ----------------------------------------------------------------------------
     def check_recordable(self) -> None:
-        """StateError unless a recording may start now."""
-        if self.recorder is not None:
+        """StateError unless a recording may start now (a recorder that closed itself at a
+        limit counts as stopped)."""
+        if self.recorder is not None and not getattr(self.recorder, "closed", False):
             raise StateError(f"already recording to {self.recorder.path}")
-        if not self.replayable:
-            raise StateError("the input log overflowed: this session can no longer be recorded replayably")
 
     def attach(self, recorder: R, tick: int, state: dict[str, Any]) -> R:
-        """Start recording to `recorder`: it gets the whole input log, then `state` at `tick`."""
+        """Start recording to `recorder` (opened with the session's state snapshot): it
+        gets `state` at `tick`, then every input and state from here."""
         self.check_recordable()
-        for entry in self.entries:
-            recorder.write(INPUT_TOPIC, entry["tick"], entry)
         recorder.write(STATE_TOPIC, tick, state)
         self.recorder = recorder
         return recorder

@@ -41,8 +41,8 @@ from telesar.sim.channel import Channel
 from telesar.sim.config import ENGINES, Environment, SessionConfig, config_to_dict
 from telesar.sim.eyes import EyeState
 from telesar.sim.head import Head, validate_input
-from telesar.sim.inputs import environment_with, hand_position, swivel_angle, unit_quaternion
-from telesar.sim.journal import INPUT_TOPIC, STATE_TOPIC, InputJournal, R, Recorder
+from telesar.sim.inputs import environment_with, goal_speed, hand_position, swivel_angle, unit_quaternion
+from telesar.sim.journal import InputJournal, R, Recorder
 from telesar.sim.network import NetworkSettings, update_settings
 from telesar.sim.operator import Operator
 from telesar.sim.rig import Rig, Side, build_rig
@@ -110,9 +110,9 @@ class Session:
         self.passivity = passivity_tools.Passivity(
             self.law.name, passivity_tools.validate(self.law.name, config.passivity or {})
         )
-        self.energy_telemetry = Telemetry(ENERGY_FIELDS, int(config.telemetry_seconds / DT))
+        self.energy_telemetry = Telemetry(ENERGY_FIELDS, max(1, int(config.telemetry_seconds / DT)))
         # --
-        self.telemetry = Telemetry(session_fields(self.rig), int(config.telemetry_seconds / DT))
+        self.telemetry = Telemetry(session_fields(self.rig), max(1, int(config.telemetry_seconds / DT)))
         self._row = SessionRow(self.telemetry, self.rig)
         self.safety = tuple(
             self._safety_layer(side, speed)
@@ -230,8 +230,9 @@ class Session:
     # -- what the journal and the watchdog hold --------------------------------------------------
     @property
     def inputs(self) -> list[dict[str, Any]]:
-        """Every applied input since creation: {"tick", "kind", "data"} (`InputJournal`)."""
-        return self.journal.entries
+        """The newest applied inputs (at most `MAX_INPUT_LOG`): {"tick", "kind", "data"}
+        (`InputJournal`)."""
+        return list(self.journal.entries)
 
     @property
     def recorder(self) -> Recorder | None:
@@ -259,15 +260,35 @@ class Session:
             listener(event, data)
 
     # -- inputs (validated, then applied between two ticks) -----------------------------------
-    def set_operator_goal(self, position: Array, wxyz: Array, swivel: float = 0.0) -> None:
+    def set_operator_goal(
+        self,
+        position: Array,
+        wxyz: Array,
+        swivel: float = 0.0,
+        max_speed: float | None = None,
+        ramp_time: float | None = None,
+    ) -> None:
         """The operator's intended hand pose in the operator's shoulder frame: position [m]
         (|p| <= REACH = 0.55 m, the operator's reach), orientation as a quaternion
         (w, x, y, z) (normalised here), swivel [rad] (|swivel| <= pi). Smoothed into the 1 kHz
-        loop, at most MAX_TARGET_SPEED."""
+        loop, at most MAX_TARGET_SPEED, or `max_speed` [m/s], or the speed that covers the
+        distance from the target in `ramp_time` [s] (research: a large jump made gentle)."""
+        speed = goal_speed(max_speed, ramp_time)
+        if (speed is not None or ramp_time is not None) and self._engine is not None:
+            # The C tick's hand target has the fixed MAX_TARGET_SPEED cap (issue 7's engine).
+            raise ParameterError(
+                "max_speed" if ramp_time is None else "ramp_time",
+                "the compiled engine's hand target moves at its fixed 1.5 m/s cap",
+                "a session created with engine='python' for a slower move",
+            )
         p, q, sw = hand_position(position), unit_quaternion(wxyz), swivel_angle(swivel)
-        data = {"position": p.tolist(), "wxyz": q.tolist(), "swivel": sw}
+        data: dict[str, Any] = {"position": p.tolist(), "wxyz": q.tolist(), "swivel": sw}
         with self.lock:
-            self.operator.set_goal(p, quat_to_mat(q), sw)
+            if ramp_time is not None:  # the speed that covers the distance in ramp_time
+                speed = max(float(np.linalg.norm(p - self.operator.p)) / ramp_time, 1e-4)
+            if speed is not None:
+                data["max_speed"] = speed  # logged: a replay moves the same way
+            self.operator.set_goal(p, quat_to_mat(q), sw, speed)
             self._operator_input()
             self._log("goal", data)
         self._emit("operator", data)
@@ -376,7 +397,7 @@ class Session:
     def apply_input(self, kind: str, data: dict[str, Any]) -> None:
         """Apply a logged input again (replay)."""
         if kind == "goal":
-            self.set_operator_goal(data["position"], data["wxyz"], data["swivel"])
+            self.set_operator_goal(data["position"], data["wxyz"], data["swivel"], data.get("max_speed"))
         elif kind == "target":
             self.set_operator_target(
                 data["position"], data["wxyz"], data["velocity"], data["angular_velocity"], data["swivel"]
@@ -617,45 +638,44 @@ class Session:
         out["q_head"] = [] if self.head is None else self.head.q().tolist()  # pan, tilt [rad]
         return out
 
+    # -- state snapshots (research: telesar.sim.state_io) --------------------------------------
+    def save_state(self) -> bytes:
+        """The complete state as a versioned blob (`telesar.sim.state_io`)."""
+        from telesar.sim import state_io
+
+        with self.lock:
+            return state_io.save(self)
+
+    def restore_state(self, blob: bytes) -> None:
+        """Continue from a `save_state` blob of a session with the same configuration."""
+        from telesar.sim import state_io
+
+        with self.lock:
+            state_io.restore(self, blob)
+
     def start_recording(self, open_recorder: Callable[[dict[str, Any]], R]) -> R:
         """Start recording: `open_recorder(header)` opens the recorder (an MCAP file:
         `telesar.recording.writer.start_recording`) with the header {"session": the
-        configuration, "start_tick"}; it then gets every input since the session was
-        created and the state now, so `telesar replay` can re-run it. StateError (and
-        `open_recorder` is not called) if the session records already or cannot be
-        recorded replayably."""
-        # The history (up to the journal's cap, seconds to write) is written outside the
-        # lock: the session keeps ticking (and can be e-stopped) meanwhile; the inputs
-        # applied since are added under the lock when the recorder takes over.
+        configuration, "start_tick", "law", "snapshot": `save_state()`}; it then gets the
+        state now and every input and state from here, so `telesar replay` re-runs just the
+        recording from the snapshot. StateError (and `open_recorder` is not called) if the
+        session records already."""
         with self.lock:
             self.journal.check_recordable()
-            header = {"session": config_to_dict(self.config), "start_tick": self.total_ticks}
-            history, tick, state = self.journal.entries[:], self.total_ticks, self.record_state()
-        rec = open_recorder(header)
-        for entry in history:
-            rec.write(INPUT_TOPIC, entry["tick"], entry)
-        rec.write(STATE_TOPIC, tick, state)
-        with self.lock:
-            entries = self.journal.entries
-            if (
-                self.journal.recorder is not None
-                or len(entries) < len(history)
-                or not self.journal.replayable
-            ):
-                rec.close()
-                raise StateError(
-                    "the session changed while its recording started (another recording, or a reset of its log)"
-                )
-            for entry in entries[len(history) :]:
-                rec.write(INPUT_TOPIC, entry["tick"], entry)
-            self.journal.recorder = rec
-            return rec
+            header = {
+                "session": config_to_dict(self.config),
+                "start_tick": self.total_ticks,
+                "law": self.law.name,
+                "snapshot": self.save_state(),
+            }
+            rec = open_recorder(header)
+            return self.journal.attach(rec, self.total_ticks, self.record_state())
 
     @property
     def recording_path(self) -> str | None:
         """Where the recording in progress goes, or None."""
         rec = self.journal.recorder
-        return None if rec is None else str(rec.path)
+        return None if rec is None or getattr(rec, "closed", False) else str(rec.path)
 
     def stop_recording(self) -> Recorder | None:
         """Stop and close the recording in progress; returns its recorder (or None)."""

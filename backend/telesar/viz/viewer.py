@@ -11,8 +11,11 @@ also reconciles law, parameters and environment from the snapshot.
 
 After a gizmo update the frame thread renders as soon as the session has ticked far enough
 for the slave to respond (`RESPONSE_TICKS`), so a drag is answered within a few ms, not up
-to a frame period later. (long because the frame loop, the GUI's actions and the control
-lock's hooks, `may_drive` and `take_control`, share one viewer's state)
+to a frame period later.
+
+(long because one frame thread applies every panel of the viewer in one atomic frame: the
+scene, the GUI, the plots, the head and the researcher panels of `telesar.viz.insight`, and
+the control lock's hooks, `may_drive` and `take_control`, share one viewer's state)
 """
 
 from __future__ import annotations
@@ -39,6 +42,7 @@ from telesar.sim.session import Session
 from telesar.sim.snapshot import Snapshot
 from telesar.viz.gui import ControlPanel
 from telesar.viz.head import HeadView
+from telesar.viz.insight import Insight
 from telesar.viz.overlays import F_E_COLOR, F_O_COLOR, ForceArrow, Ghost
 from telesar.viz.plots import Plots
 from telesar.viz.scene import POSE_TOLERANCE, WorldView
@@ -191,6 +195,7 @@ class SessionViewer:
             lambda: bool(self.controls.paused),
         )
         self.plots = Plots(server, session, self.options.plot_seconds)
+        self.insight = Insight(server, session, {"master": self.op_view, "slave": self.remote_view}, self)
         self.head_view = HeadView(server, session, self.remote_view)  # issue 9: frusta, eye images, eye view
         cam = server.initial_camera
         cam.up = (0.0, 0.0, 1.0)
@@ -418,6 +423,7 @@ class SessionViewer:
             self.op_view.poses.send(self.smoothed, p)
         if self.ghost is not None:
             self.ghost.update(snap.operator_q)
+        self.insight.update(snap)  # explanations, joint highlights, recordings
         self.head_view.update(snap.head)
 
 

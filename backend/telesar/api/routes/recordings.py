@@ -100,8 +100,10 @@ def _stop_eyes(entry: ManagedSession) -> None:
 
 @router.get("/api/recordings", response_model=list[schemas.RecordingInfo])
 async def list_recordings(manager: Manager) -> list[dict[str, Any]]:
-    """Every recording in the data folder, oldest first."""
+    """Every recording in the data folder, oldest first (one that stopped by itself at a
+    length or size limit is complete, with a `note` saying which)."""
     store = manager.recordings
+    await anyio.to_thread.run_sync(manager.sync_recordings)
     return [store.info(m) for m in store.list()]
 
 

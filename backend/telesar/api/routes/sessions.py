@@ -8,7 +8,7 @@ naming the holder when another client holds it. E-stop never needs the lock."""
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import anyio.to_thread
 from fastapi import APIRouter, Query, Request, Response
@@ -194,7 +194,15 @@ async def get_state(entry: Entry) -> dict[str, Any]:
 @router.get(
     "/{session_id}/telemetry",
     response_model=schemas.Telemetry,
-    responses={**_404, **_422, 429: {"model": schemas.ErrorBody, "description": "telemetry budget spent"}},
+    responses={
+        **_404,
+        **_422,
+        200: {
+            "content": {"text/csv": {}, "application/vnd.apache.parquet": {}},
+            "description": "the window: JSON, or a CSV / Parquet table (format=csv|parquet)",
+        },
+        429: {"model": schemas.ErrorBody, "description": "telemetry budget spent"},
+    },
 )
 async def get_telemetry(
     entry: Entry,
@@ -209,15 +217,46 @@ async def get_telemetry(
         ),
     ] = 1000.0,
     fields: Annotated[str | None, Query(description="comma-separated signal names; all if omitted")] = None,
+    format: Annotated[
+        Literal["json", "csv", "parquet"],
+        Query(
+            description="json (this schema), csv or parquet (a table: one column per component, with units)"
+        ),
+    ] = "json",
 ) -> Response:
-    """The recent telemetry window as arrays, oldest row first, downsampled to `hz`; at most
+    """The recent telemetry window as arrays, oldest row first, downsampled to `hz`; as
+    JSON, or as a CSV / Parquet file to download (`telesar.api.telemetry_export`); at most
     MAX_TELEMETRY_VALUES numbers (~2.5 MB of JSON)."""
     charge = telemetry_charge(request)  # a budget of numbers per second per client (telesar.api.limits)
     async with request.app.state.telemetry:  # one body at a time: bounded CPU and memory
+        if format != "json":
+            return await anyio.to_thread.run_sync(_telemetry_file, entry, seconds, hz, fields, format, charge)
         text = await anyio.to_thread.run_sync(
             lambda: dumps_yielding(_telemetry(entry, seconds, hz, fields, charge))
         )
     return Response(text, media_type="application/json")
+
+
+def _telemetry_file(
+    entry: ManagedSession,
+    seconds: float,
+    hz: float,
+    fields: str | None,
+    fmt: str,
+    charge: Callable[[int], None] | None = None,
+) -> Response:
+    from telesar.api import telemetry_export
+
+    names, window, stride = _telemetry_window(entry, seconds, hz, fields, charge)
+    kept = {name: window[name][::-1][::stride][::-1] for name in names}
+    rate = 1.0 / (stride * DT)
+    data = telemetry_export.to_csv(kept) if fmt == "csv" else telemetry_export.to_parquet(kept, rate)
+    name = f"telemetry-{entry.id}-t{entry.session.t:.3f}.{fmt}"
+    return Response(
+        data,
+        media_type=telemetry_export.MEDIA_TYPES[fmt],
+        headers={"content-disposition": f'attachment; filename="{name}"'},
+    )
 
 
 def _telemetry(
@@ -227,6 +266,31 @@ def _telemetry(
     fields: str | None,
     charge: Callable[[int], None] | None = None,
 ) -> dict[str, Any]:
+    names, window, stride = _telemetry_window(entry, seconds, hz, fields, charge)
+    known = {**entry.session.telemetry.fields, **entry.session.energy_telemetry.fields}
+    data: dict[str, Any] = {}
+    for name in names:
+        a = window[name]
+        a = a[::-1][::stride][::-1]  # keep the newest row
+        data[name] = array(a[:, 0] if a.shape[1] == 1 else a)
+    n = len(next(iter(window.values()))) if window else 0
+    return {
+        "hz": 1.0 / (stride * DT),
+        "rows": -(-n // stride) if n else 0,
+        "fields": {name: known[name] for name in names},
+        "data": data,
+    }
+
+
+def _telemetry_window(
+    entry: ManagedSession,
+    seconds: float,
+    hz: float,
+    fields: str | None,
+    charge: Callable[[int], None] | None = None,
+) -> tuple[list[str], dict[str, Any], int]:
+    """Validate a telemetry request (and charge the client's budget); the signals asked
+    for, the raw window and the stride."""
     tl = entry.session.telemetry
     limit = tl.capacity * DT
     if seconds > limit + 1e-9:
@@ -255,15 +319,4 @@ def _telemetry(
         charge(values)
     # With the network and energy-meter signals (telesar.sim.session.ENERGY_FIELDS), same rows.
     window = entry.session.telemetry_with_energy(rows)
-    data: dict[str, Any] = {}
-    for name in names:
-        a = window[name]
-        a = a[::-1][::stride][::-1]  # keep the newest row
-        data[name] = array(a[:, 0] if a.shape[1] == 1 else a)
-    n = len(next(iter(window.values()))) if window else 0
-    return {
-        "hz": 1.0 / (stride * DT),
-        "rows": -(-n // stride) if n else 0,
-        "fields": {name: known[name] for name in names},
-        "data": data,
-    }
+    return names, window, stride
