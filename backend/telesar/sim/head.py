@@ -24,8 +24,8 @@ stops and the head holds still there (a brake); inputs are refused until reset.
 from __future__ import annotations
 
 import math
-from typing import Any
 from dataclasses import dataclass
+from typing import Any
 
 import mujoco
 import numpy as np
