@@ -96,13 +96,13 @@ def test_cli_replay(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
 CHILD = textwrap.dedent(
     """
     import sys
-    from telesar.recording.writer import McapRecorder
+    from telesar.recording.writer import start_recording
     from telesar.sim.config import SessionConfig
     from telesar.sim.session import Session
     s = Session(SessionConfig(scenario="dual_master"))
     # The recorder's clock is the sim time: it flushes every 0.5 s of the run, however fast
     # or slow this machine steps it (a wall clock made the test depend on the load).
-    s.start_recording(lambda header: McapRecorder(sys.argv[1], header, clock=lambda: s.t))
+    start_recording(s, sys.argv[1], clock=lambda: s.t)
     s.set_operator_goal(s.snapshot().target_position + [0.03, 0, 0], [1, 0, 0, 0], 0.0)
     print("started", flush=True)
     while True:

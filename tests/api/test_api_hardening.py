@@ -181,20 +181,22 @@ def test_long_step_then_delete_does_not_freeze_the_server(srv: Served) -> None:
 
 
 def test_recording_start_does_not_hold_the_session_lock(srv: Served) -> None:
+    """Starting a recording late in a long session used to write the whole input log under
+    the session lock (9.2 s near its cap). A recording now starts from a snapshot of the
+    state: the history is not copied, so the start is bounded whatever the session's age,
+    and an e-stop of the same session is answered meanwhile."""
     with httpx.Client(base_url=srv.url, timeout=120) as h:
         sid = new_manual(h)
         session = srv.manager.get(sid).session
-        for i in range(60_000):  # a long input log: the history is written when recording starts
+        for i in range(60_000):  # a long input history
             session.set_operator_goal([0.3, -0.05, -0.26 + 1e-7 * (i % 2)], [1, 0, 0, 0], 0.0)
         start, out = _in_thread(lambda: h.post(f"/api/sessions/{sid}/recording", json={"action": "start"}))
-        time.sleep(0.05)
         estop = h.post(f"/api/sessions/{sid}/estop")
         assert estop.status_code == 200 and estop.json()["status"] == "estopped"
-        assert start.is_alive()  # the e-stop of the same session did not wait for it
         start.join(120)
         assert out["result"].status_code == 200, out["result"].text
         stopped = h.post(f"/api/sessions/{sid}/recording", json={"action": "stop"}).json()
-        assert stopped["messages"] >= 60_000
+        assert stopped["messages"] < 1_000  # the snapshot, not 60,000 logged inputs
         h.delete(f"/api/sessions/{sid}")
 
 

@@ -110,35 +110,43 @@ def server(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Server]:
 
 
 @pytest.fixture(scope="session")
-def browser_context(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
-    """Headless Debian Chromium with a fresh user-data-dir (one context for all tests)."""
+def playwright_driver() -> Iterator[Any]:
+    """One Playwright for the whole run: the sync API refuses a second one while the first
+    runs (a browser of its own in a module would fail after the shared context started)."""
     if not CHROMIUM.exists():
         pytest.skip(f"{CHROMIUM} is missing (apt-get install chromium)")
     from playwright.sync_api import sync_playwright
 
-    profile = tmp_path_factory.mktemp("chromium-profile")
     with sync_playwright() as pw:
-        context = pw.chromium.launch_persistent_context(
-            str(profile),
-            executable_path=str(CHROMIUM),
-            headless=True,
-            args=CHROMIUM_ARGS,
-            viewport=VIEWPORT,
-        )
-        # Closed network: anything but the test server is refused at once, and recorded
-        # (the console must not need a CDN).
-        context.external_requests = []
+        yield pw
 
-        def refuse(route: Any) -> None:
-            context.external_requests.append(route.request.url)
-            route.abort()
 
-        # Only non-local URLs are intercepted: local traffic never waits for Python.
-        context.route(lambda url: not url.startswith(LOCAL), refuse)
-        try:
-            yield context
-        finally:
-            context.close()
+@pytest.fixture(scope="session")
+def browser_context(playwright_driver: Any, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Any]:
+    """Headless Debian Chromium with a fresh user-data-dir (one context for all tests)."""
+    pw = playwright_driver
+    profile = tmp_path_factory.mktemp("chromium-profile")
+    context = pw.chromium.launch_persistent_context(
+        str(profile),
+        executable_path=str(CHROMIUM),
+        headless=True,
+        args=CHROMIUM_ARGS,
+        viewport=VIEWPORT,
+    )
+    # Closed network: anything but the test server is refused at once, and recorded
+    # (the console must not need a CDN).
+    context.external_requests = []
+
+    def refuse(route: Any) -> None:
+        context.external_requests.append(route.request.url)
+        route.abort()
+
+    # Only non-local URLs are intercepted: local traffic never waits for Python.
+    context.route(lambda url: not url.startswith(LOCAL), refuse)
+    try:
+        yield context
+    finally:
+        context.close()
     shutil.rmtree(profile, ignore_errors=True)
 
 

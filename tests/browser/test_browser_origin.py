@@ -54,20 +54,17 @@ def attacker(server: Any) -> Iterator[str]:
 
 
 @pytest.fixture(scope="module")
-def browser() -> Iterator[Any]:
+def browser(playwright_driver: Any) -> Iterator[Any]:
     """Chromium that resolves rebind.test to 127.0.0.1 (a DNS-rebinding attacker's name)."""
-    from playwright.sync_api import sync_playwright
-
-    with sync_playwright() as pw:
-        b = pw.chromium.launch(
-            executable_path=str(CHROMIUM),
-            headless=True,
-            args=[*CHROMIUM_ARGS, "--host-resolver-rules=MAP rebind.test 127.0.0.1"],
-        )
-        try:
-            yield b
-        finally:
-            b.close()
+    b = playwright_driver.chromium.launch(
+        executable_path=str(CHROMIUM),
+        headless=True,
+        args=[*CHROMIUM_ARGS, "--host-resolver-rules=MAP rebind.test 127.0.0.1"],
+    )
+    try:
+        yield b
+    finally:
+        b.close()
 
 
 def test_foreign_page_cannot_stream_lock_or_post(server: Any, attacker: str, browser: Any) -> None:

@@ -1,6 +1,9 @@
 """The session manager: creates and deletes sessions and attaches them to the runner, the
 viewer hub, the control lock and the recordings folder; starts and stops recordings (the
-folder, `RecordingStore`, only keeps the files and their index)."""
+folder, `RecordingStore`, only keeps the files and their index).
+
+(long because it is the one owner of a session's lifetime: creation off the lock, the
+runner pool, viewers, control locks, recordings and their limits, memory return on delete)"""
 
 from __future__ import annotations
 

@@ -170,9 +170,9 @@ class RecordingAction(_Request):
     action: Literal["start", "stop"] = Field(description="start a new recording, or stop the one in progress")
     eyes_hz: float | None = Field(
         default=None,
-        gt=0,
+        ge=0.1,
         le=10,
-        description="start only: also record both eyes' images (JPEG, /telesar/eyes/*) at this rate [Hz], 0 < hz <= 10",
+        description="start only: also record both eyes' images (JPEG, /telesar/eyes/*) at this rate [Hz], 0.1 <= hz <= 10",
     )
     eyes_width: int = Field(default=320, ge=16, le=1280, description="eye image width [px]")
     eyes_height: int = Field(default=240, ge=16, le=960, description="eye image height [px]")

@@ -3,8 +3,10 @@ a recording can start from it and a session can move between workers."""
 
 from __future__ import annotations
 
+import base64
 import ctypes
 import json
+import pickle
 from typing import Any
 
 import numpy as np
@@ -62,6 +64,8 @@ def save_state(engine: CompiledEngine) -> bytes:
         "operator_state": s.operator_state,
         "driver_seen": s.watchdog.seen - s.total_ticks,
         "head": None if s.head is None else s.head.state(),  # issue 9: its servo is in the MJCF
+        # The passivity tool (issue 10) runs in Python (such batches take the Python tick).
+        "passivity": base64.b64encode(pickle.dumps(s.passivity.__dict__)).decode(),
     }
     text = json.dumps(head).encode()
     return b"".join([_BLOB_MAGIC, len(text).to_bytes(8, "little"), text, raw, engine.ring.tobytes(), *worlds])
@@ -97,6 +101,11 @@ def load_state(engine: CompiledEngine, blob: bytes) -> None:
     s.controllers = s._make_controllers(law, s.params)
     if s.head is not None and head.get("head") is not None:
         s.head.set_state(head["head"])
+    if head.get("passivity") is not None:
+        from telesar import safe_pickle  # admits only telesar and numpy classes
+
+        s.passivity.__dict__.update(safe_pickle.loads(base64.b64decode(head["passivity"])))
+    s.passivity.attach(s.controllers)
     if head["blend"] is None:
         s._blend_from = None
     else:

@@ -40,6 +40,7 @@ from typing import TYPE_CHECKING, Any
 import mujoco
 import numpy as np
 
+from telesar import safe_pickle
 from telesar.control import registry
 from telesar.control.base import SideController
 from telesar.errors import StateError
@@ -215,21 +216,7 @@ def _class_path(c: SideController) -> str:
     return f"{type(c).__module__}.{type(c).__qualname__}"
 
 
-class _Unpickler(pickle.Unpickler):
-    """Admits only the classes of telesar, numpy and a few builtin containers."""
-
-    SAFE = ("telesar.", "numpy", "collections", "copyreg", "_codecs")
-
-    def find_class(self, module: str, name: str) -> Any:
-        if module.startswith(self.SAFE) or (
-            module == "builtins" and name in ("set", "frozenset", "slice", "complex")
-        ):
-            return super().find_class(module, name)
-        raise StateError(f"the saved state holds a {module}.{name}, which it may not")
-
-
-def _unpickle(data: bytes) -> Any:
-    return _Unpickler(io.BytesIO(data)).load()
+_unpickle = safe_pickle.loads
 
 
 # -- the session -------------------------------------------------------------------------------
@@ -382,6 +369,7 @@ def restore(session: Session, blob: bytes) -> None:
         side.ft.last_true = p.unpack(ft["last_true"])
     s.channel.__dict__.update(_unpickle(p.unpack(meta["channel"]).tobytes()))
     s.passivity.__dict__.update(_unpickle(p.unpack(meta["passivity"]).tobytes()))
+    s.passivity.attach(s.controllers)  # the new controllers get the restored tool's hooks
     if s.head is not None and meta["head"] is not None:
         s.head.set_state(meta["head"])  # before the worlds: the baseline writes the model
     for w, saved in zip(s.rig.worlds, meta["worlds"], strict=True):
