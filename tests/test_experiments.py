@@ -134,7 +134,7 @@ def test_cli_all_is_keyed_by_name(
     )
     assert cli.main(["experiment", "all", "--json"]) == 0
     obj = json.loads(capsys.readouterr().out)
-    assert sorted(obj) == ["E1", "E2", "E3", "E4", "E5", "E6", "E7"]
+    assert sorted(obj) == ["E1", "E2", "E3", "E4", "E5", "E6"]  # E7, a sweep, runs by name
     assert obj["E2"]["experiment"] == "E2"
 
 

@@ -12,7 +12,7 @@ def _experiment(args: argparse.Namespace) -> int:
     from telesar.experiments import registry, report
     from telesar.experiments.parallel import run_many
 
-    names = registry.names() if args.name == "all" else [args.name]
+    names = registry.paper_names() if args.name == "all" else [args.name]
     results = run_many(names)  # raises with the valid names; one process per core
     if args.plot:
         from telesar.experiments import figures
@@ -109,7 +109,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="telesar", description=__doc__)
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("experiment", help="run one of the experiments headless (E1..E7, all)")
-    p.add_argument("name", help="E1, E2, E3, E4, E5, E6, E7 or all")
+    p.add_argument("name", help="E1, E2, E3, E4, E5, E6, E7, or all (the paper's E1-E6)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.add_argument(
         "--plot",

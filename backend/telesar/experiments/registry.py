@@ -24,8 +24,18 @@ EXPERIMENTS: dict[str, Callable[[], ExperimentResult]] = {
 }
 
 
+#: What `telesar experiment all` runs: the paper's experiments. E7, our stability map, is a
+#: sweep of 162 runs (~80 s of CPU): it runs by name.
+ALL = ("E1", "E2", "E3", "E4", "E5", "E6")
+
+
 def names() -> list[str]:
     return sorted(EXPERIMENTS)
+
+
+def paper_names() -> list[str]:
+    """The experiments of `all` (the paper's: E1-E6)."""
+    return list(ALL)
 
 
 def get(name: str) -> Callable[[], ExperimentResult]:
