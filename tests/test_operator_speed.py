@@ -19,9 +19,15 @@ from telesar.sim.session import Session, SessionConfig
 JUMP = np.array([0.18, 0.0, 0.0])  # [m], as in the issue: F_e peaks of 156-325 N at the wall
 
 
-def _jump(**speed: float) -> tuple[float, float, Session]:
+ENGINES = [
+    "python",
+    pytest.param("compiled", marks=pytest.mark.skipif(not engine_available(), reason="no C engine")),
+]
+
+
+def _jump(engine: str = "python", **speed: float) -> tuple[float, float, Session]:
     """Peak target speed [m/s] and peak |F_o| [N] of an 18 cm goal jump."""
-    s = Session(SessionConfig(scenario="telesar", engine="python"))
+    s = Session(SessionConfig(scenario="telesar", engine=engine))
     s.step(3000)
     s.set_operator_goal(s.operator.goal_p + JUMP, [1, 0, 0, 0], s.operator.swivel, **speed)
     v_peak = 0.0
@@ -33,10 +39,11 @@ def _jump(**speed: float) -> tuple[float, float, Session]:
     return v_peak, float(fo.max()), s
 
 
-def test_ramp_time_and_max_speed_slow_the_hand() -> None:
-    v_default, f_default, _ = _jump()
-    v_ramp, f_ramp, _ = _jump(ramp_time=1.0)
-    v_cap, _, _ = _jump(max_speed=0.1)
+@pytest.mark.parametrize("engine", ENGINES)
+def test_ramp_time_and_max_speed_slow_the_hand(engine: str) -> None:
+    v_default, f_default, _ = _jump(engine)
+    v_ramp, f_ramp, _ = _jump(engine, ramp_time=1.0)
+    v_cap, _, _ = _jump(engine, max_speed=0.1)
     assert v_ramp <= 0.18 / 1.0 + 1e-9 < v_default
     assert v_cap <= 0.1 + 1e-9
     assert f_ramp < 0.6 * f_default, (f_ramp, f_default)
@@ -51,7 +58,9 @@ def test_speed_arguments_are_checked() -> None:
         s.set_operator_goal(goal, [1, 0, 0, 0], 0.0, ramp_time=0.0)
     with pytest.raises(ParameterError, match="one of max_speed or ramp_time"):
         s.set_operator_goal(goal, [1, 0, 0, 0], 0.0, max_speed=0.1, ramp_time=1.0)
-    with TestClient(create_app(Settings(viewer=False, default_session=False))) as c:
+    with TestClient(
+        create_app(Settings(viewer=False, default_session=False, allowed_hosts="testserver"))
+    ) as c:
         sid = c.post("/api/sessions", json={"clock": "manual", "engine": "python"}).json()["id"]
         for body, field in (({"max_speed": 3}, "max_speed"), ({"ramp_time": -1}, "ramp_time")):
             r = c.put(f"/api/sessions/{sid}/operator", json={"position": [0.3, 0, -0.2], **body})
@@ -60,8 +69,9 @@ def test_speed_arguments_are_checked() -> None:
         assert r.status_code == 200, r.text
 
 
-def test_a_ramped_goal_replays_exactly(tmp_path: Path) -> None:
-    s = Session(SessionConfig(scenario="telesar", engine="python"))
+@pytest.mark.parametrize("engine", ENGINES)
+def test_a_ramped_goal_replays_exactly(tmp_path: Path, engine: str) -> None:
+    s = Session(SessionConfig(scenario="telesar", engine=engine))
     s.step(500)
     rec = start_recording(s, str(tmp_path / "ramp.mcap"))
     s.set_operator_goal(s.operator.goal_p + JUMP / 2, [1, 0, 0, 0], s.operator.swivel, ramp_time=0.5)
@@ -71,7 +81,13 @@ def test_a_ramped_goal_replays_exactly(tmp_path: Path) -> None:
 
 
 @pytest.mark.skipif(not engine_available(), reason="the compiled engine is not built here")
-def test_compiled_engine_refuses_a_speed_with_a_clear_message() -> None:
+def test_compiled_engine_ticks_a_slow_goal_in_python_then_returns_to_c() -> None:
+    """The C hand target has a fixed cap: while a slower goal is in force the compiled
+    session's batches take the Python tick, and C again once a goal at the cap comes."""
     s = Session(SessionConfig(scenario="dual_master", engine="compiled"))
-    with pytest.raises(ParameterError, match="engine='python'"):
-        s.set_operator_goal(s.operator.goal_p, [1, 0, 0, 0], 0.0, ramp_time=1.0)
+    assert s._engine.supported() is None
+    s.set_operator_goal(s.operator.goal_p, [1, 0, 0, 0], 0.0, ramp_time=1.0)
+    assert "max_speed" in (s._engine.supported() or "")
+    s.step(50)
+    s.set_operator_goal(s.operator.goal_p, [1, 0, 0, 0], 0.0)
+    assert s._engine.supported() is None

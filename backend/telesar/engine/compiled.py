@@ -50,6 +50,7 @@ from telesar.engine.library import load
 from telesar.engine.nominal import NominalArm, set_payload
 from telesar.kinematics import swivel as swivel_ik
 from telesar.sim import safety as safety_mod
+from telesar.sim.operator import MAX_TARGET_SPEED
 
 if TYPE_CHECKING:
     from telesar.sim.rig import Side
@@ -217,6 +218,8 @@ class CompiledEngine:
             return "a network model beyond a fixed delay is on (telesar.sim.network)"
         if self.session.passivity.active:
             return "a passivity tool is on (telesar.control.passivity)"
+        if self.session.operator.max_speed != MAX_TARGET_SPEED:  # the C target's cap is fixed
+            return "the operator's goal moves slower than the fixed cap (max_speed / ramp_time)"
         for c in self.session.controllers + (self.session._blend_from or ()):
             if type(c) not in _CONTROLLERS:
                 return f"the compiled engine has no controller {type(c).__name__}"

@@ -274,13 +274,8 @@ class Session:
         loop, at most MAX_TARGET_SPEED, or `max_speed` [m/s], or the speed that covers the
         distance from the target in `ramp_time` [s] (research: a large jump made gentle)."""
         speed = goal_speed(max_speed, ramp_time)
-        if (speed is not None or ramp_time is not None) and self._engine is not None:
-            # The C tick's hand target has the fixed MAX_TARGET_SPEED cap (issue 7's engine).
-            raise ParameterError(
-                "max_speed" if ramp_time is None else "ramp_time",
-                "the compiled engine's hand target moves at its fixed 1.5 m/s cap",
-                "a session created with engine='python' for a slower move",
-            )
+        # (The compiled engine's C hand target has the fixed MAX_TARGET_SPEED cap: while a
+        # slower goal is in force its batches take the Python tick, `CompiledEngine.supported`.)
         p, q, sw = hand_position(position), unit_quaternion(wxyz), swivel_angle(swivel)
         data: dict[str, Any] = {"position": p.tolist(), "wxyz": q.tolist(), "swivel": sw}
         with self.lock:
