@@ -495,7 +495,9 @@ def test_session_churn_returns_its_memory(srv: Served) -> None:
         for _ in range(20):
             cycle()
         grown = (rss_bytes() - start) / 2**20
-    assert grown < 10, f"{grown:.1f} MiB more after 20 create/delete cycles"
+    # The issue's bound is 20 MB after 100 cycles; a leak of the old size (~10 MB a cycle)
+    # is 200 MB here, far beyond the bound whatever the machine's load.
+    assert grown < 20, f"{grown:.1f} MiB more after 20 create/delete cycles"
 
 
 # -- 8. shutdown, and 9's access log, on `telesar serve` -------------------------------------------

@@ -104,6 +104,21 @@ def set_arms_visible(page: Any, visible: bool) -> int:
     return int(n)
 
 
+def settled(page: Any, clip: dict[str, float], timeout_ms: float = 30_000) -> bytes:
+    """A screenshot once the view has stopped changing (two shots 0.5 s apart differ in
+    < 0.1 % of pixels): software WebGL on a loaded machine renders late."""
+    last = page.screenshot(clip=clip, timeout=60_000)
+    waited = 0.0
+    while waited < timeout_ms:
+        page.wait_for_timeout(500)
+        waited += 500
+        shot = page.screenshot(clip=clip, timeout=60_000)
+        if (np.abs(decode(shot) - decode(last)).sum(axis=2) > 30).mean() < 0.001:
+            return shot
+        last = shot
+    return last
+
+
 def decode(png: bytes) -> np.ndarray:
     from PIL import Image
 
@@ -124,16 +139,17 @@ def test_viewer_renders_the_arms(viewer: Any, server: Any, shots: Path) -> None:
         for _ in range(ZOOM_STEPS):  # dolly towards the look-at point, between the two arms
             page.mouse.wheel(0, -200)
             page.wait_for_timeout(100)
-        page.wait_for_timeout(1500)
-        shown = page.screenshot(clip=clip, path=str(shots / "viewer-scene.png"), timeout=60_000)
+        shown = settled(page, clip)
+        (shots / "viewer-scene.png").write_bytes(shown)
         std, colours = image_stats(shown)
         assert std > 8 and colours > 30, f"the 3D view looks blank (grey std {std:.1f}, {colours} colours)"
         try:
             n = set_arms_visible(page, False)
-            hidden = page.screenshot(clip=clip, path=str(shots / "viewer-arms-hidden.png"), timeout=60_000)
+            hidden = settled(page, clip)
+            (shots / "viewer-arms-hidden.png").write_bytes(hidden)
         finally:
             set_arms_visible(page, True)
-        again = page.screenshot(clip=clip, timeout=60_000)
+        again = settled(page, clip)
     finally:
         server.post("/api/sessions/default/resume")
     assert n >= 6, f"only {n} arm body nodes in the scene"
