@@ -23,6 +23,7 @@ import argparse
 import asyncio
 import json
 import os
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -33,18 +34,10 @@ import numpy as np
 
 from _server import Server, free_port
 
-CHROMIUM = "/usr/bin/chromium"
-CHROMIUM_ARGS = [
-    "--no-sandbox",
-    "--disable-gpu",
-    "--use-angle=swiftshader",
-    "--enable-unsafe-swiftshader",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-    "--disable-quic",
-]
+# The browser tests' Chromium and its flags (root, no GPU, no network): one definition.
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "browser"))
+from browser_support import CHROMIUM, CHROMIUM_ARGS
+
 VIEW = {"width": 960, "height": 540}
 #: Where the head looks between trials [rad]: down at the table and the slave's hand.
 BASE = (-0.5, 0.7)
@@ -125,7 +118,7 @@ def motion_to_photon(trials: int, step_deg: float) -> dict[str, Any]:
         httpx.put(f"{url}/api/sessions/{sid}/head", json={"yaw": BASE[0], "pitch": BASE[1]}, timeout=30)
         time.sleep(1.0)
         with sync_playwright() as pw:
-            browser = pw.chromium.launch(executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS)
+            browser = pw.chromium.launch(executable_path=str(CHROMIUM), headless=True, args=CHROMIUM_ARGS)
             page = browser.new_page(viewport=VIEW)
             page.goto(f"{url}/hmd/?session={sid}")
             page.wait_for_function(

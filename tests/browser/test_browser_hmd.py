@@ -71,6 +71,17 @@ def _head(server: Any, sid: str) -> dict[str, Any]:
     return server.get(f"/api/sessions/{sid}/head")
 
 
+def _view_at_pan(page: Any, pan: float) -> bytes:
+    """The canvas once the page's head state shows pan [rad] (within 0.01) and a frame drew it."""
+    page.wait_for_function(
+        "(q) => { const h = window.__hmd.head; return h && Math.abs(h.q[0] - q) < 0.01; }",
+        arg=pan,
+        timeout=30_000,
+    )
+    page.wait_for_timeout(300)
+    return _canvas_png(page)
+
+
 def test_two_eye_views_turn_with_device_orientation(hmd: tuple[Any, str], server: Any, shots: Path) -> None:
     page, sid = hmd
     before = _canvas_png(page)
@@ -100,13 +111,7 @@ def test_two_eye_views_turn_with_device_orientation(hmd: tuple[Any, str], server
         "the robot head to follow the phone",
     )
     assert head["target"] == pytest.approx(want, abs=1e-6)
-    page.wait_for_function(
-        "(q) => { const h = window.__hmd.head; return h && Math.abs(h.q[0] - q) < 0.01; }",
-        arg=want[0],
-        timeout=30_000,
-    )
-    page.wait_for_timeout(300)
-    after = _canvas_png(page)
+    after = _view_at_pan(page, want[0])
     (shots / "hmd_after.png").write_bytes(after)
     l2, r2 = _halves(after)
     assert _non_blank(l2) and _non_blank(r2)
@@ -133,13 +138,7 @@ def test_mouse_drag_turns_the_head(hmd: tuple[Any, str], server: Any) -> None:
         30,
         "the robot head to follow the drag",
     )
-    page.wait_for_function(
-        "(q) => { const h = window.__hmd.head; return h && Math.abs(h.q[0] - q) < 0.01; }",
-        arg=want[0],
-        timeout=30_000,
-    )
-    page.wait_for_timeout(300)
-    after = _canvas_png(page)
+    after = _view_at_pan(page, want[0])
     l1, _ = _halves(before)
     l2, r2 = _halves(after)
     assert _non_blank(l2) and _non_blank(r2) and np.abs(l2 - l1).mean() > 5
