@@ -82,6 +82,12 @@ class Settings(BaseSettings):
         "per_session: one thread each",
     )
     # -- runner (telesar.sim.runner) --
+    runner_core: Literal["c", "python"] = Field(
+        "c",
+        description="c: each stepping worker's 1 kHz loop runs in the compiled engine's C core "
+        "without the GIL (telesar.engine.crunner; falls back to python when the engine is not "
+        "built); python: the loop in Python (telesar.sim.runner.Runner, the reference)",
+    )
     runner_workers: int = Field(
         default=0,
         ge=0,

@@ -56,9 +56,26 @@ def clock() -> FakeClock:
     return FakeClock()
 
 
+def _workers() -> list[Any]:
+    """The Python runner (the reference) and, when the engine is built, the C-core one:
+    every pacing test below holds for both."""
+    from telesar import engine
+
+    if not engine.available():
+        return [Runner]
+    from telesar.engine.crunner import CRunner
+
+    return [Runner, CRunner]
+
+
+@pytest.fixture(params=_workers(), ids=lambda w: w.__name__)
+def worker(request: pytest.FixtureRequest) -> Any:
+    return request.param
+
+
 @pytest.fixture()
-def runner(clock: FakeClock) -> Runner:
-    return Runner(batch=4, max_lag=0.1, clock=clock)
+def runner(clock: FakeClock, worker: Any) -> Runner:
+    return worker(batch=4, max_lag=0.1, clock=clock)  # type: ignore[no-any-return]
 
 
 def run_until(runner: Runner, clock: FakeClock, t: float) -> None:
@@ -204,8 +221,8 @@ def test_snapshot_is_shared_within_max_age(clock: FakeClock) -> None:
     assert h.snapshot(max_age=0.0) is not a
 
 
-def test_pool_spreads_sessions_over_workers(clock: FakeClock) -> None:
-    pool = RunnerPool(workers=2, clock=clock, priority="normal")
+def test_pool_spreads_sessions_over_workers(clock: FakeClock, worker: Any) -> None:
+    pool = RunnerPool(workers=2, clock=clock, priority="normal", worker=worker)
     handles = [pool.add(FakeSession(clock)) for _ in range(4)]
     assert [h.worker for h in handles] == [0, 1, 0, 1] and len(pool) == 4
     pool.remove(handles[0])
@@ -213,9 +230,9 @@ def test_pool_spreads_sessions_over_workers(clock: FakeClock) -> None:
     assert pool.add(FakeSession(clock)).worker == 0  # the emptier worker
 
 
-def test_worker_thread_paces_on_the_injected_clock(clock: FakeClock) -> None:
+def test_worker_thread_paces_on_the_injected_clock(clock: FakeClock, worker: Any) -> None:
     """The real loop in its thread, on a fake clock that jumps to each release."""
-    r = Runner(clock=clock, priority="normal")
+    r = worker(clock=clock, priority="normal")
     s = FakeSession(clock)
     h = r.add(s)
     r.start()

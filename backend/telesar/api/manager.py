@@ -118,6 +118,20 @@ def _freeze_heap() -> None:
     gc.freeze()
 
 
+def worker_class(settings: Settings) -> Any:
+    """The stepping worker's class: the C-core `CRunner` when asked for and built, else
+    the Python `Runner`."""
+    if settings.runner_core == "c":
+        from telesar import engine
+
+        if engine.available():
+            from telesar.engine.crunner import CRunner
+
+            return CRunner
+        log.warning("runner_core=c but the compiled engine is not built: the Python runner steps")
+    return Runner
+
+
 class SessionManager:
     """All sessions of the process."""
 
@@ -131,6 +145,7 @@ class SessionManager:
             max_lag=settings.max_lag_s,
             mode=settings.runner,
             priority=settings.runner_priority,
+            worker=worker_class(settings),
         )
         self.recordings = RecordingStore(
             settings.recordings_dir, settings.max_recording_seconds, settings.max_recording_bytes
@@ -267,7 +282,7 @@ class SessionManager:
         elif self.settings.runner == "shared":
             handle = self.shared.add(session, "realtime")
         else:
-            runner = Runner(
+            runner = worker_class(self.settings)(
                 name=f"telesar-runner-{sid}",
                 batch=self.settings.batch_ticks,
                 max_lag=self.settings.max_lag_s,

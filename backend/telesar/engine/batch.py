@@ -136,3 +136,32 @@ def step_many(sessions: list[Session], n: int, errors: list[BaseException | None
                 failed(i, exc)
                 continue
             left_of[i] -= e.state.ticks_done
+
+
+# -- windows: the ticks a C runner steps on its own (telesar.engine.crunner) ------------------
+def open_window(s: Session, e: CompiledEngine, most: int) -> int:
+    """Prepare the C state for the next ticks up to the next Python-side event (at most
+    `most`; the caller has checked `e.supported()`): due inputs applied, the operator
+    watchdog checked, the head's rate set at its boundary, noise and delivery drawn.
+    Returns the window's ticks; C runs them with `ts_advance`."""
+    s.command_head()  # before the inputs due, as `Session.step` orders them
+    _pre_tick(s)
+    k = s.head_chunk(_ticks_to_event(s, most))
+    e.sync_in()
+    e.draw_noise(k)
+    e._fill_delivery(k)
+    st = e.state
+    st.ticks_todo, st.ticks_done, st.trip = k, 0, 0
+    return k
+
+
+def close_window(s: Session, e: CompiledEngine) -> None:
+    """After C ran some (or none) of a window's ticks: the Python objects made current,
+    the rng left where the ticks used it, a fault reported, a due state recorded."""
+    st = e.state
+    if st.ticks_done > 0:
+        _post_batch(s, e)
+        s.check_head()
+    else:
+        e.rewind_noise(0)
+    st.ticks_todo = st.ticks_done = 0

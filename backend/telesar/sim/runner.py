@@ -579,7 +579,7 @@ def default_workers() -> int:
 
 class RunnerPool:
     """Sessions spread over `workers` stepping workers (threads); a new session goes to
-    the worker holding the fewest sessions."""
+    the worker holding the fewest sessions. `worker` makes a worker (default `Runner`)."""
 
     def __init__(
         self,
@@ -589,11 +589,12 @@ class RunnerPool:
         mode: str = "shared",
         clock: Clock = WALL,
         priority: Policy = "fifo",
+        worker: Callable[..., Any] | None = None,
     ) -> None:
         count = workers if workers > 0 else default_workers()
+        make = Runner if worker is None else worker  # e.g. telesar.engine.crunner.CRunner
         self.workers = [
-            Runner(f"telesar-runner-{i}", batch, max_lag, mode, clock, priority, index=i)
-            for i in range(count)
+            make(f"telesar-runner-{i}", batch, max_lag, mode, clock, priority, index=i) for i in range(count)
         ]
 
     def add(self, session: Steppable, clock: ClockKind = "realtime") -> SessionRunner:

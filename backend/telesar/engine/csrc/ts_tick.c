@@ -502,6 +502,17 @@ void ts_run(ts_session **sessions, int64_t count) {
   }
 }
 
+/* The runner's stepping (ts_runner.h): more ticks of the window Python prepared. */
+int64_t ts_advance(ts_session *s, int64_t n) {
+  int64_t done = 0;
+  while (done < n && s->ticks_done < s->ticks_todo && s->trip == TS_TRIP_NONE) {
+    tick(s, s->ticks_done);
+    s->ticks_done++;
+    done++;
+  }
+  return done;
+}
+
 /* ---- exact save / restore of an MjData (state in and out) ------------------------------- */
 /* Everything before `buffer` (sizes, counters, warnings, time), the main buffer, and the used
  * part of the arena. Returns the bytes needed (out may be NULL to ask). */

@@ -1,0 +1,617 @@
+"""A stepping worker whose 1 kHz loop runs in C (issue 7: the runner out of the interpreter).
+
+`telesar.sim.runner.Runner` comes back to Python every millisecond for every session (the
+pacing, the Python side of each batch), which costs ~40-60 us of the GIL per session-tick
+and makes every tick wait for whatever thread holds the GIL. `CRunner` has the same
+interface and pacing rules (`telesar.sim.runner` docstring: release, due, lateness,
+bounded catch-up, `max_lag`), but its loop is one C call (`ts_runner_loop`, csrc/
+ts_runner.c) that holds no GIL: it sleeps until the next release, steps every released tick
+of its sessions from a *window* of ticks Python prepared, and books lateness and cost.
+
+A window is what `Session.step` would do between two Python events: the ticks up to the
+next scheduled input, operator watchdog transition, recorded state or head command
+boundary (`telesar.engine.batch.open_window`), at most `WINDOW` ticks, with their noise and
+channel delivery drawn. Python looks at a session only when
+- the window runs low (`LOW` ticks left: the next one is prepared before C runs out), ends,
+  or a tick trips a fault (C asks; the service thread answers);
+- any Python code takes `session.lock` (an input, an e-stop, a snapshot, a telemetry read):
+  the session's lock is a `WindowLock`, which holds the slot's C mutex (C skips the session
+  meanwhile), closes the open window (`sync_out`, the rng rewound to the ticks used, a
+  fault reported, a state recorded) so the Python objects are current, and on release opens
+  the next window. So every reader and input path of a Session works unchanged, and a run
+  is tick for tick the one `Session.step` gives (the tests compare them bit for bit).
+- the session is one the C tick does not run (the Python engine, or a batch the compiled
+  engine hands to the Python tick, `CompiledEngine.supported()`): C paces it and asks the
+  service thread to step its released ticks (as `Runner` does).
+
+Threads: the C loop (a Python thread whose body is the GIL-free `ts_runner_loop` call, at
+the priority `raise_priority` grants) and a service thread (same priority) that waits
+without the GIL for C's requests and for snapshot requests. With a fake clock (tests) no
+C loop runs: `cycle()` / `run_pass()` make one pass at the clock's time and service it,
+exactly like `Runner`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import logging
+import threading
+import time
+from typing import Any
+
+import numpy as np
+
+from telesar.control.base import DT
+from telesar.engine import batch
+from telesar.engine.library import load
+from telesar.sim.clock import WALL, Clock
+from telesar.sim.priority import Policy, raise_priority
+from telesar.sim.runner import (
+    _LADDER_S,
+    IDLE_WAIT,
+    LATE_LADDER_MS,
+    SATURATED,
+    STATS_MAX_AGE,
+    WINDOW,
+    YIELD,
+    ClockKind,
+    SessionRunner,
+    _ms,
+    _quantile,
+)
+from telesar.sim.steppable import Steppable, step_all
+
+log = logging.getLogger("telesar.runner")
+
+I64, P, D = ctypes.c_int64, ctypes.c_void_p, ctypes.c_double
+#: Longest window [ticks] (100 ms): bounds the noise drawn ahead and a fault's report delay.
+WINDOW_TICKS = 100
+#: Ticks left in a window when C asks for the next one (the service thread's deadline).
+LOW = 50
+#: Longest wait [s] of the service thread between requests (it also re-checks `stop`).
+SERVICE_WAIT = 0.05
+_NO_RELEASE = 2**63 - 1
+_SLOTS = 256
+_RTF = 40
+
+
+class Pace(ctypes.Structure):
+    """`ts_pace` (csrc/ts_runner.h): one session's pacing state, owned here, read by C."""
+
+    _fields_ = [
+        ("s", P),
+        ("live", I64),
+        ("python", I64),
+        ("need", I64),
+        ("low", I64),
+        ("due", I64),
+        ("t0_ns", I64),
+        ("d", I64),
+        ("batch", I64),
+        ("max_lag_ns", I64),
+        ("ticks", I64),
+        ("overruns", I64),
+        ("slipped", I64),
+        ("count", I64),
+        ("stepping_ns", I64),
+        ("hist", I64 * (len(LATE_LADDER_MS) + 1)),
+        ("late", D * WINDOW),
+        ("cost", D * WINDOW),
+        ("rtf_n", I64),
+        ("rtf_t", D * _RTF),
+        ("rtf_k", D * _RTF),
+    ]
+
+
+def _lib() -> ctypes.CDLL:
+    lib = load()
+    if getattr(lib, "_runner_ready", False):
+        return lib
+    sig: dict[str, tuple[Any, list[Any]]] = {
+        "ts_runner_new": (P, [P, I64]),
+        "ts_runner_free": (None, [P]),
+        "ts_runner_add": (I64, [P, P]),
+        "ts_runner_remove": (None, [P, I64]),
+        "ts_runner_lock": (None, [P, I64]),
+        "ts_runner_unlock": (None, [P, I64]),
+        "ts_runner_pass": (I64, [P, I64]),
+        "ts_runner_loop": (None, [P, I64, I64, I64]),
+        "ts_runner_wake": (None, [P]),
+        "ts_runner_stop": (None, [P]),
+        "ts_runner_rearm": (None, [P]),
+        "ts_runner_wait_service": (I64, [P, I64]),
+        "ts_runner_post_service": (None, [P]),
+        "ts_pace_book": (None, [P, P, I64, I64, D]),
+        "ts_runner_busy_ns": (I64, [P]),
+        "ts_runner_passes": (I64, [P]),
+        "ts_runner_yields": (I64, [P]),
+        "ts_monotonic_ns": (I64, []),
+    }
+    for name, (res, args) in sig.items():
+        fn = getattr(lib, name)
+        fn.restype, fn.argtypes = res, args
+    lib._runner_ready = True
+    return lib
+
+
+class WindowLock:
+    """`session.lock` of a session a `CRunner` holds: a re-entrant lock that, held from
+    outside, also holds the session's C slot (so C does not step it) with its window closed
+    (the Python objects current), and opens the next window when released."""
+
+    def __init__(self, handle: CSessionRunner, inner: Any) -> None:
+        self._handle = handle
+        self._inner = inner  # the session's own re-entrant lock
+        self._depth = 0
+        self.detached = False  # removed from the runner: a plain lock again
+
+    def acquire(self, blocking: bool = True, timeout: float = -1) -> bool:
+        if not self._inner.acquire(blocking, timeout):
+            return False
+        self._depth += 1
+        if self._depth == 1 and not self.detached:
+            try:
+                self._handle._hold()
+            except BaseException:
+                self._depth -= 1
+                self._inner.release()
+                raise
+        return True
+
+    def release(self) -> None:
+        try:
+            if self._depth == 1 and not self.detached:
+                self._handle._let_go()
+        finally:
+            self._depth -= 1
+            self._inner.release()
+
+    __enter__ = acquire
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
+
+
+class CSessionRunner(SessionRunner):
+    """The `CRunner`'s handle on one session: `SessionRunner`'s interface, its pacing
+    state in a C `Pace` struct."""
+
+    def __init__(self, session: Steppable, runner: CRunner, clock: ClockKind = "realtime") -> None:
+        self._runner = runner
+        self.pace = Pace()
+        self.pace.batch = runner.batch
+        self.pace.max_lag_ns = round(runner.max_lag * 1e9)
+        self.slot = -1
+        self._window = False  # a window is open in the C state
+        self._pending: BaseException | None = None  # an error of opening a window
+        self._late_v = np.ctypeslib.as_array(self.pace.late)
+        self._cost_v = np.ctypeslib.as_array(self.pace.cost)
+        self.stepping = 0.0  # [s] Python stepped for it (python mode)
+        super().__init__(session, clock, runner.mode, runner.clock)
+        self.wlock = WindowLock(self, session.lock)
+
+    # -- the window (with the session's inner lock held, depth 1) ---------------------------
+    def _hold(self) -> None:
+        lib = self._runner.lib
+        if self.slot >= 0:
+            lib.ts_runner_lock(self._runner.core, self.slot)  # ctypes: without the GIL
+        try:
+            self._close()
+        except BaseException:
+            if self.slot >= 0:
+                lib.ts_runner_unlock(self._runner.core, self.slot)
+            raise
+
+    def _let_go(self) -> None:
+        try:
+            self._open()
+        finally:
+            if self.slot >= 0:
+                self._runner.lib.ts_runner_unlock(self._runner.core, self.slot)
+                self._runner.lib.ts_runner_wake(self._runner.core)
+
+    def _close(self) -> None:
+        if not self._window:
+            return
+        self._window = False
+        e = getattr(self.session, "_engine", None)
+        if e is not None:
+            batch.close_window(self.session, e)  # type: ignore[arg-type]
+
+    def _open(self) -> None:
+        p = self.pace
+        p.live = int(self._live and self.slot >= 0)
+        p.need = 0
+        if not p.live or self._pending is not None:
+            return
+        e = getattr(self.session, "_engine", None)
+        if e is None or e.supported() is not None:
+            p.python, p.s = 1, None  # C paces it, Python steps its ticks
+            return
+        try:
+            k = batch.open_window(self.session, e, WINDOW_TICKS)  # type: ignore[arg-type]
+        except Exception as exc:  # an input due now failed: the service thread pauses it
+            self._pending = exc
+            p.live = 0
+            p.need = 1
+            self._runner.lib.ts_runner_post_service(self._runner.core)
+            return
+        p.python, p.s = 0, e.ptr.value
+        p.low = LOW if k > LOW else 0
+        self._window = True
+
+    # -- pacing -----------------------------------------------------------------------------
+    def _anchor(self) -> None:
+        """Re-anchor at now (with the slot held, or before it is added)."""
+        if not hasattr(self, "pace"):
+            return
+        p = self.pace
+        p.t0_ns = self._runner.now_ns()
+        p.d = 0
+        p.rtf_n = 0
+        self._stats = None
+
+    def pause(self) -> None:
+        with self.lock:
+            self._paused = True
+            self._mark_paused(True)  # takes session.lock: the window closes, none opens
+            self.invalidate()
+            self._stats = None
+
+    def resume(self) -> None:
+        with self.lock:
+            if self._paused:
+                with self.session.lock:
+                    self._paused = False
+                    self.session.paused = False
+                    self.error = None
+                    self._pending = None
+                    self._anchor()
+                self.invalidate()
+        self._notify()
+
+    def reset(self) -> None:
+        with self.lock, self.session.lock:
+            self.session.reset()
+            self._anchor()
+            self.invalidate()
+        self._notify()
+
+    def _notify(self) -> None:
+        if self.slot >= 0:
+            self._runner.lib.ts_runner_wake(self._runner.core)
+
+    def live_tick(self) -> int:
+        """The session's tick count now (the C state's while a window is open)."""
+        e = getattr(self.session, "_engine", None)
+        if self._window and e is not None:
+            return int(e.state.tick)
+        return int(self.session.tick)
+
+    def prefetch(self) -> None:
+        self._wanted = True
+        self._runner.lib.ts_runner_post_service(self._runner.core)
+
+    def _fresh(self, max_age: float, min_tick: int | None) -> Any:
+        cached = self._snap
+        if cached is None or cached[2] != self._gen:
+            return None
+        tick = self.live_tick()
+        if min_tick is not None and cached[1] < min_tick:
+            return None
+        young = self.clock == "realtime" and self.timebase.monotonic() - cached[0] <= max_age
+        if young or cached[1] == tick:
+            return cached[3]
+        return None
+
+    # -- service (the service thread, or the pass of a fake-clock test) ---------------------
+    def _service(self) -> None:
+        """Answer C's request: close the window that ran low, ended or tripped and open
+        the next one; pause the session if opening one failed."""
+        if self._pending is not None:
+            exc, self._pending = self._pending, None
+            with self.lock:
+                log.error("session tick failed; pausing it: %r", exc)
+                self._fail(exc)
+            return
+        with self.lock, self.session.lock:  # holds the slot: the window closes, then opens
+            self.pace.due = 0
+
+    def stats(self) -> dict[str, Any]:
+        now = self.timebase.monotonic()
+        cached = self._stats
+        if cached is not None and now - cached[0] < STATS_MAX_AGE:
+            return dict(cached[1])
+        p = self.pace
+        n = min(int(p.count), WINDOW)
+        out: dict[str, Any] = {
+            "clock": self.clock,
+            "mode": self.mode,
+            "paused": self._paused,
+            "ticks": int(p.ticks) if self.clock == "realtime" else self.ticks,
+            "overruns": int(p.overruns),
+            "slipped_ticks": int(p.slipped),
+            "window_ticks": n,
+            "rtf": None,
+            "behind_ms": None,
+            "lateness_ms": None,
+            "tick_ms": None,
+            "error": self.error,
+            "worker": self.worker,
+            "priority": self.priority,
+            "late_ticks": None,
+            "core": "c",
+        }
+        if n:
+            cost = np.sort(self._cost_v[:n])
+            out["tick_ms"] = {"mean": _ms(cost.mean()), "p99": _ms(_quantile(cost, 0.99))}
+        if self.clock == "realtime":
+            hist = list(p.hist)
+            beyond = np.cumsum(hist[1:][::-1])[::-1].tolist()
+            out["late_ticks"] = {f"{t:g}": int(c) for t, c in zip(LATE_LADDER_MS, beyond, strict=True)}
+            m = min(int(p.rtf_n), _RTF)
+            if m >= 2 and not self._paused:
+                first, last = (int(p.rtf_n) - m) % _RTF, (int(p.rtf_n) - 1) % _RTF
+                w0, k0, w1, k1 = p.rtf_t[first], p.rtf_k[first], p.rtf_t[last], p.rtf_k[last]
+                if w1 > w0:
+                    out["rtf"] = round((k1 - k0) * DT / (w1 - w0), 4)
+            if not self._paused:
+                due = (self._runner.now_ns() - p.t0_ns) * 1e-9 / DT
+                out["behind_ms"] = _ms(max(0.0, due - p.d) * DT)
+            if n:
+                late = np.sort(self._late_v[:n])
+                out["lateness_ms"] = {
+                    "p50": _ms(_quantile(late, 0.5)),
+                    "p99": _ms(_quantile(late, 0.99)),
+                    "max": _ms(late[-1]),
+                }
+        else:
+            speed = self._manual_speed
+            out["rtf"] = None if speed is None else round(speed, 4)
+        self._stats = (now, out)
+        return dict(out)
+
+
+class CRunner:
+    """One stepping worker with its loop in C; the interface of `telesar.sim.runner.Runner`."""
+
+    def __init__(
+        self,
+        name: str = "telesar-runner",
+        batch: int = 4,
+        max_lag: float = 0.1,
+        mode: str = "shared",
+        clock: Clock = WALL,
+        priority: Policy = "fifo",
+        index: int | None = None,
+    ) -> None:
+        if batch < 1:
+            raise ValueError(f"batch must be >= 1 tick, got {batch}")
+        self.lib = _lib()
+        self.name, self.batch, self.max_lag, self.mode = name, batch, max_lag, mode
+        self.clock = clock
+        self.policy: Policy = priority
+        self.index = index
+        self.priority: str | None = None
+        self.fake = clock is not WALL
+        ladder = (ctypes.c_double * len(_LADDER_S))(*_LADDER_S)
+        self.core = ctypes.c_void_p(self.lib.ts_runner_new(ladder, int(self.fake)))
+        if not self.core.value:
+            raise MemoryError("ts_runner_new failed")
+        self._handles: tuple[CSessionRunner, ...] = ()
+        self._lock = threading.Lock()
+        self._wake = threading.Event()  # fake-clock loop only
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self._awake_since = clock.monotonic()
+        self._started = clock.monotonic()
+        self._busy0 = 0
+        self.calls = 0  # step_all calls of python-mode sessions
+        self._turn = 0
+        self._yields = 0
+
+    def __del__(self) -> None:
+        core, self.core = getattr(self, "core", None), ctypes.c_void_p(None)
+        if core is not None and core.value and not self._threads:
+            self.lib.ts_runner_free(core)
+
+    # -- time -------------------------------------------------------------------------------
+    def now_ns(self) -> int:
+        return time.monotonic_ns() if not self.fake else self.to_ns(self.clock.monotonic())
+
+    def to_ns(self, t: float) -> int:
+        """A time of the runner's clock [s] in the C core's nanoseconds."""
+        if not self.fake:
+            return round(t * 1e9)  # WALL is time.monotonic: CLOCK_MONOTONIC, as C reads it
+        return round(t * 1e9)
+
+    # -- sessions ---------------------------------------------------------------------------
+    def add(self, session: Steppable, clock: ClockKind = "realtime") -> CSessionRunner:
+        """Hold `session`; a realtime one starts advancing at once."""
+        if len(self._handles) >= _SLOTS:
+            raise RuntimeError(f"a worker holds at most {_SLOTS} sessions")
+        h = CSessionRunner(session, self, clock)
+        h._wake = self._wake
+        h._publisher = self.alive
+        h.worker, h.priority = self.index, self.priority
+        session.lock = h.wlock  # type: ignore[misc]  # from now on the window's lock
+        with h.wlock:
+            slot = int(self.lib.ts_runner_add(self.core, ctypes.byref(h.pace)))
+            if slot < 0:
+                raise RuntimeError("the C runner has no free slot")
+            h.slot = slot
+            self.lib.ts_runner_lock(self.core, slot)  # as `_hold` would have: released below
+            h._anchor()
+        with self._lock:
+            self._handles = (*self._handles, h)
+        self._kick()
+        return h
+
+    def remove(self, handle: SessionRunner) -> None:
+        """Stop stepping `handle`'s session (waits for a pass stepping it)."""
+        assert isinstance(handle, CSessionRunner)
+        with handle.lock:
+            with handle.session.lock:  # the window closes; none opens once removed
+                handle.removed = True
+            if handle.slot >= 0:
+                self.lib.ts_runner_remove(self.core, handle.slot)
+            with handle.wlock._inner:  # not the window lock itself: the slot is gone
+                handle.wlock.detached = True
+                handle.slot = -1
+                handle.session.lock = handle.wlock._inner  # type: ignore[misc]
+        with self._lock:
+            self._handles = tuple(h for h in self._handles if h is not handle)
+
+    def __len__(self) -> int:
+        return len(self._handles)
+
+    def alive(self) -> bool:
+        return bool(self._threads) and all(t.is_alive() for t in self._threads)
+
+    def load(self) -> float:
+        """Fraction of time the worker spent stepping since start."""
+        busy = (self.lib.ts_runner_busy_ns(self.core) - self._busy0) * 1e-9
+        busy += sum(h.stepping for h in self._handles)
+        return busy / max(self.clock.monotonic() - self._started, 1e-9)
+
+    @property
+    def yields(self) -> int:
+        """Sleeps of a saturated worker (the C loop's and the fake-clock loop's)."""
+        return self._yields + int(self.lib.ts_runner_yields(self.core))
+
+    def _kick(self) -> None:
+        self.lib.ts_runner_wake(self.core)
+        self.lib.ts_runner_post_service(self.core)
+        self._wake.set()
+
+    # -- threads ----------------------------------------------------------------------------
+    def start(self) -> None:
+        if self._threads:
+            return
+        self._stop.clear()
+        self.lib.ts_runner_rearm(self.core)
+        self._started = self.clock.monotonic()
+        self._busy0 = self.lib.ts_runner_busy_ns(self.core)
+        if self.fake:
+            targets = [(self._fake_loop, self.name)]
+        else:
+            targets = [(self._c_loop, self.name), (self._service_loop, f"{self.name}-service")]
+        self._threads = [threading.Thread(target=f, name=n, daemon=True) for f, n in targets]
+        for t in self._threads:
+            t.start()
+
+    def stop(self, timeout: float = 2.0) -> None:
+        self._stop.set()
+        self._wake.set()
+        self.lib.ts_runner_stop(self.core)
+        for t in self._threads:
+            t.join(timeout)
+        self._threads = []
+
+    def _granted(self) -> None:
+        self.priority = raise_priority(self.policy)
+        for h in self._handles:
+            h.priority = self.priority
+
+    def _c_loop(self) -> None:
+        self._granted()
+        log.info("runner %s (C loop): priority %s", self.name, self.priority)
+        ns = 1_000_000_000
+        self.lib.ts_runner_loop(self.core, round(IDLE_WAIT * ns), round(SATURATED * ns), round(YIELD * ns))
+
+    def _service_loop(self) -> None:
+        raise_priority(self.policy)
+        wait = round(SERVICE_WAIT * 1e9)
+        while not self._stop.is_set():
+            self.lib.ts_runner_wait_service(self.core, wait)  # without the GIL
+            if self._stop.is_set():
+                break
+            try:
+                self.service()
+            except Exception:  # a bug here must not stop the worker's other sessions
+                log.exception("runner %s: service failed", self.name)
+
+    def _fake_loop(self) -> None:
+        self._granted()
+        while not self._stop.is_set():
+            try:
+                self.cycle()
+            except Exception:
+                log.exception("runner %s failed", self.name)
+                self.clock.sleep_until(self.clock.monotonic() + 0.01, self._stop)
+
+    # -- passes -----------------------------------------------------------------------------
+    def service(self, publish: bool = True) -> None:
+        """Answer every slot that asks: step the released ticks of the sessions C does not
+        tick (in one `step_all` per round, as `Runner` does), close and open the windows of
+        the others; then take the snapshots readers want."""
+        handles = self._handles
+        asking = [h for h in handles if h.pace.need and not h.removed]
+        stepped = [h for h in asking if h.pace.python and h.pace.due > 0 and h._pending is None]
+        if stepped:
+            self._step_python(stepped)
+        for h in asking:
+            if h not in stepped:
+                h._service()
+        if not publish:
+            return
+        first = self._turn % max(len(handles), 1)
+        self._turn += 1
+        for h in handles[first:] + handles[:first]:
+            if h._wanted and not h.removed:
+                h._publish()
+
+    def _step_python(self, due: list[CSessionRunner]) -> None:
+        """Step the released ticks of python-mode sessions: `step_all` rounds of the
+        fewest ticks any of them has due, with every handle's and session's lock held
+        (the slots too), lateness booked at each call's end."""
+        clock = self.clock
+        with contextlib.ExitStack() as held:
+            for h in due:
+                held.enter_context(h.lock)
+                held.enter_context(h.session.lock)  # type: ignore[arg-type]
+            live = [h for h in due if h._live]
+            while live:
+                k = min(int(h.pace.due) for h in live)
+                t = clock.monotonic()
+                errors = step_all([h.session for h in live], k)
+                end = clock.monotonic()
+                self.calls += 1
+                share = (end - t) / (k * len(live))
+                for h, err in zip(live, errors, strict=True):
+                    h.stepping += share * k
+                    if err is None:
+                        self.lib.ts_pace_book(self.core, ctypes.byref(h.pace), k, self.to_ns(end), share)
+                        h.pace.due -= k
+                    else:
+                        log.error("session tick failed; pausing it: %r", err)
+                        h.pace.due = 0
+                        h._fail(err)
+                live = [h for h in live if h.pace.due > 0 and h._live]
+            for h in due:
+                h.pace.due = 0
+
+    def run_pass(self) -> float:
+        """One pass at the clock's time: open windows, step every released tick (at most
+        `batch` per session), service. Returns the next release time [s] (inf: none)."""
+        self.service(publish=False)  # snapshots are taken after the ticks, below
+        nxt = int(self.lib.ts_runner_pass(self.core, self.now_ns()))
+        self.service()
+        return float("inf") if nxt >= _NO_RELEASE else nxt * 1e-9
+
+    def cycle(self) -> float:
+        """One pass, then sleep until the next release (or a wake-up), or for `YIELD` if
+        saturated; as `Runner.cycle`."""
+        self._wake.clear()
+        next_release = self.run_pass()
+        clock = self.clock
+        now = clock.monotonic()
+        if next_release > now:
+            clock.sleep_until(min(next_release, now + IDLE_WAIT), self._wake)
+            self._awake_since = clock.monotonic()
+        elif now - self._awake_since > SATURATED:
+            self._yields += 1
+            clock.sleep_until(now + YIELD)
+            self._awake_since = clock.monotonic()
+        return next_release
