@@ -300,6 +300,11 @@ class RunnerStats(_Response):
         "0, 0.25, 0.5, 1, 1.5, 2, 3, 5, 10, 20, 50, 100 (keys); differences over a span give the "
         "exact share of its ticks within each bound",
     )
+    core: Literal["c", "python"] | None = Field(
+        default=None,
+        description="where the worker's 1 kHz loop runs: c (the compiled engine's runner core, "
+        "no GIL between Python events) or python (the reference runner); null for manual sessions",
+    )
 
 
 class Explanation(_Response):
