@@ -9,6 +9,7 @@ determinism, exact state save/restore, and `replay` of a compiled recording.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
@@ -82,7 +83,35 @@ def lockstep(config: SessionConfig, script: Script, ticks: int) -> tuple[Session
         rc, rr = com.telemetry.window(1), ref.telemetry.window(1)
         for f in fields:
             _close(rc[f], rr[f], f"{where} telemetry {f}")
+        _same_head(com, ref, where)
     return ref, com
+
+
+def _head_bits(s: Session) -> dict[str, np.ndarray]:
+    """The head's controller state and its servo's MjData entries (rate command, set-point,
+    joint state)."""
+    h = s.head
+    assert h is not None
+    d = s.rig.remote.data
+    return {
+        "ctrl": d.ctrl[h.act_ids].copy(),
+        "act": d.act[h.act_adr].copy(),
+        "q": d.qpos[h.qpos_adr].copy(),
+        "qd": d.qvel[h.dof_adr].copy(),
+        "target": h.target.copy(),
+        "velocity": h.velocity.copy(),
+        "hold": np.full(2, np.nan) if h.hold is None else h.hold.copy(),
+    }
+
+
+def _same_head(a: Session, b: Session, where: str) -> None:
+    """Both engines' heads bit for bit: the rate command is the same floating-point
+    operations on the same state, and the head's joints are a tree of their own."""
+    if a.head is None:
+        return
+    ha, hb = _head_bits(a), _head_bits(b)
+    for k in ha:
+        assert ha[k].tobytes() == hb[k].tobytes(), f"{where} head {k}: {ha[k]} != {hb[k]}"
 
 
 TELESAR = SessionConfig(scenario="telesar")
@@ -319,3 +348,58 @@ def test_python_channel_mirrors_the_compiled_line() -> None:
             xa = np.array([f.pose.x for f in a])
             xb = np.array([f.pose.x for f in b])
             assert np.allclose(xa, xb, rtol=0, atol=1e-9)
+
+
+# -- the slave head (issue 9): its rate command and runaway check in the C tick ---------------
+def _look(tick: int, yaw: float, pitch: float) -> Script:
+    return _at(tick, lambda s: s.set_head(yaw=yaw, pitch=pitch))
+
+
+def _holding(s: Session) -> bool:
+    return s.head is not None and s.head.hold is not None
+
+
+def test_lockstep_head_inputs_and_estop_while_it_moves() -> None:
+    """Head inputs off and on a command boundary (tick 90: applied before that tick's
+    command in both engines), the arms moving too, then an e-stop with the head at speed:
+    it brakes at once in both."""
+    script = _both(
+        _swivel_goal([0.02, 0.0, 0.02], 0.1),
+        _look(23, 0.9, -0.3),
+        _look(90, -0.4, 0.5),
+        _at(203, lambda s: s.estop("test")),
+    )
+    ref, com = lockstep(TELESAR, script, 300)
+    assert com.status == "estopped" and _holding(com) and _holding(ref)
+    assert ref.head is not None and np.max(np.abs(ref.head.q())) > 0.1  # it did turn
+
+
+def test_lockstep_head_brakes_at_the_next_boundary_after_a_fault() -> None:
+    """An arm fault while the head turns: both engines brake the head at the next command
+    boundary (tick 70), not before."""
+    seen: list[tuple[int, bool, bool]] = []
+
+    def blow_up(s: Session) -> None:
+        s.rig.worlds[1].data.qvel[0] = 40.0  # the slave faster than UNSTABLE_SPEED
+
+    def watch(k: int, s: Session) -> None:
+        if s.config.engine == "compiled":
+            seen.append((s.total_ticks, s.fault is not None, _holding(s)))
+
+    _ref, com = lockstep(TELESAR, _both(_look(10, 1.0, 0.4), _at(63, blow_up), watch), 90)
+    assert com.status == "faulted" and "joint speed" in (com.fault or "")
+    faulted = [t for t, f, _ in seen if f]
+    held = [t for t, _, h in seen if h]
+    assert faulted[0] == 64 and held[0] == 71  # the command of tick 70 braked; seen after it
+
+
+def test_lockstep_head_runaway_trips_alike() -> None:
+    """A runaway head faults both engines at the same tick with the same reason."""
+
+    def fling(s: Session) -> None:
+        h = s.head
+        assert h is not None
+        s.rig.remote.data.qvel[h.dof_adr[1]] = 15.0  # > RUNAWAY_SPEED = 10 rad/s
+
+    _ref, com = lockstep(TELESAR, _both(_look(5, 0.5, 0.2), _at(37, fling)), 60)  # same tick: lockstep
+    assert re.fullmatch(r"head head_tilt_joint: joint speed 1\d\.\d rad/s > 10 rad/s", com.fault or "")

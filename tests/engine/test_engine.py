@@ -144,3 +144,65 @@ def test_the_c_batch_runs_without_the_gil() -> None:
         sys.setswitchinterval(old)
         t.join()
     assert after > before
+
+
+@needs_engine
+def test_a_batch_over_head_command_boundaries_is_one_c_call(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The head's rate command and runaway check run in the C tick: `step(n)` and
+    `step_compiled` of n ticks with head boundaries inside make one C call, and the head
+    comes out bit for bit as the Python engine's (one tick per call) and the arms as the
+    compiled engine's one tick per call."""
+    lib = engine.load()
+    calls: list[int] = []
+    real = lib.ts_run
+
+    def counted(ptrs: object, count: int) -> None:
+        calls.append(count)
+        real(ptrs, count)
+
+    def run(s: Session, how: str) -> None:
+        """The script: a head input off a boundary, a long run, an e-stop, a run; stepped
+        one tick per call ("ticks"), by `step(n)` ("step") or with `other` ("batch")."""
+        for ticks, action in ((23, None), (437, "look"), (95, "estop")):
+            if action == "look":
+                s.set_head(yaw=0.7, pitch=-0.3)
+            elif action == "estop":
+                s.estop("test")
+            before = len(calls)
+            if how == "ticks":
+                for _ in range(ticks):
+                    s.step(1)
+            elif how == "batch":
+                assert engine.step_compiled([s, other], ticks) == [None, None]
+                assert calls[before:] == [2]  # both sessions in one C call
+            else:
+                s.step(ticks)
+                assert calls[before:] == [1]
+
+    monkeypatch.setattr(lib, "ts_run", counted)
+    ref = Session(SessionConfig(engine="python"))
+    one = Session(SessionConfig(engine="compiled"))
+    alone = Session(SessionConfig(engine="compiled"))
+    together, other = Session(SessionConfig(engine="compiled")), Session(SessionConfig(engine="compiled"))
+    run(ref, "ticks")
+    run(one, "ticks")
+    run(alone, "step")
+    run(together, "batch")
+    assert other.total_ticks == together.total_ticks == ref.total_ticks == 555
+    for s in (ref, one, alone, together):
+        assert s.status == "estopped" and s.head is not None and s.head.hold is not None
+
+    def head(s: Session) -> bytes:
+        h, d = s.head, s.rig.remote.data
+        assert h is not None
+        parts = (d.qpos[h.qpos_adr], d.qvel[h.dof_adr], d.act[h.act_adr], d.ctrl[h.act_ids], h.target, h.hold)
+        return b"".join(np.asarray(p).tobytes() for p in parts)
+
+    for s in (one, alone, together):
+        assert head(s) == head(ref)
+    for s in (alone, together):
+        assert s.rig.remote.data.qpos.tobytes() == one.rig.remote.data.qpos.tobytes()
+        wa, wb = one.telemetry.window(555), s.telemetry.window(555)
+        for f in wa:
+            assert wa[f].tobytes() == wb[f].tobytes(), f
+    assert abs(ref.head.q()[0]) > 0.1  # type: ignore[union-attr]  # it did turn

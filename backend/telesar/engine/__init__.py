@@ -19,7 +19,8 @@ Modules: `library` (loading and checks), `layout` (ctypes mirrors of the C struc
 `compiled` (one session's C state and its sync with the Session's objects), `batch` (the
 Python side of a batch around the C call), `state_io` (the whole state as bytes); the C
 sources are in csrc/ (ts_tick.c the tick, ts_algebra.c the arm algebra, ts_kernels.c the
-adapters to the sensor, swivel, operator and safety kernels).
+adapters to the sensor, swivel, operator and safety kernels, ts_head.c the slave head's
+rate command and runaway check).
 """
 
 from __future__ import annotations
@@ -50,20 +51,14 @@ def step_compiled(sessions: Sequence[Session], n: int) -> list[BaseException | N
     from telesar.engine.batch import step_many
 
     errors: list[BaseException | None] = [None] * len(sessions)
-    # A session whose head command boundary falls inside these n ticks steps alone
-    # (`Session.step` splits at it), so a run never depends on its batching.
-    compiled = [
-        i for i, s in enumerate(sessions) if getattr(s, "_engine", None) is not None and s.head_chunk(n) == n
-    ]
+    # The head's rate command and runaway check are in the C tick (csrc/ts_head.c), so a
+    # batch runs over head command boundaries.
+    compiled = [i for i, s in enumerate(sessions) if getattr(s, "_engine", None) is not None]
     with contextlib.ExitStack() as locks:
         for i in compiled:  # as Session.step: inputs wait for the tick boundary
             locks.enter_context(sessions[i].lock)
         sub: list[BaseException | None] = [None] * len(compiled)
-        for i in compiled:  # issue 9: the head's servo rate, as Session.step sets it
-            sessions[i].command_head()
         step_many([sessions[i] for i in compiled], n, sub)
-        for i in compiled:
-            sessions[i].check_head()
         for i, err in zip(compiled, sub, strict=True):
             errors[i] = err
     done = set(compiled)

@@ -9,6 +9,11 @@ switch engines between two ticks. The plant worlds are the Session's own MjData 
 (C gets their pointers); the controllers use their own nominal MjModel/MjData per arm,
 built from the arm's MJCF (the file Pinocchio reads), never the plant's.
 
+The slave head's rate command (every head period, after the tick's due inputs) and its
+runaway check are in the C tick (csrc/ts_head.c, as sim/head.py `Head`), so a batch runs
+over head command boundaries; the e-stop's immediate brake is an input (Python, between
+batches), and `sync_in` / `sync_out` carry the head's target, rate and brake.
+
 What stays in Python, at batch boundaries and exactly as `Session._tick` does it: inputs
 scheduled for a tick (playback), the operator watchdog (freeze / damp transitions), writing
 recorded states every `record_every` ticks, and formatting and reporting a fault. A batch
@@ -49,6 +54,7 @@ from telesar.engine import layout
 from telesar.engine.library import load
 from telesar.engine.nominal import NominalArm, set_payload
 from telesar.kinematics import swivel as swivel_ik
+from telesar.sim import head as head_mod
 from telesar.sim import safety as safety_mod
 from telesar.sim.operator import MAX_TARGET_SPEED
 
@@ -119,6 +125,7 @@ class CompiledEngine:
         st.safe_damping = safety_mod.SAFE_DAMPING
         st.unstable_speed = safety_mod.UNSTABLE_SPEED
         st.blend_ticks = round(blend_time / DT)
+        self._fill_head()
         # channel ring: the delay line plus the frame of this tick
         st.delay = session.channel.delay_ticks
         st.ring_cap = st.delay + 2
@@ -157,6 +164,20 @@ class CompiledEngine:
         self._tel_buf = buf  # kept alive while C holds its address
         st = self.state
         st.tel_buf, st.tel_capacity, st.tel_width = buf.ctypes.data, buf.shape[0], buf.shape[1]
+
+    def _fill_head(self) -> None:
+        """The slave head's addresses and limits (sim/head.py); its controller state is
+        synchronised with the Session's `Head` every batch."""
+        st, head = self.state, self.session.head
+        st.head_period = head_mod.PERIOD
+        st.head_speed, st.head_accel = head_mod.SPEED_LIMIT, head_mod.ACCEL_LIMIT
+        st.head_runaway = head_mod.RUNAWAY_SPEED
+        st.has_head = int(head is not None)
+        if head is None:
+            return
+        st.head_world = next(w for w, world in enumerate(self.session.rig.worlds) if world is head.world)
+        sv = self.sv
+        sv["head_dof"][:], sv["head_act"][:], sv["head_actadr"][:] = head.dof_adr, head.act_ids, head.act_adr
 
     def _fill_arm(self, a: layout.Arm, side: Side, layer: safety_mod.SafetyLayer, nom: NominalArm) -> None:
         nom.fill(a)
@@ -259,6 +280,8 @@ class CompiledEngine:
         st.estopped, st.faulted = int(s.estopped), int(s.fault is not None)
         st.damped = int(s.operator_state == "damped")
         st.op_engaged = int(s.operator.engaged)
+        if s.head is not None:  # set by inputs, the e-stop's brake and Python ticks
+            self._head_in(s.head)
         if s.telemetry._buf is not self._tel_buf:
             self._bind_telemetry()
         marks = self._marks_out
@@ -316,6 +339,14 @@ class CompiledEngine:
         st.tel_count = s.telemetry.count
         self._channel_in()
         st.saturated = int(s.saturated)
+
+    def _head_in(self, head: head_mod.Head) -> None:
+        st, sv = self.state, self.sv
+        sv["head_target"][:] = head.target
+        sv["head_velocity"][:] = head.velocity
+        st.head_holding = int(head.hold is not None)
+        if head.hold is not None:
+            sv["head_hold"][:] = head.hold
 
     def _operator_in(self) -> None:
         op, st, sv = self.session.operator, self.state, self.sv
@@ -406,6 +437,10 @@ class CompiledEngine:
             s.operator_q = q
         al = s.aligner
         al.active, al.elapsed = bool(st.align_active), st.align_elapsed
+        if s.head is not None:
+            h = s.head
+            h.target, h.velocity = sv["head_target"].copy(), sv["head_velocity"].copy()
+            h.hold = sv["head_hold"].copy() if st.head_holding else None
         tel = s.telemetry
         tel.count = count = st.tel_count
         if count:
@@ -518,6 +553,8 @@ class CompiledEngine:
         sides = (s.rig.master, s.rig.slave)
         if code == layout.TRIP_TORQUE:
             return "non-finite torque command"
+        if code == layout.TRIP_HEAD:
+            return head_mod.runaway_reason(st.trip_joint, st.trip_value)
         if code == layout.TRIP_NONFINITE:
             return f"{s.rig.worlds[st.trip_arm].scene}: simulation became non-finite; restored the last finite state"
         if code == layout.TRIP_SPEED:

@@ -17,7 +17,7 @@ FRAME = 32  # TS_FRAME
 F_X, F_R, F_XD, F_FORCE, F_TH3, F_TH3D, F_HAS_TH3, F_HAS_R = 0, 3, 12, 18, 24, 25, 26, 27
 
 LAW_IDS = {"impedance": 0, "symmetric": 1, "force_feedback": 2}
-TRIP_NONE, TRIP_TORQUE, TRIP_NONFINITE, TRIP_SPEED, TRIP_PINNED, TRIP_ENERGY = range(6)
+TRIP_NONE, TRIP_TORQUE, TRIP_NONFINITE, TRIP_SPEED, TRIP_PINNED, TRIP_ENERGY, TRIP_HEAD = range(7)
 
 
 class Arm(ctypes.Structure):
@@ -189,6 +189,19 @@ class SessionState(ctypes.Structure):
         ("noise_pos", I),
         ("ticks_todo", I),
         ("ticks_done", I),
+        ("has_head", I),
+        ("head_world", I),
+        ("head_period", I),
+        ("head_dof", I * 2),
+        ("head_act", I * 2),
+        ("head_actadr", I * 2),
+        ("head_speed", D),
+        ("head_accel", D),
+        ("head_runaway", D),
+        ("head_target", D * 2),
+        ("head_velocity", D * 2),
+        ("head_hold", D * 2),
+        ("head_holding", I),
     ]
 
 
@@ -205,6 +218,7 @@ def check(lib: ctypes.CDLL) -> None:
         7: ctypes.sizeof(SwivelGeom),
         8: Arm.s_lo.offset,
         9: SessionState.op_omega.offset,
+        10: SessionState.head_target.offset,
     }
     for which, value in expected.items():
         got = lib.ts_layout_check(which)

@@ -13,12 +13,17 @@ stops at its limits and the state says `clamped`). The servo itself is in the MJ
 (`intvelocity` actuators: a set-point integrated from a rate command, kept in that usable
 range, a PD law of 600 N m/rad and 6 N m s/rad with gravity feed-forward, the torque
 saturated at 2.0 N m), so every engine that steps the world runs it, the compiled one
-too. This module gives the rate command at a fixed 100 Hz (every `HEAD_PERIOD` = 10 ticks
-of `total_ticks`, whatever the stepping calls, so a run and its replay do not depend on
-how ticks are batched): towards the target, at most SPEED_LIMIT, changing by at most
-ACCEL_LIMIT, braking in time and never past the target within the period. An e-stop sets
-the rate to 0 at once, a fault at the next period boundary (<= 10 ms): the set-point
-stops and the head holds still there (a brake); inputs are refused until reset.
+too. This module gives the rate command at a fixed 100 Hz (at the start of each tick whose
+`total_ticks` is a multiple of `PERIOD` = 10, after that tick's due inputs, whatever the
+stepping calls, so a run and its replay do not depend on how ticks are batched): towards
+the target, at most SPEED_LIMIT, changing by at most ACCEL_LIMIT, braking in time and never
+past the target within the period. An e-stop sets the rate to 0 at once, a fault at the
+next period boundary (<= 10 ms): the set-point stops and the head holds still there (a
+brake); inputs are refused until reset. After every tick a joint faster than
+RUNAWAY_SPEED faults the session (`check`).
+
+This class is the reference: the compiled tick (engine/csrc/ts_head.c) runs the same
+command and check with the same floating-point operations in the same order.
 """
 
 from __future__ import annotations
@@ -48,6 +53,8 @@ ACCEL_LIMIT = 60.0
 WALL_MARGIN = math.radians(3.0)
 #: Joint speed [rad/s] that counts as a runaway (the session faults).
 RUNAWAY_SPEED = 2.5 * SPEED_LIMIT
+#: Period [ticks of 1 ms] of the rate command: 100 Hz, at multiples of `total_ticks`.
+PERIOD = 10
 #: Input ranges accepted from the operator [rad] (before clamping to the joints).
 YAW_MAX = math.pi
 PITCH_MAX = math.pi / 2
@@ -80,6 +87,11 @@ class HeadSnapshot:
     right: EyePose
     seq: int
     holding: bool  # e-stop / fault brake
+
+
+def runaway_reason(joint: int, speed: float) -> str:
+    """The fault reason of a runaway head: `joint` 0 pan, 1 tilt, at `speed` [rad/s]."""
+    return f"head {JOINTS[joint]}: joint speed {speed:.1f} rad/s > {RUNAWAY_SPEED:g} rad/s"
 
 
 def yaw_pitch_from_wxyz(wxyz: Array) -> tuple[float, float, float]:
@@ -272,11 +284,11 @@ class Head:
         return self.velocity
 
     def check(self) -> str | None:
-        """A reason to fault the session (a runaway head), or None."""
-        qd = self.qd()
-        i = int(np.argmax(np.abs(qd)))
-        if abs(qd[i]) > RUNAWAY_SPEED:
-            return f"head {JOINTS[i]}: joint speed {abs(qd[i]):.1f} rad/s > {RUNAWAY_SPEED:g} rad/s"
+        """A reason to fault the session (a runaway head), or None (after each tick)."""
+        speed = [abs(v) for v in self.world.data.qvel[self.dof_adr].tolist()]
+        top = max(speed)  # the first of the fastest, as the C kernel ts_runaway picks it
+        if top > RUNAWAY_SPEED:
+            return runaway_reason(speed.index(top), top)
         return None
 
     def snapshot(self) -> HeadSnapshot:

@@ -40,6 +40,7 @@ from telesar.sim.align import Aligner
 from telesar.sim.channel import Channel
 from telesar.sim.config import ENGINES, Environment, SessionConfig, config_to_dict
 from telesar.sim.eyes import EyeState
+from telesar.sim.head import PERIOD as HEAD_PERIOD
 from telesar.sim.head import Head, validate_input
 from telesar.sim.inputs import environment_with, goal_speed, hand_position, swivel_angle, unit_quaternion
 from telesar.sim.journal import InputJournal, R, Recorder
@@ -71,9 +72,6 @@ MASTER_TIP_SPEED = 2.0
 #: watchdog has frozen the target and the inputs still do not come back.
 HOLD_DAMPING = 0.02
 STATUSES = ("running", "aligning", "paused", "faulted", "estopped")
-#: Period [ticks of 1 ms] of the head servo's rate command (issue 9): 100 Hz, set at
-#: total_ticks multiples of it, so a run does not depend on how its ticks are batched.
-HEAD_PERIOD = 10
 
 _PI = math.pi
 _TWO_PI = 2.0 * math.pi
@@ -356,7 +354,7 @@ class Session:
         with self.lock:
             if not self.estopped:
                 self.estopped = True
-                self.command_head(force=True)  # the head brakes now, not at its next period
+                self._command_head()  # the head brakes now, not at its next period
                 self._log("estop", {"source": source})
                 self.journal.event(self.total_ticks, "estop", source)
         self._emit("estop", {"source": source})
@@ -489,34 +487,16 @@ class Session:
     def step(self, n: int = 1) -> None:
         """Advance n ticks of 1 ms."""
         with self.lock:
-            left = n
-            while left > 0:  # in chunks that end at the head's command period boundaries
-                k = self.head_chunk(left)
-                self.command_head()
-                self._advance(k)
-                self.check_head()
-                left -= k
+            self._advance(n)
 
     # -- the head (issue 9): its servo is in the MJCF, so either engine steps it; its rate
-    # command is set every HEAD_PERIOD ticks, at multiples of total_ticks, whatever the
-    # stepping calls (`step`, the runner's batches through `telesar.engine.step_compiled`).
-    def head_chunk(self, n: int) -> int:
-        """How many of the next n ticks run before the head's next command boundary."""
-        if self.head is None:
-            return n
-        return min(n, HEAD_PERIOD - self.total_ticks % HEAD_PERIOD)
-
-    def command_head(self, force: bool = False) -> None:
-        """At a command boundary (or when `force`d: the e-stop brakes at once), set the head
-        servo's rate for the next period (call with the lock held)."""
-        if self.head is not None and (force or self.total_ticks % HEAD_PERIOD == 0):
+    # command is part of the tick (`_tick`, the compiled tick: engine/csrc/ts_head.c), set
+    # at the ticks whose total_ticks is a multiple of HEAD_PERIOD, after their due inputs.
+    def _command_head(self) -> None:
+        """Set the head servo's rate for the next period (call with the lock held): at a
+        command boundary, and at once on an e-stop (the brake)."""
+        if self.head is not None:
             self.head.command(HEAD_PERIOD, self.estopped or self.fault is not None, DT)
-
-    def check_head(self) -> None:
-        """Fault the session if the head runs away (after a stepping call)."""
-        reason = None if self.head is None or self.fault is not None else self.head.check()
-        if reason:
-            self._trip(reason)
 
     def _advance(self, n: int) -> None:
         # -- engine dispatch (issue 7): the compiled engine runs the same tick in C.
@@ -544,6 +524,8 @@ class Session:
                 self._operator_frozen()
             else:
                 self._operator_damped()
+        if self.total_ticks % HEAD_PERIOD == 0:
+            self._command_head()
         self.operator.advance()
         mm, sm = self._measure(ms), self._measure(ss)
         self._update_swivel(mm)
@@ -593,6 +575,9 @@ class Session:
             w.step()
         for broken in self.guard.check():
             self._trip(broken)
+        runaway = None if self.head is None else self.head.check()
+        if runaway:
+            self._trip(runaway)
         if self.fault is None and not self.estopped:
             for layer, m in ((sm_layer, mm), (ss_layer, sm)):
                 reason = layer.check(m.q, m.qd)

@@ -155,6 +155,7 @@ int64_t ts_layout_check(int64_t which) {
     case 7: return (int64_t)sizeof(ts_swivel_geom);
     case 8: return (int64_t)offsetof(ts_arm, s_lo);
     case 9: return (int64_t)offsetof(ts_session, op_omega);
+    case 10: return (int64_t)offsetof(ts_session, head_target);
     default: return -1;
   }
 }

@@ -17,15 +17,6 @@
 
 #ifndef M_PI
 #define M_PI 3.14159265358979323846 /* -std=c11 does not define it */
-/* Exact save / restore of an MjData: the header before `buffer`, the buffer and the used
- * arena. ts_save_data returns the bytes needed (out NULL or too small: nothing written);
- * ts_load_data returns 0, or -1 for a blob of another model. */
-int64_t ts_save_data(const mjData *d, char *out, int64_t cap);
-int64_t ts_load_data(mjData *d, const char *in, int64_t len);
-
-/* n mj_steps of each of `count` worlds and nothing else (the physics floor, benchmarks). */
-void ts_step_worlds(mjModel **m, mjData **d, int64_t count, int64_t n);
-
 #endif
 
 #define TS_ABI 1
@@ -43,7 +34,8 @@ enum {
   TS_TRIP_NONFINITE = 2, /* world `trip_arm` became non-finite (restored) */
   TS_TRIP_SPEED = 3,     /* arm `trip_arm` joint `trip_joint` faster than UNSTABLE_SPEED */
   TS_TRIP_PINNED = 4,    /* arm `trip_arm` joint `trip_joint` pinned at its torque limit */
-  TS_TRIP_ENERGY = 5     /* arm `trip_arm` kinetic energy `trip_value` too large */
+  TS_TRIP_ENERGY = 5,    /* arm `trip_arm` kinetic energy `trip_value` too large */
+  TS_TRIP_HEAD = 6       /* head joint `trip_joint` (0 pan, 1 tilt) at `trip_value` rad/s */
 };
 
 /* One arm: its controller's nominal model, task, plant binding, sensors, safety layer. */
@@ -146,6 +138,16 @@ typedef struct {
   double *noise;
   int64_t noise_len, noise_pos;
   int64_t ticks_todo, ticks_done;
+  /* the slave's stereo head (sim/head.py Head): its servo (intvelocity actuators) is in the
+   * plant world `head_world`; the tick sets the set-points' rates [rad/s] every head_period
+   * ticks and checks for a runaway. Joints 0 pan, 1 tilt. */
+  int64_t has_head, head_world, head_period;
+  int64_t head_dof[2], head_act[2], head_actadr[2]; /* qvel, ctrl and act addresses */
+  double head_speed, head_accel, head_runaway;      /* SPEED_LIMIT, ACCEL_LIMIT, RUNAWAY_SPEED */
+  double head_target[2];   /* [rad] the clamped operator input */
+  double head_velocity[2]; /* [rad/s] the rate command in force */
+  double head_hold[2];     /* [rad] the brake's set-point, if head_holding */
+  int64_t head_holding;
 } ts_session;
 
 int ts_abi(void);
@@ -168,6 +170,13 @@ void ts_arm_gravity(ts_arm *a, const double *q, int payload, double *g);
 void ts_arm_mass(ts_arm *a, const double *q, int payload, double *M);
 void ts_arm_jacobian_full(ts_arm *a, double *Jfull);
 void ts_arm_jdot_qdot(ts_arm *a, const double *qd, double *jdq);
+
+/* Fault the session (the first reason of a batch is the one reported; no-op if faulted). */
+void ts_trip(ts_session *s, int64_t code, int64_t arm, int64_t joint, double value);
+
+/* The head's rate command (Head.command) and runaway check (Head.check): ts_head.c. */
+void ts_head_command(ts_session *s);
+void ts_head_check(ts_session *s);
 
 /* Run ticks_todo ticks of each session, in order; a session stops early after a tick that
  * tripped a fault. The ticks run are in ticks_done. */

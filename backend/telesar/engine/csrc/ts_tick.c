@@ -5,7 +5,8 @@
  * swivel IK (telesar) -> channel (delay ring) -> aligner -> law (impedance with the 7-DOF
  * modified scheme, symmetric, force feedback), bumpless blend, hold damping, finite check
  * -> safety shaping -> torques, hand and wire wrenches -> mj_step of each plant world ->
- * state watchdogs -> telemetry row. Inputs, the operator watchdog, scheduled inputs and
+ * state watchdogs -> telemetry row. The head's rate command runs first at its period
+ * boundaries, its runaway check with the watchdogs (ts_head.c). Inputs, the operator watchdog, scheduled inputs and
  * recording happen in Python between calls (the batch ends where one is due).
  */
 #include <math.h>
@@ -329,7 +330,7 @@ static void align_frame(ts_session *s, const ts_arm *slave, double *f) {
   if (s->align_elapsed >= s->align_duration) s->align_active = 0;
 }
 
-static void trip(ts_session *s, int64_t code, int64_t arm, int64_t joint, double value) {
+void ts_trip(ts_session *s, int64_t code, int64_t arm, int64_t joint, double value) {
   if (s->faulted) return;
   s->faulted = 1;
   s->trip = code;
@@ -382,6 +383,7 @@ static void record(ts_session *s) {
 /* ---- the tick ----------------------------------------------------------------------------- */
 static void tick(ts_session *s, int64_t k) {
   ts_arm *ma = &s->arm[0], *sa = &s->arm[1];
+  if (s->has_head && s->total_ticks % s->head_period == 0) ts_head_command(s); /* after the due inputs (Python) */
   tk_operator_advance(s);
   measure(s, ma);
   measure(s, sa);
@@ -431,7 +433,7 @@ static void tick(ts_session *s, int64_t k) {
       for (int64_t i = 0; i < ma->nv; i++) tm[i] = tm[i] - s->hold_damping * ma->tau_max[i] * ma->qd[i];
     /* One sum per arm: finite iff every torque is (short of 1e308 N m). */
     if (!isfinite(ts_py_sum((int)ma->nv, tm) + ts_py_sum((int)sa->nv, ts))) {
-      trip(s, TS_TRIP_TORQUE, -1, -1, 0.0);
+      ts_trip(s, TS_TRIP_TORQUE, -1, -1, 0.0);
       safe_torque(s, ma, tm);
       safe_torque(s, sa, ts);
     }
@@ -460,7 +462,7 @@ static void tick(ts_session *s, int64_t k) {
       memset(d->qvel, 0, (size_t)m->nv * sizeof(double));
       d->warning[mjWARN_BADQACC].number = 0;
       mj_forward(m, d);
-      trip(s, TS_TRIP_NONFINITE, w, -1, 0.0);
+      ts_trip(s, TS_TRIP_NONFINITE, w, -1, 0.0);
     } else {
       memcpy(gq, d->qpos, (size_t)m->nq * sizeof(double));
       memcpy(gv, d->qvel, (size_t)m->nv * sizeof(double));
@@ -471,15 +473,16 @@ static void tick(ts_session *s, int64_t k) {
     double qd[TS_NV], top;
     int j;
     for (int64_t i = 0; i < a->nv; i++) qd[i] = a->pd->qvel[a->dof_adr[i]];
-    if (ts_runaway((int)a->nv, qd, s->unstable_speed, &j, &top)) trip(s, TS_TRIP_SPEED, side, j, top);
+    if (ts_runaway((int)a->nv, qd, s->unstable_speed, &j, &top)) ts_trip(s, TS_TRIP_SPEED, side, j, top);
   }
+  ts_head_check(s);
   if (!s->faulted && !s->estopped) {
     for (int side = 0; side < 2; side++) {
       int64_t joint;
       double value;
       int64_t why = tk_safety_check(&s->arm[side], s->dt, &joint, &value);
       if (why) {
-        trip(s, why, side, joint, value);
+        ts_trip(s, why, side, joint, value);
         break;
       }
     }
