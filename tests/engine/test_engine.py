@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from c_calls import count_c_calls
 
 from telesar import engine
 from telesar.errors import ParameterError
@@ -152,13 +153,7 @@ def test_a_batch_over_head_command_boundaries_is_one_c_call(monkeypatch: pytest.
     `step_compiled` of n ticks with head boundaries inside make one C call, and the head
     comes out bit for bit as the Python engine's (one tick per call) and the arms as the
     compiled engine's one tick per call."""
-    lib = engine.load()
-    calls: list[int] = []
-    real = lib.ts_run
-
-    def counted(ptrs: object, count: int) -> None:
-        calls.append(count)
-        real(ptrs, count)
+    calls = count_c_calls(monkeypatch)
 
     def run(s: Session, how: str) -> None:
         """The script: a head input off a boundary, a long run, an e-stop, a run; stepped
@@ -179,7 +174,6 @@ def test_a_batch_over_head_command_boundaries_is_one_c_call(monkeypatch: pytest.
                 s.step(ticks)
                 assert calls[before:] == [1]
 
-    monkeypatch.setattr(lib, "ts_run", counted)
     ref = Session(SessionConfig(engine="python"))
     one = Session(SessionConfig(engine="compiled"))
     alone = Session(SessionConfig(engine="compiled"))

@@ -291,6 +291,7 @@ class CompiledEngine:
                 if not all(a is b for a, b in zip(now, marks, strict=True)):
                     self._operator_in()  # only the operator changed (a goal or scripted target)
                     self._marks_out = self._marks()
+                self._script_in()
                 return
         self._marks_out = None
         rig = s.rig
@@ -339,6 +340,27 @@ class CompiledEngine:
         st.tel_count = s.telemetry.count
         self._channel_in()
         st.saturated = int(s.saturated)
+        self._script_in()
+
+    def _script_in(self) -> None:
+        """Point the C tick at the session's operator script from this tick on (sim/script.py)."""
+        st, script = self.state, self.session._script
+        i = 0 if script is None else st.total_ticks - script.first
+        if script is None or not 0 <= i < len(script.rows):
+            st.script, st.script_rows = None, 0
+            return
+        st.script = script.rows.ctypes.data + i * script.rows.strides[0]
+        st.script_rows = len(script.rows) - i
+
+    def _script_out(self) -> None:
+        """After a batch that ran scripted targets: the goal at the target, as set_target
+        leaves it; a script whose ticks are all done is dropped."""
+        s, st = self.session, self.state
+        op = s.operator
+        op.goal_p, op.goal_R, op.goal_swivel = op.p.copy(), op.R.copy(), op.swivel
+        op.scripted = True
+        if s._script is not None and st.total_ticks >= s._script.end:
+            s._script = None
 
     def _head_in(self, head: head_mod.Head) -> None:
         st, sv = self.state, self.sv
@@ -428,6 +450,8 @@ class CompiledEngine:
         op.v, op.w = sv["op_v"].copy(), sv["op_w"].copy()
         op.swivel, op.swivel_rate = st.op_swivel, st.op_swivel_rate
         op.wrench = sv["op_wrench"].copy()
+        if st.script and st.ticks_done:
+            self._script_out()
         s.theta3 = st.theta3 if st.has_theta3 else None
         s._theta3_prev = st.theta3_prev if st.has_theta3_prev else None
         s.theta3d, s.phi_measured = st.theta3d, st.phi_measured

@@ -12,6 +12,7 @@ D, I, P = ctypes.c_double, ctypes.c_int64, ctypes.c_void_p  # noqa: E741
 NV = 8  # TS_NV
 NQ = 48  # TS_NQ
 FRAME = 32  # TS_FRAME
+SCRIPT = 20  # TS_SCRIPT: a scripted operator target p[3], R[9] (row-major), v[3], w[3], swivel, rate
 #: Offsets in a channel frame (ts_tick.c F_*): pose x [m] (3, or 1 for the arc task),
 #: R (9, row-major), xd (dim), force (dim), theta3 [rad], theta3d [rad/s], and two flags.
 F_X, F_R, F_XD, F_FORCE, F_TH3, F_TH3D, F_HAS_TH3, F_HAS_R = 0, 3, 12, 18, 24, 25, 26, 27
@@ -202,6 +203,8 @@ class SessionState(ctypes.Structure):
         ("head_velocity", D * 2),
         ("head_hold", D * 2),
         ("head_holding", I),
+        ("script", P),
+        ("script_rows", I),
     ]
 
 

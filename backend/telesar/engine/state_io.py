@@ -121,6 +121,7 @@ def load_state(engine: CompiledEngine, blob: bytes) -> None:
             setattr(st.arm[i], k, v)
     for k, v in keep.items():
         setattr(st, k, v)
+    st.script, st.script_rows = None, 0  # an operator script is not part of the state (sim/script.py)
     for i in range(2):
         st.wm[i], st.wd[i] = keep_w[0][i], keep_w[1][i]
     engine.ring[...] = np.frombuffer(ring, dtype=np.float64).reshape(engine.ring.shape)

@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from telesar.arms.rotation import cross3
+from telesar.sim import script
 
 Array = np.ndarray
 
@@ -40,23 +41,47 @@ def min_jerk(t: float, t0: float, duration: float) -> tuple[float, float]:
 
 def waypoints(
     p0: Array, R0: Array, moves: Sequence[tuple[float, float, Array]], swivel: float = 0.0
-) -> Trajectory:
+) -> Waypoints:
     """Piecewise minimum-jerk moves of the position: (start time [s], duration [s], new
     position [m]); the orientation stays R0."""
-    starts = [np.asarray(p0, float)]
-    for _, _, p in moves:
-        starts.append(np.asarray(p, float))
+    return Waypoints(p0, R0, moves, swivel)
 
-    def sample(t: float) -> HandSample:
+
+class Waypoints:
+    """The trajectory of `waypoints`: a `Trajectory`, and `rows` samples it at many ticks at
+    once (the same floating-point operations per element, so the same bits)."""
+
+    def __init__(
+        self, p0: Array, R0: Array, moves: Sequence[tuple[float, float, Array]], swivel: float
+    ) -> None:
+        self.starts = [np.asarray(p0, float)] + [np.asarray(p, float) for _, _, p in moves]
+        self.moves = [(t0, dur) for t0, dur, _ in moves]
+        self.R0, self.swivel = R0, swivel
+
+    def __call__(self, t: float) -> HandSample:
+        starts = self.starts
         p = starts[0].copy()
         v = np.zeros(3)
-        for i, (t0, dur, _) in enumerate(moves):
+        for i, (t0, dur) in enumerate(self.moves):
             s, ds = min_jerk(t, t0, dur)
             p += s * (starts[i + 1] - starts[i])
             v += ds * (starts[i + 1] - starts[i])
-        return HandSample(p, R0, v, np.zeros(3), swivel)
+        return HandSample(p, self.R0, v, np.zeros(3), self.swivel)
 
-    return sample
+    def rows(self, n: int, dt: float) -> Array:
+        """Operator script rows (telesar.sim.script) of the ticks k = 0 .. n - 1 (t = k dt)."""
+        starts = self.starts
+        ts = [k * dt for k in range(n)]
+        p = np.empty((n, 3))
+        p[:] = starts[0]
+        v = np.zeros((n, 3))
+        for i, (t0, dur) in enumerate(self.moves):
+            blend = np.array([min_jerk(t, t0, dur) for t in ts]).reshape(n, 2)
+            p += blend[:, :1] * (starts[i + 1] - starts[i])
+            v += blend[:, 1:] * (starts[i + 1] - starts[i])
+        out = np.zeros((n, script.WIDTH))
+        out[:, 0:3], out[:, 3:12], out[:, 12:15], out[:, 18] = p, np.asarray(self.R0).ravel(), v, self.swivel
+        return out
 
 
 def rotate_about_z(

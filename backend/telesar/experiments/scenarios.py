@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from telesar.control.task import ArcTask
-from telesar.experiments.base import norm3, rms, run_scripted, series, window
+from telesar.experiments.base import norm3, rms, run_scripted, sample, series, window
 from telesar.experiments.motion import HandSample, min_jerk, rotate_about_z, waypoints
 from telesar.experiments.result import ExperimentResult, Series
 from telesar.sim.config import Environment, SessionConfig
@@ -67,7 +67,7 @@ def e1() -> ExperimentResult:
         s, ds = min_jerk(t, E1_FREE + 0.5, 1.5)
         return E1_PUSH * s, E1_PUSH * ds
 
-    traj = rotate_about_z(p0, R0, axis, angle)
+    traj = sample(rotate_about_z(p0, R0, axis, angle), E1_FREE + E1_HOLD)  # the same for each law
     metrics: dict[str, Any] = {}
     plots: dict[str, Series] = {}
     for law in LAWS3:
@@ -164,8 +164,8 @@ def _trace(
         (6.5, 4.0, press - np.array([0.0, sweep, 0.0])),
         (11.0, 3.0, press),
     ]
-    traj = waypoints(p0, R0, moves, swivel=ref.operator.swivel)
     duration = 14.5
+    traj = sample(waypoints(p0, R0, moves, swivel=ref.operator.swivel), duration)  # the same for each law
     metrics: dict[str, Any] = {}
     plots: dict[str, Series] = {}
     for law in laws:
@@ -262,6 +262,7 @@ def e3() -> ExperimentResult:
         return HandSample(p, R0, v, np.zeros(3))
 
     duration = 9.0
+    rows = sample(traj, duration)  # the same for each run
     laws = ("symmetric", "impedance")
     metrics: dict[str, Any] = {}
     plots: dict[str, Series] = {}
@@ -275,7 +276,7 @@ def e3() -> ExperimentResult:
                     law=law,
                     environment=Environment(wall=False, forearm_weight=weight),
                 ),
-                traj,
+                rows,
                 duration,
             )
             fo = norm3(tel["F_o"])[window(tel, 1.0, duration)]

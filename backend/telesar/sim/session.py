@@ -55,6 +55,7 @@ from telesar.sim.safety import (
     safe_torque,
     tip_speed_limits,
 )
+from telesar.sim.script import OperatorScript
 from telesar.sim.snapshot import ArmSnapshot, Snapshot
 from telesar.sim.telemetry import SessionRow, Telemetry, session_fields
 from telesar.sim.watchdog import OperatorWatchdog
@@ -145,6 +146,7 @@ class Session:
         self.tick = 0
         self.fault: str | None = None
         self.estopped = False
+        self._script: OperatorScript | None = None
         self.channel.reset()
         self.operator.reset(self._home_swivel())
         for side in (self.rig.master, self.rig.slave):
@@ -349,6 +351,13 @@ class Session:
             self._operator_input()
             self._log("target", data)
 
+    def set_operator_script(self, rows: Array | None) -> None:
+        """Drive the operator target along `rows` (n, telesar.sim.script.WIDTH): row i is the
+        target of the i-th next tick, as `Operator.set_target` sets it (telesar.sim.script);
+        after the last row the target stays there. Not logged as inputs. None: no script."""
+        with self.lock:
+            self._script = None if rows is None else OperatorScript(self.total_ticks, rows)
+
     def estop(self, source: str = "api") -> None:
         """Emergency stop: latched until `reset`; torques to damping only."""
         with self.lock:
@@ -526,6 +535,8 @@ class Session:
                 self._operator_damped()
         if self.total_ticks % HEAD_PERIOD == 0:
             self._command_head()
+        if self._script is not None:
+            self._script.apply(self.operator, self.total_ticks)
         self.operator.advance()
         mm, sm = self._measure(ms), self._measure(ss)
         self._update_swivel(mm)

@@ -23,6 +23,7 @@
 #define TS_NV 8     /* largest number of controller joints of one arm */
 #define TS_NQ 48    /* largest qpos / qvel size of one plant world */
 #define TS_FRAME 32 /* doubles per channel frame (see ts_frame_* offsets in ts_engine.c) */
+#define TS_SCRIPT 20 /* doubles per scripted operator target: p[3], R[9], v[3], w[3], swivel, rate */
 
 enum { TS_LAW_IMPEDANCE = 0, TS_LAW_SYMMETRIC = 1, TS_LAW_FORCE_FEEDBACK = 2 };
 enum { TS_TASK_WRIST = 0, TS_TASK_ARC = 1 };
@@ -148,6 +149,10 @@ typedef struct {
   double head_velocity[2]; /* [rad/s] the rate command in force */
   double head_hold[2];     /* [rad] the brake's set-point, if head_holding */
   int64_t head_holding;
+  /* optional scripted operator target (Session.set_operator_script): row k of the batch,
+   * if k < script_rows, is Operator.set_target's at the start of its tick */
+  double *script;
+  int64_t script_rows;
 } ts_session;
 
 int ts_abi(void);

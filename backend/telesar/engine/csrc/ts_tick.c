@@ -380,10 +380,26 @@ static void record(ts_session *s) {
   s->tel_count++;
 }
 
+/* Operator.set_target from a script row (TS_SCRIPT doubles): the target, and the goal at it. */
+static void script_target(ts_session *s, const double *row) {
+  memcpy(s->op_p, row, 3 * sizeof(double));
+  memcpy(s->op_R, row + 3, 9 * sizeof(double));
+  memcpy(s->op_v, row + 12, 3 * sizeof(double));
+  memcpy(s->op_w, row + 15, 3 * sizeof(double));
+  s->op_swivel = row[18];
+  s->op_swivel_rate = row[19];
+  memcpy(s->op_goal_p, row, 3 * sizeof(double));
+  memcpy(s->op_goal_R, row + 3, 9 * sizeof(double));
+  s->op_goal_swivel = row[18];
+  s->op_scripted = 1;
+}
+
 /* ---- the tick ----------------------------------------------------------------------------- */
 static void tick(ts_session *s, int64_t k) {
   ts_arm *ma = &s->arm[0], *sa = &s->arm[1];
-  if (s->has_head && s->total_ticks % s->head_period == 0) ts_head_command(s); /* after the due inputs (Python) */
+  /* after the tick's due inputs (Python, before the batch), as Session._tick orders them */
+  if (s->has_head && s->total_ticks % s->head_period == 0) ts_head_command(s);
+  if (s->script && k < s->script_rows) script_target(s, s->script + k * TS_SCRIPT);
   tk_operator_advance(s);
   measure(s, ma);
   measure(s, sa);
