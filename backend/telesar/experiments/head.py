@@ -147,7 +147,18 @@ def _centroid_x(img: Array) -> float:
 
 def e6() -> ExperimentResult:
     """The operator looks from the hand to the wall and back; the head follows (Fig. 24)."""
+    renderer = eyes.EyeRenderer()
+    try:
+        return _e6(renderer)
+    finally:
+        renderer.close()
+
+
+def _e6(renderer: eyes.EyeRenderer) -> ExperimentResult:
     s = Session(SessionConfig())
+    # Making the GL context and the scene's render context takes ~0.5 s: a throwaway 1 px
+    # image has the renderer's thread make them while the head moves here.
+    warm = renderer.submit(s.eye_state(), ("left",), 1, 1)
     s.step(200)  # the slave aligned, at rest
     t, cmd, q = head_motion(s)
     err = np.degrees(np.linalg.norm(cmd - q, axis=1))
@@ -165,8 +176,8 @@ def e6() -> ExperimentResult:
         "stereo_expected_px": "px",
     }
     stereo_note = ""
-    renderer = eyes.EyeRenderer()
     try:
+        warm.result()
         rows = [marker_disparity(s, b, z, renderer=renderer) for b in BASELINES for z in DEPTHS]
         key = [f"b{r['baseline_m'] * 1000:.0f}mm_z{r['depth_m']:g}m" for r in rows]
         metrics["stereo_disparity_px"] = {
@@ -178,8 +189,6 @@ def e6() -> ExperimentResult:
         metrics["stereo_max_error_px"] = round(max(abs(r["error_px"]) for r in rows), 3)
     except eyes.RenderUnavailableError as exc:
         stereo_note = f" Stereo check not run: {exc}."
-    finally:
-        renderer.close()
     step = round(0.02 / DT)
     signals = {
         "yaw_input": np.degrees(cmd[::step, 0]).round(3).tolist(),
