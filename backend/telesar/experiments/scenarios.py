@@ -35,7 +35,12 @@ TRACE_UNITS = {
 
 
 def _home(scenario: str, axes: str = "all") -> Session:
-    return Session(SessionConfig(scenario=scenario, axes=axes, environment=Environment(wall=False)))
+    """A session at home, read for poses only (never stepped: no telemetry history)."""
+    return Session(
+        SessionConfig(
+            scenario=scenario, axes=axes, environment=Environment(wall=False), telemetry_seconds=0.001
+        )
+    )
 
 
 def _r(x: float, n: int = 4) -> float:
