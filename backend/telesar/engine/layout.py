@@ -12,12 +12,13 @@ D, I, P = ctypes.c_double, ctypes.c_int64, ctypes.c_void_p  # noqa: E741
 NV = 8  # TS_NV
 NQ = 48  # TS_NQ
 FRAME = 32  # TS_FRAME
+SCRIPT = 20  # TS_SCRIPT: a scripted operator target p[3], R[9] (row-major), v[3], w[3], swivel, rate
 #: Offsets in a channel frame (ts_tick.c F_*): pose x [m] (3, or 1 for the arc task),
 #: R (9, row-major), xd (dim), force (dim), theta3 [rad], theta3d [rad/s], and two flags.
 F_X, F_R, F_XD, F_FORCE, F_TH3, F_TH3D, F_HAS_TH3, F_HAS_R = 0, 3, 12, 18, 24, 25, 26, 27
 
 LAW_IDS = {"impedance": 0, "symmetric": 1, "force_feedback": 2}
-TRIP_NONE, TRIP_TORQUE, TRIP_NONFINITE, TRIP_SPEED, TRIP_PINNED, TRIP_ENERGY = range(6)
+TRIP_NONE, TRIP_TORQUE, TRIP_NONFINITE, TRIP_SPEED, TRIP_PINNED, TRIP_ENERGY, TRIP_HEAD = range(7)
 
 
 class Arm(ctypes.Structure):
@@ -189,6 +190,21 @@ class SessionState(ctypes.Structure):
         ("noise_pos", I),
         ("ticks_todo", I),
         ("ticks_done", I),
+        ("has_head", I),
+        ("head_world", I),
+        ("head_period", I),
+        ("head_dof", I * 2),
+        ("head_act", I * 2),
+        ("head_actadr", I * 2),
+        ("head_speed", D),
+        ("head_accel", D),
+        ("head_runaway", D),
+        ("head_target", D * 2),
+        ("head_velocity", D * 2),
+        ("head_hold", D * 2),
+        ("head_holding", I),
+        ("script", P),
+        ("script_rows", I),
     ]
 
 
@@ -205,6 +221,7 @@ def check(lib: ctypes.CDLL) -> None:
         7: ctypes.sizeof(SwivelGeom),
         8: Arm.s_lo.offset,
         9: SessionState.op_omega.offset,
+        10: SessionState.head_target.offset,
     }
     for which, value in expected.items():
         got = lib.ts_layout_check(which)
