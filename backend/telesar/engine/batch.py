@@ -142,11 +142,10 @@ def step_many(sessions: list[Session], n: int, errors: list[BaseException | None
 def open_window(s: Session, e: CompiledEngine, most: int) -> int:
     """Prepare the C state for the next ticks up to the next Python-side event (at most
     `most`; the caller has checked `e.supported()`): due inputs applied, the operator
-    watchdog checked, the head's rate set at its boundary, noise and delivery drawn.
-    Returns the window's ticks; C runs them with `ts_advance`."""
-    s.command_head()  # before the inputs due, as `Session.step` orders them
+    watchdog checked, noise and delivery drawn (the C tick commands the head at its
+    boundaries). Returns the window's ticks; C runs them with `ts_advance`."""
     _pre_tick(s)
-    k = s.head_chunk(_ticks_to_event(s, most))
+    k = _ticks_to_event(s, most)
     e.sync_in()
     e.draw_noise(k)
     e._fill_delivery(k)
@@ -161,7 +160,6 @@ def close_window(s: Session, e: CompiledEngine) -> None:
     st = e.state
     if st.ticks_done > 0:
         _post_batch(s, e)
-        s.check_head()
     else:
         e.rewind_noise(0)
     st.ticks_todo = st.ticks_done = 0
