@@ -91,14 +91,16 @@ def test_runner_hands_a_network_model_to_the_python_tick_and_back() -> None:
 
 
 def test_a_fault_inside_a_window_is_reported_at_its_tick() -> None:
-    """A fault the C tick trips (an unstable gain sends a joint past its speed limit) ends
-    the window there; the runner reports it at the tick `step` does."""
-    actions: dict[int, Action] = {20: lambda s: s.set_control("symmetric", {"Kp": 1e6})}
-    try:
-        a, b = _lockstep(SessionConfig(engine="compiled", seed=1), actions, 500)
-    except Exception as exc:  # a gain out of range is refused: use the fault hook instead
-        pytest.skip(f"gain refused: {exc}")
+    """A fault the C tick trips (a joint of the master's world set past the runaway
+    speed) ends the window there; the runner reports it at the tick `step` does, with
+    the same reason, and the session goes on with its safe torque."""
+
+    def blow_up(s: Session) -> None:
+        s.rig.worlds[0].data.qvel[0] = 40.0  # rad/s: faster than the runaway limit
+
+    a, b = _lockstep(SessionConfig(engine="compiled", seed=1), {60: blow_up}, 300)
     _same(a, b)
+    assert a.fault is not None and a.status == "faulted"
 
 
 class _Spy:
