@@ -83,7 +83,7 @@ class Settings(BaseSettings):
     )
     # -- runner (telesar.sim.runner) --
     runner_core: Literal["c", "python"] = Field(
-        "c",
+        default="c",
         description="c: each stepping worker's 1 kHz loop runs in the compiled engine's C core "
         "without the GIL (telesar.engine.crunner; falls back to python when the engine is not "
         "built); python: the loop in Python (telesar.sim.runner.Runner, the reference)",

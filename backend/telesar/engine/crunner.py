@@ -1,4 +1,5 @@
-"""A stepping worker whose 1 kHz loop runs in C (issue 7: the runner out of the interpreter).
+"""A stepping worker whose 1 kHz loop runs in C (issue 7: the runner out of the interpreter;
+long because the window lock, the handle and the worker share the window protocol below).
 
 `telesar.sim.runner.Runner` comes back to Python every millisecond for every session (the
 pacing, the Python side of each batch), which costs ~40-60 us of the GIL per session-tick
@@ -104,9 +105,12 @@ class Pace(ctypes.Structure):
     ]
 
 
+_READY: list[ctypes.CDLL] = []  # libraries whose runner functions have their signatures
+
+
 def _lib() -> ctypes.CDLL:
     lib = load()
-    if getattr(lib, "_runner_ready", False):
+    if lib in _READY:
         return lib
     sig: dict[str, tuple[Any, list[Any]]] = {
         "ts_runner_new": (P, [P, I64]),
@@ -131,7 +135,7 @@ def _lib() -> ctypes.CDLL:
     for name, (res, args) in sig.items():
         fn = getattr(lib, name)
         fn.restype, fn.argtypes = res, args
-    lib._runner_ready = True
+    _READY.append(lib)
     return lib
 
 
@@ -435,7 +439,7 @@ class CRunner:
         h._wake = self._wake
         h._publisher = self.alive
         h.worker, h.priority = self.index, self.priority
-        session.lock = h.wlock  # type: ignore[misc]  # from now on the window's lock
+        session.lock = h.wlock  # type: ignore[misc,assignment]  # from now on the window's lock
         with h.wlock:
             slot = int(self.lib.ts_runner_add(self.core, ctypes.byref(h.pace)))
             if slot < 0:
@@ -570,7 +574,7 @@ class CRunner:
         with contextlib.ExitStack() as held:
             for h in due:
                 held.enter_context(h.lock)
-                held.enter_context(h.session.lock)  # type: ignore[arg-type]
+                held.enter_context(h.session.lock)
             live = [h for h in due if h._live]
             while live:
                 k = min(int(h.pace.due) for h in live)

@@ -25,23 +25,21 @@ never trails the clock by more than `max_lag` + `batch` ticks.
 Time comes from an injected `Clock` (`telesar.sim.clock`): the wall clock in a server, a
 `FakeClock` in tests, which drive a worker pass by pass with `Runner.cycle()`.
 
+This module is the reference runner, all in Python. The server's default worker is
+`telesar.engine.crunner.CRunner`: the same interface and pacing rules, its 1 kHz loop in C
+without the GIL, coming back to Python only at a session's events (`Settings.runner_core`).
+
 Why threads and not worker processes (issue 7 asks for processes with snapshots exchanged
 through shared memory): a session's whole API (inputs, law switches, recordings, the
 viewer, telemetry windows) works on the live `Session` object in this process; moving it
-into another process means a proxy for every one of those paths, which is a larger change
-than this step. Workers are therefore threads. They run in parallel only while the tick
-releases the GIL (the compiled engine does, for the whole tick; the Python engine holds it
-for ~95 % of a tick, so with it more workers add no throughput). What threads lose against
-processes: no isolation, a crash in native code takes every session down (a Python
-exception only pauses its own session); no separate address space or allocator per
-worker; and the Python work of the server (event loop, JSON, viewers) still competes for
-the GIL with the part of a tick that holds it: on a busy machine a thread holding the GIL
-that another process preempts delays the tick by its time slice (measured: the main
-limit on how many sessions hold 2 ms; `Settings.server_priority = "rr"` narrows it). A
-worker whose sessions a worker process stepped would have none of that. The interface is
-ready for processes, which are not built: the server only uses `add` / `remove` /
+into another process means a proxy for every one of those paths. Workers are therefore
+threads; with the C core they run in parallel and never wait for the GIL between a
+session's events (the Python engine holds it for ~95 % of a tick, so with it more workers
+add no throughput). What threads lose against processes: no isolation, a crash in native
+code takes every session down (a Python exception only pauses its own session); no
+separate address space or allocator per worker. The server only uses `add` / `remove` /
 `start` / `stop` / `load` / `alive` of a worker or pool and the `SessionRunner` handle
-(controls, stats, snapshot), which a process worker can provide by proxy.
+(controls, stats, snapshot), which a process worker could provide by proxy.
 
 Each worker thread raises its own scheduling priority when permitted (`telesar.sim.
 priority`: SCHED_FIFO by default, else nice, else normal) and reports what it got in
