@@ -153,7 +153,10 @@ def test_recorded_messages_are_those_of_step() -> None:
     assert headers[0] == headers[1]
     assert len(ours.got) > 10 and ours.got == theirs.got
     # The start snapshots (raw C state: they hold pointers) restore to the same run.
-    x, y = Session(SessionConfig(engine="compiled", seed=8)), Session(SessionConfig(engine="compiled", seed=8))
+    x, y = (
+        Session(SessionConfig(engine="compiled", seed=8)),
+        Session(SessionConfig(engine="compiled", seed=8)),
+    )
     x.restore_state(blobs[0])
     y.restore_state(blobs[1])
     x.step(50)
