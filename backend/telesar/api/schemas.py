@@ -303,7 +303,7 @@ class RunnerStats(_Response):
     core: Literal["c", "python"] | None = Field(
         default=None,
         description="where the worker's 1 kHz loop runs: c (the compiled engine's runner core, "
-        "no GIL between Python events) or python (the reference runner); null for manual sessions",
+        "no GIL between Python events) or python (the reference runner, and every manual session)",
     )
 
 

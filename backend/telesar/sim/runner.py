@@ -369,6 +369,7 @@ class SessionRunner:
             "worker": self.worker,
             "priority": self.priority,
             "late_ticks": None,
+            "core": "python",
         }
         if n:
             cost = np.sort(self._cost[:n])
