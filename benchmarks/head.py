@@ -7,12 +7,21 @@ motion-to-photon latency.
 - `motion_to_photon_*`: a real `telesar serve` on 127.0.0.1 and the HMD page
   (/hmd/?session=ID) in Debian's headless Chromium (software WebGL). Each trial turns the
   operator's head by `--step` degrees of yaw inside the page (`window.__hmd.lookAt`, the
-  same function DeviceOrientation and mouse drag call) and measures, on the page's own clock
-  (performance.now), the time until the end of the first animation frame that drew the eyes
-  from a head state that (a) answers that input (its echoed `seq`) and (b) has turned by at
-  least one pixel of the eye view (fovy / view height). That covers the stream message to
-  the server, the head's motors starting to turn, the head message back, and the draw.
-  `echo_p50_ms` is the part until the answering head message arrived at the page.
+  same function DeviceOrientation and mouse drag call; the page sends it on the stream at
+  once) and measures, on the page's clock (performance.now), from that call to the moment
+  the browser can show the first drawn frame of a head state that (a) answers that input
+  (its echoed `seq`) and (b) has turned by at least one pixel of the eye view (fovy / view
+  height). "Can show": the page waits for the GPU after each draw (`__hmd.probe`: a
+  one-pixel readback returns when the GPU has finished it), and a draw made outside an
+  animation frame counts from the next animation frame (the commit that hands the canvas
+  to the compositor), whichever is later. Not counted: the compositor's own draw of the
+  page and the display's scan-out. The span covers the input message to the server, the
+  head's rate command (every 10 ms), its motors turning by a pixel (`robot_motion_ms`: the
+  same in a simulated session), the head message back, the page's draw on the GPU.
+  `breakdown_p50_ms`: the same trials' medians of when the first message answering the
+  input arrived (`echo`), the moved message that was drawn arrived (`received`), its draw
+  was submitted (`submitted`), the GPU finished it (`gpu_done`), the browser could show it
+  (`shown`, = motion-to-photon).
 
     python benchmarks/head.py [--trials 40] [--renders 10] [--step 3] [--json]
 """
@@ -51,12 +60,13 @@ TRIAL_JS = """async ({yaw, pitch, threshold, timeout}) => {
   return await new Promise((resolve) => {
     const check = () => {
       for (const f of h.log) {
-        if (f.t <= t0 || f.seq < seq) continue;
-        if (Math.max(Math.abs(f.q[0] - q0[0]), Math.abs(f.q[1] - q0[1])) >= threshold) {
-          const echo = h.log.find((g) => g.t > t0 && g.seq >= seq);
-          resolve({photon: f.t - t0, echo: echo ? echo.received - t0 : null});
-          return;
-        }
+        if (f.start <= t0 || f.seq < seq) continue;
+        if (Math.max(Math.abs(f.q[0] - q0[0]), Math.abs(f.q[1] - q0[1])) < threshold) continue;
+        if (f.shown === null) break; // drawn, not yet committed: the next animation frame
+        const echo = h.echo && h.echo.seq >= seq ? h.echo.at - t0 : null;
+        resolve({shown: f.shown - t0, echo, received: f.received - t0, submitted: f.t - t0,
+                 gpu_done: f.done - t0});
+        return;
       }
       if (performance.now() - t0 > timeout) resolve(null);
       else requestAnimationFrame(check);
@@ -64,6 +74,7 @@ TRIAL_JS = """async ({yaw, pitch, threshold, timeout}) => {
     requestAnimationFrame(check);
   });
 }"""
+BREAKDOWN = ("echo", "received", "submitted", "gpu_done", "shown")
 
 
 def render_ms(renders: int) -> dict[str, Any]:
@@ -91,7 +102,7 @@ def render_ms(renders: int) -> dict[str, Any]:
     return out
 
 
-def motion_to_photon(trials: int, step_deg: float) -> dict[str, Any]:
+def motion_to_photon(trials: int, step_deg: float, trace: bool = False) -> dict[str, Any]:
     from playwright.sync_api import sync_playwright
 
     workdir = Path(tempfile.mkdtemp(prefix="telesar-bench-head-"))
@@ -122,12 +133,13 @@ def motion_to_photon(trials: int, step_deg: float) -> dict[str, Any]:
             page = browser.new_page(viewport=VIEW)
             page.goto(f"{url}/hmd/?session={sid}")
             page.wait_for_function(
-                "() => window.__hmd && window.__hmd.ready && window.__hmd.frames > 10", timeout=90_000
+                "() => window.__hmd && window.__hmd.ready && window.__hmd.calibrated", timeout=90_000
             )
-            page.wait_for_timeout(3000)  # the adaptive resolution settles
+            page.evaluate("() => { window.__hmd.probe = true; }")
+            page.wait_for_timeout(1000)
             fovy = float(page.evaluate("() => window.__hmd.head.fovy"))
             threshold = float(np.radians(fovy / VIEW["height"]))  # one pixel of the eye view
-            photon, echo, missed = [], [], 0
+            rows, missed = [], 0
             step = float(np.radians(step_deg))
             for k in range(trials):
                 yaw = BASE[0] + (step if k % 2 == 0 else 0.0)
@@ -137,27 +149,60 @@ def motion_to_photon(trials: int, step_deg: float) -> dict[str, Any]:
                 if r is None:
                     missed += 1
                 else:
-                    photon.append(r["photon"])
-                    if r["echo"] is not None:
-                        echo.append(r["echo"])
+                    rows.append(r)
                 page.wait_for_timeout(250)  # the head settles
             scale = float(page.evaluate("() => window.__hmd.scale"))
             browser.close()
     finally:
         server.stop()
-    p = np.asarray(photon)
+    p = np.asarray([r["shown"] for r in rows])
+
+    def p50(key: str) -> float | None:
+        v = [r[key] for r in rows if r[key] is not None]
+        return round(float(np.percentile(v, 50)), 1) if v else None
+
     return {
         "motion_to_photon_p50_ms": round(float(np.percentile(p, 50)), 1) if p.size else None,
         "motion_to_photon_p99_ms": round(float(np.percentile(p, 99)), 1) if p.size else None,
         "motion_to_photon_max_ms": round(float(p.max()), 1) if p.size else None,
-        "echo_p50_ms": round(float(np.percentile(echo, 50)), 1) if echo else None,
+        "breakdown_p50_ms": {key: p50(key) for key in BREAKDOWN},
+        "robot_motion_ms": robot_motion_ms(threshold),
         "trials": trials,
         "missed": missed,
         "pixel_threshold_deg": round(fovy / VIEW["height"], 4),
         "step_deg": step_deg,
         "view_px": [VIEW["width"], VIEW["height"]],
         "resolution_scale": round(scale, 3),
+        **(
+            {"trace": [{k: None if v is None else round(v, 1) for k, v in r.items()} for r in rows]}
+            if trace
+            else {}
+        ),
     }
+
+
+def robot_motion_ms(threshold: float) -> dict[str, float]:
+    """Simulated time [ms] from a head input to the head having turned by `threshold` [rad]
+    (the robot's own share of motion-to-photon): mean and max over the input's ten
+    phases within the head's 10 ms command period."""
+    from telesar.sim.session import Session
+
+    s = Session()
+    s.set_head(yaw=BASE[0], pitch=BASE[1])
+    s.step(1500)
+    head = s.head
+    assert head is not None
+    ticks = []
+    for phase in range(10):
+        s.step(200 - s.total_ticks % 10 + phase)  # the head at rest, the input at this phase
+        q0 = head.q()
+        s.set_head(yaw=BASE[0] + (0.05 if phase % 2 == 0 else 0.0), pitch=BASE[1])
+        n = 0
+        while np.max(np.abs(head.q() - q0)) < threshold and n < 1000:
+            s.step(1)
+            n += 1
+        ticks.append(n)
+    return {"mean": round(float(np.mean(ticks)), 1), "max": float(max(ticks))}
 
 
 def main() -> int:
@@ -165,10 +210,11 @@ def main() -> int:
     ap.add_argument("--trials", type=int, default=40, help="head turns measured in the browser")
     ap.add_argument("--renders", type=int, default=10, help="server renders per image size")
     ap.add_argument("--step", type=float, default=3.0, help="yaw step of each turn [deg]")
+    ap.add_argument("--trace", action="store_true", help="also give every trial's breakdown [ms]")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args()
     out: dict[str, Any] = {"render_ms": render_ms(args.renders)}
-    out.update(motion_to_photon(args.trials, args.step))
+    out.update(motion_to_photon(args.trials, args.step, args.trace))
     out["goal_p99_ms"] = 50.0
     out["cpu_count"] = os.cpu_count()
     if args.json:

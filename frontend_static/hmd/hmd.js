@@ -22,14 +22,19 @@ const hmd = (window.__hmd = {
   ready: false,
   frames: 0,
   messages: 0, // stream messages received
-  log: [], // per rendered frame: {t, seq, q, received}
+  // Per drawn head frame: {start, t: draw submitted, done: GPU finished (when probed),
+  // shown: when the browser could show it (see draw()), seq, q, received, tick}.
+  log: [],
   head: null, // the last head message's head state
+  echo: null, // {seq, at}: when the first message answering input seq arrived
   look: { yaw: 0, pitch: 0 }, // the operator's head (what we send)
   seq: 0,
   sentAt: new Map(), // seq -> performance.now() when sent
   latencyMs: null,
   renderMs: null, // the last frame's draw time
   scale: 1, // resolution scale (adaptive unless ?scale=)
+  calibrated: false, // the adaptive scale has had its first CALIBRATION samples
+  probe: false, // benchmark: wait for the GPU after every draw and log when it finished
   source: "mouse",
 });
 
@@ -45,15 +50,17 @@ function message(text) {
 // -- the scene --------------------------------------------------------------------------------
 // Antialiasing (?aa=1) costs a lot on software WebGL, and latency matters more here.
 const renderer = new THREE.WebGLRenderer({ canvas, antialias: params.get("aa") === "1" });
-// Resolution: ?scale=S fixes the pixel ratio to S x devicePixelRatio; otherwise it adapts.
-// A GPU that cannot fill both eyes at the display rate (software WebGL, a weak phone) queues
-// frames, and every queued frame adds its time to the latency of the next: drawing fewer
-// pixels keeps motion-to-photon short. The scale drops by 20 % while frames come slower than
-// SLOW_FRAME_MS and recovers by 10 % while they come faster than FAST_FRAME_MS.
+// Resolution: ?scale=S fixes the pixel ratio to S x devicePixelRatio; otherwise it adapts to
+// the GPU. Motion-to-photon counts the GPU's time for the draw, and a GPU that cannot draw
+// both eyes well within a display frame (software WebGL, a weak phone) adds that time to
+// every head turn, so every SAMPLE_EVERY-th draw (and the first CALIBRATION ones) waits for
+// the GPU to finish (a one-pixel readback) and the scale moves the draw's GPU time towards
+// TARGET_DRAW_MS: the pixel count, and roughly the time, go with scale^2.
 const DPR = Math.min(window.devicePixelRatio || 1, 2);
 const FIXED_SCALE = Number(params.get("scale")) > 0 ? Math.min(1, Number(params.get("scale"))) : null;
-const SLOW_FRAME_MS = 24;
-const FAST_FRAME_MS = 18;
+const TARGET_DRAW_MS = 8;
+const SAMPLE_EVERY = 30;
+const CALIBRATION = 8;
 const MIN_SCALE = 0.25;
 let scale = FIXED_SCALE ?? 1;
 renderer.setPixelRatio(DPR * scale);
@@ -64,6 +71,7 @@ scene.add(new THREE.HemisphereLight(0xffffff, 0x404850, 1.6));
 const sun = new THREE.DirectionalLight(0xffffff, 1.4);
 sun.position.set(0.5, 0.3, 2.0);
 scene.add(sun);
+const GRID_SIZE = 4; // [m]
 const bodies = []; // body index -> THREE.Group, posed from the stream
 
 function geometryOf(g) {
@@ -72,13 +80,13 @@ function geometryOf(g) {
     case "box":
       return new THREE.BoxGeometry(2 * s[0], 2 * s[1], 2 * s[2]);
     case "sphere":
-      return new THREE.SphereGeometry(s[0], 20, 14);
+      return new THREE.SphereGeometry(s[0], 16, 10);
     case "ellipsoid":
-      return new THREE.SphereGeometry(1, 20, 14).scale(s[0], s[1], s[2]);
+      return new THREE.SphereGeometry(1, 16, 10).scale(s[0], s[1], s[2]);
     case "capsule": // MuJoCo: along local z; three.js: along y
-      return new THREE.CapsuleGeometry(s[0], 2 * s[1], 6, 16).rotateX(Math.PI / 2);
+      return new THREE.CapsuleGeometry(s[0], 2 * s[1], 4, 12).rotateX(Math.PI / 2);
     case "cylinder":
-      return new THREE.CylinderGeometry(s[0], s[0], 2 * s[1], 24).rotateX(Math.PI / 2);
+      return new THREE.CylinderGeometry(s[0], s[0], 2 * s[1], 16).rotateX(Math.PI / 2);
     case "plane": {
       // MuJoCo's size 0 is an infinite plane: 40 m reaches the horizon from a standing head.
       const w = s[0] > 0 ? 2 * s[0] : 40;
@@ -90,39 +98,83 @@ function geometryOf(g) {
   }
 }
 
+// One geometry of many, each placed by its matrix, with a per-vertex colour: one draw call
+// instead of one per geom (software WebGL pays per draw call far more than per triangle).
+function mergeGeometries(parts) {
+  let vertices = 0;
+  let indices = 0;
+  for (const { geometry } of parts) {
+    vertices += geometry.attributes.position.count;
+    indices += geometry.index ? geometry.index.count : geometry.attributes.position.count;
+  }
+  const position = new Float32Array(3 * vertices);
+  const normal = new Float32Array(3 * vertices);
+  const color = new Float32Array(3 * vertices);
+  const index = new Uint32Array(indices);
+  let v = 0;
+  let i = 0;
+  for (const { geometry, matrix, rgb } of parts) {
+    const g = geometry.clone().applyMatrix4(matrix);
+    const n = g.attributes.position.count;
+    position.set(g.attributes.position.array, 3 * v);
+    normal.set(g.attributes.normal.array, 3 * v);
+    for (let k = 0; k < n; k++) color.set(rgb, 3 * (v + k));
+    if (g.index) for (let k = 0; k < g.index.count; k++) index[i++] = v + g.index.array[k];
+    else for (let k = 0; k < n; k++) index[i++] = v + k;
+    v += n;
+    g.dispose();
+  }
+  const merged = new THREE.BufferGeometry();
+  merged.setAttribute("position", new THREE.BufferAttribute(position, 3));
+  merged.setAttribute("normal", new THREE.BufferAttribute(normal, 3));
+  merged.setAttribute("color", new THREE.BufferAttribute(color, 3));
+  merged.setIndex(new THREE.BufferAttribute(index, 1));
+  merged.computeBoundingSphere();
+  return merged;
+}
+
 function buildScene(desc) {
   for (let b = 0; b < desc.bodies.length; b++) {
     const group = new THREE.Group();
     group.name = desc.bodies[b];
-    group.matrixAutoUpdate = true;
     scene.add(group);
     bodies.push(group);
   }
+  const opaque = desc.bodies.map(() => []); // per body: its opaque geoms, merged below
   for (const g of desc.geoms) {
     const geometry = geometryOf(g);
-    if (!geometry) continue;
     const [r, gr, b, a] = g.rgba;
-    let mesh;
+    if (!geometry || a <= 1e-3) continue; // alpha 0: hidden
+    const place = new THREE.Object3D();
+    place.position.fromArray(g.position);
+    place.quaternion.set(g.wxyz[1], g.wxyz[2], g.wxyz[3], g.wxyz[0]);
+    place.name = g.name;
     if (g.type === "plane") {
-      mesh = new THREE.Group();
       const floor = new THREE.Mesh(geometry, new THREE.MeshLambertMaterial({ color: 0x2c3e50 }));
-      const grid = new THREE.GridHelper(geometry.parameters.width, geometry.parameters.width / 0.25, 0x8899aa, 0x51606e);
+      // A 0.25 m grid over GRID_SIZE around the robot: beyond it the lines are sub-pixel
+      // moire, and each costs the rasteriser (software WebGL) for nothing.
+      const side = Math.min(geometry.parameters.width, GRID_SIZE);
+      const grid = new THREE.GridHelper(side, Math.round(side / 0.25), 0x8899aa, 0x51606e);
       grid.rotateX(Math.PI / 2); // GridHelper lies in x-z; the MuJoCo plane in x-y
       grid.position.z = 0.001;
-      mesh.add(floor, grid);
+      place.add(floor, grid);
+      bodies[g.body].add(place);
+    } else if (a < 1) {
+      const material = new THREE.MeshLambertMaterial({ color: new THREE.Color(r, gr, b), transparent: true, opacity: a });
+      place.add(new THREE.Mesh(geometry, material));
+      bodies[g.body].add(place);
     } else {
-      const material = new THREE.MeshLambertMaterial({
-        color: new THREE.Color(r, gr, b),
-        transparent: a < 1,
-        opacity: a,
-      });
-      mesh = new THREE.Mesh(geometry, material);
+      place.updateMatrix();
+      opaque[g.body].push({ geometry, matrix: place.matrix, rgb: [r, gr, b] });
     }
-    mesh.visible = a > 1e-3;
-    mesh.position.fromArray(g.position);
-    mesh.quaternion.set(g.wxyz[1], g.wxyz[2], g.wxyz[3], g.wxyz[0]);
-    mesh.name = g.name;
-    bodies[g.body].add(mesh);
+  }
+  const material = new THREE.MeshLambertMaterial({ vertexColors: true });
+  for (let b = 0; b < opaque.length; b++) {
+    if (opaque[b].length === 0) continue;
+    const mesh = new THREE.Mesh(mergeGeometries(opaque[b]), material);
+    mesh.name = `${desc.bodies[b]} geoms`;
+    bodies[b].add(mesh);
+    for (const { geometry } of opaque[b]) geometry.dispose();
   }
 }
 
@@ -131,6 +183,8 @@ const eyes = {
   left: new THREE.PerspectiveCamera(45, 1, 0.01, 40),
   right: new THREE.PerspectiveCamera(45, 1, 0.01, 40),
 };
+const EYE_NAMES = ["left", "right"];
+const EYE_CAMS = [eyes.left, eyes.right];
 
 function poseCamera(camera, pose) {
   camera.position.fromArray(pose.position);
@@ -148,10 +202,11 @@ function applyHead(msg) {
     bodies[b].quaternion.set(q[1], q[2], q[3], q[0]);
   }
   const h = msg.head;
-  for (const name of ["left", "right"]) {
+  for (const name of EYE_NAMES) {
     if (eyes[name].fov !== h.fovy) {
       eyes[name].fov = h.fovy;
       eyes[name].updateProjectionMatrix();
+      updateEps();
     }
     poseCamera(eyes[name], h[name]);
   }
@@ -161,75 +216,176 @@ function resize() {
   const w = window.innerWidth;
   const h = window.innerHeight;
   renderer.setSize(w, h, false);
-  for (const cam of Object.values(eyes)) {
+  for (const cam of EYE_CAMS) {
     cam.aspect = w / 2 / h;
     cam.updateProjectionMatrix();
   }
+  updateEps();
   dirty = true;
 }
 window.addEventListener("resize", resize);
 
-let pending = null; // the newest head message not yet drawn
-let pendingAt = 0;
-let dirty = true; // redraw needed (resize) even without a new head message
-let drewAt = null; // when the last draw ended, for the next frame's interval
-let frameEma = 1000 / 60;
-let adaptCount = 0;
+// -- drawing ----------------------------------------------------------------------------------
+// A head message is drawn only if it changes what the eyes see: stream messages come at the
+// stream's rate even when nothing moves, and a draw that shows nothing new only keeps the GPU
+// busy when the next head turn arrives. Unchanged = no body or eye turned by more than
+// VIEW_EPS_PX of a rendered pixel (a quaternion component by half that angle) or moved by
+// that angle seen at NEAR_M, against the last drawn frame.
+// A changed message is drawn at once if nothing was drawn since the last animation frame
+// (the GPU is then idle and the next frame shows it), else at the next animation frame: at
+// most about one draw per display frame.
+const VIEW_EPS_PX = 0.3;
+const NEAR_M = 0.25;
+let posEps = 0; // [m]
+let quatEps = 0;
 
-function adapt(now) {
-  // The interval from the end of one draw to the next animation frame: long if it waited.
-  if (drewAt === null) return;
-  frameEma += 0.2 * (now - drewAt - frameEma);
-  drewAt = null;
-  if (FIXED_SCALE !== null || ++adaptCount < 10) return;
-  adaptCount = 0;
-  let next = scale;
-  if (frameEma > SLOW_FRAME_MS && scale > MIN_SCALE) next = Math.max(MIN_SCALE, scale * 0.8);
-  else if (frameEma < FAST_FRAME_MS && scale < 1) next = Math.min(1, scale * 1.1);
-  if (next !== scale) {
-    scale = next;
-    hmd.scale = scale;
-    renderer.setPixelRatio(DPR * scale);
-    resize();
+function updateEps() {
+  const pixel = THREE.MathUtils.degToRad(eyes.left.fov) / (window.innerHeight * renderer.getPixelRatio()); // [rad]
+  quatEps = (VIEW_EPS_PX * pixel) / 2;
+  posEps = VIEW_EPS_PX * pixel * NEAR_M;
+}
+const viewSize = new THREE.Vector2();
+const probePixel = new Uint8Array(4);
+let drawnPoses = null; // Float64Array: per body xpos, xquat; per eye position, wxyz; fovy
+let pending = null; // the newest changed head message not yet drawn
+let pendingAt = 0;
+let dirty = true; // redraw needed (resize, calibration) even without a new head message
+let drewThisFrame = false;
+const toCommit = []; // log entries drawn outside an animation frame, shown at the next one
+let draws = 0;
+let costEma = null; // GPU time of the sampled draws [ms]
+let calibrating = CALIBRATION;
+let hudMsg = null;
+let hudAt = -Infinity;
+
+function poseCount(msg) {
+  return 7 * msg.bodies.xpos.length + 15;
+}
+
+// Copy msg's poses into out (or, with out null, whether they differ from drawnPoses).
+function comparePoses(msg, out) {
+  const ref = drawnPoses;
+  let k = 0;
+  let changed = false;
+  const put = (v, eps) => {
+    if (out) out[k] = v;
+    else if (Math.abs(v - ref[k]) > eps) changed = true;
+    k++;
+  };
+  const { xpos, xquat } = msg.bodies;
+  for (let b = 0; b < xpos.length && !changed; b++) {
+    for (let i = 0; i < 3; i++) put(xpos[b][i], posEps);
+    for (let i = 0; i < 4; i++) put(xquat[b][i], quatEps);
+  }
+  for (const name of EYE_NAMES) {
+    const e = msg.head[name];
+    for (let i = 0; i < 3; i++) put(e.position[i], posEps);
+    for (let i = 0; i < 4; i++) put(e.wxyz[i], quatEps);
+  }
+  put(msg.head.fovy, 1e-9);
+  return changed;
+}
+
+function viewChanged(msg) {
+  if (!drawnPoses || drawnPoses.length !== poseCount(msg)) return true;
+  return comparePoses(msg, null);
+}
+
+function setScale(next) {
+  if (next === scale) return;
+  scale = next;
+  hmd.scale = scale;
+  renderer.setPixelRatio(DPR * scale);
+  resize();
+}
+
+function adapt(cost) {
+  // The draw's GPU time goes with the pixel count (scale^2): aim at TARGET_DRAW_MS.
+  costEma = costEma === null ? cost : costEma + 0.5 * (cost - costEma);
+  if (calibrating > 0 && --calibrating === 0) hmd.calibrated = true;
+  if (FIXED_SCALE !== null) return;
+  const ratio = Math.sqrt(TARGET_DRAW_MS / Math.max(costEma, 0.1));
+  if (ratio < 0.9 || (ratio > 1.25 && scale < 1)) {
+    setScale(Math.max(MIN_SCALE, Math.min(1, scale * Math.max(0.5, Math.min(1.25, ratio)))));
+    costEma = null; // a new scale, new samples
   }
 }
 
-function render(now) {
-  if (renderer.xr.isPresenting) return;
-  requestAnimationFrame(render);
-  adapt(now);
-  // Draw only what is new: a frame that changes nothing would only delay the next one.
-  if (!pending && !dirty) return;
+// Draw both eyes from the pending head message (if any); `inFrame`: called from an
+// animation frame (whose commit follows at once) rather than from a stream message.
+function draw(inFrame) {
   dirty = false;
-  let drew = null;
-  if (pending) {
-    applyHead(pending);
-    drew = pending;
-    pending = null;
+  drewThisFrame = true;
+  const msg = pending;
+  pending = null;
+  if (msg) {
+    applyHead(msg);
+    if (!drawnPoses || drawnPoses.length !== poseCount(msg)) drawnPoses = new Float64Array(poseCount(msg));
+    comparePoses(msg, drawnPoses);
   }
   const start = performance.now();
-  const size = renderer.getSize(new THREE.Vector2());
-  const half = Math.floor(size.x / 2);
-  for (const [i, cam] of [eyes.left, eyes.right].entries()) {
-    renderer.setViewport(i * half, 0, half, size.y);
-    renderer.setScissor(i * half, 0, half, size.y);
-    renderer.render(scene, cam);
+  renderer.getSize(viewSize);
+  const half = Math.floor(viewSize.x / 2);
+  for (let i = 0; i < 2; i++) {
+    renderer.setViewport(i * half, 0, half, viewSize.y);
+    renderer.setScissor(i * half, 0, half, viewSize.y);
+    renderer.render(scene, EYE_CAMS[i]);
   }
-  hmd.frames += 1;
   const t = performance.now();
+  hmd.frames += 1;
   hmd.renderMs = t - start;
-  drewAt = t;
-  if (drew) {
-    const h = drew.head;
+  draws += 1;
+  const sample = calibrating > 0 || draws % SAMPLE_EVERY === 0;
+  let done = null;
+  if (sample || hmd.probe) {
+    // A one-pixel readback returns when the GPU has finished the draw.
+    const gl = renderer.getContext();
+    gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, probePixel);
+    done = performance.now();
+  }
+  if (msg) {
+    const h = msg.head;
     const sent = hmd.sentAt.get(h.seq);
     if (sent !== undefined) {
-      hmd.latencyMs = t - sent;
+      hmd.latencyMs = (done ?? t) - sent;
       hmd.sentAt.delete(h.seq);
     }
-    hmd.log.push({ t, seq: h.seq, q: h.q, received: pendingAt, tick: drew.tick, render: hmd.renderMs });
+    // The browser shows a canvas draw in the frame its next animation frame begins (the
+    // commit), and not before the GPU has finished it.
+    const entry = { start, t, done, shown: inFrame ? (done ?? t) : null, seq: h.seq, q: h.q, received: pendingAt, tick: msg.tick };
+    if (!inFrame) toCommit.push(entry);
+    hmd.log.push(entry);
     if (hmd.log.length > 4000) hmd.log.splice(0, 1000);
-    hud(drew);
+    hudMsg = msg;
   }
+  if (sample) adapt(done - start); // after the log: a new scale redraws at the next frame
+}
+
+function frame() {
+  if (renderer.xr.isPresenting) return;
+  requestAnimationFrame(frame);
+  const now = performance.now();
+  for (const e of toCommit) e.shown = Math.max(e.done ?? e.t, now);
+  toCommit.length = 0;
+  drewThisFrame = false;
+  if (calibrating > 0) dirty = true;
+  if (pending || dirty) draw(true);
+  // The HUD's text at 5 Hz: each change repaints it, which software compositing pays for.
+  if (hudMsg && now - hudAt > 200) {
+    hud(hudMsg);
+    hudMsg = null;
+    hudAt = now;
+  }
+}
+
+// A head message from the stream: keep it if the view changed, and draw it at once when idle.
+function onHead(msg) {
+  if (!hmd.head || msg.head.seq !== hmd.head.seq) hmd.echo = { seq: msg.head.seq, at: performance.now() };
+  hmd.head = msg.head;
+  if (!viewChanged(msg)) return;
+  pending = msg;
+  pendingAt = performance.now();
+  if (!drewThisFrame && !renderer.xr.isPresenting) draw(false);
 }
 
 function deg(x) {
@@ -259,9 +415,7 @@ function connect() {
     const msg = JSON.parse(ev.data);
     hmd.messages += 1;
     if (msg.type === "head") {
-      pending = msg;
-      pendingAt = performance.now();
-      hmd.head = msg.head;
+      onHead(msg);
       if (!hmd.ready) {
         hmd.look = { yaw: msg.head.target[0], pitch: msg.head.target[1] }; // drag from where it looks
         hmd.ready = true;
@@ -424,7 +578,7 @@ if (navigator.xr && navigator.xr.isSessionSupported) {
             renderer.setAnimationLoop(null);
             renderer.xr.enabled = false;
             renderer.setScissorTest(true);
-            requestAnimationFrame(render);
+            requestAnimationFrame(frame);
           });
         } catch (err) {
           message(`WebXR: ${err}`);
@@ -444,7 +598,7 @@ async function main() {
   buildScene(await res.json());
   resize();
   connect();
-  requestAnimationFrame(render);
+  requestAnimationFrame(frame);
 }
 
 main().catch((err) => message(String(err)));

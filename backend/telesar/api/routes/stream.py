@@ -65,7 +65,7 @@ DEFAULT_HZ = 30.0
 _CLIENT = re.compile(CLIENT_PATTERN)
 _KEYS = {"hz", "operator", "takeover", "release", "network", "head"}
 #: After a head input, head frames go out at least every HEAD_BURST_PERIOD [s] for HEAD_BURST [s].
-HEAD_BURST, HEAD_BURST_PERIOD = 0.3, 0.005
+HEAD_BURST, HEAD_BURST_PERIOD = 0.3, 0.001
 USAGE = (
     'expected a JSON object: {"hz": N}, {"operator": {"position": [x, y, z], "wxyz": [4], '
     '"swivel": s}, "takeover": false}, {"network": {network settings}} and/or {"release": true}'
