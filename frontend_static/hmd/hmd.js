@@ -98,8 +98,10 @@ function geometryOf(g) {
   }
 }
 
-// One geometry of many, each placed by its matrix, with a per-vertex colour: one draw call
-// instead of one per geom (software WebGL pays per draw call far more than per triangle).
+// All opaque geoms of all bodies in one geometry, each vertex in its body's frame and tied
+// to that body as to a bone (skinning with one weight): one draw call per eye however many
+// geoms and bodies (software WebGL pays per draw call far more than per triangle). `parts`:
+// {geometry, matrix (geom in body), rgb, body}.
 function mergeGeometries(parts) {
   let vertices = 0;
   let indices = 0;
@@ -110,15 +112,21 @@ function mergeGeometries(parts) {
   const position = new Float32Array(3 * vertices);
   const normal = new Float32Array(3 * vertices);
   const color = new Float32Array(3 * vertices);
+  const skinIndex = new Uint16Array(4 * vertices);
+  const skinWeight = new Float32Array(4 * vertices);
   const index = new Uint32Array(indices);
   let v = 0;
   let i = 0;
-  for (const { geometry, matrix, rgb } of parts) {
+  for (const { geometry, matrix, rgb, body } of parts) {
     const g = geometry.clone().applyMatrix4(matrix);
     const n = g.attributes.position.count;
     position.set(g.attributes.position.array, 3 * v);
     normal.set(g.attributes.normal.array, 3 * v);
-    for (let k = 0; k < n; k++) color.set(rgb, 3 * (v + k));
+    for (let k = v; k < v + n; k++) {
+      color.set(rgb, 3 * k);
+      skinIndex[4 * k] = body;
+      skinWeight[4 * k] = 1;
+    }
     if (g.index) for (let k = 0; k < g.index.count; k++) index[i++] = v + g.index.array[k];
     else for (let k = 0; k < n; k++) index[i++] = v + k;
     v += n;
@@ -128,19 +136,20 @@ function mergeGeometries(parts) {
   merged.setAttribute("position", new THREE.BufferAttribute(position, 3));
   merged.setAttribute("normal", new THREE.BufferAttribute(normal, 3));
   merged.setAttribute("color", new THREE.BufferAttribute(color, 3));
+  merged.setAttribute("skinIndex", new THREE.BufferAttribute(skinIndex, 4));
+  merged.setAttribute("skinWeight", new THREE.BufferAttribute(skinWeight, 4));
   merged.setIndex(new THREE.BufferAttribute(index, 1));
-  merged.computeBoundingSphere();
   return merged;
 }
 
 function buildScene(desc) {
   for (let b = 0; b < desc.bodies.length; b++) {
-    const group = new THREE.Group();
-    group.name = desc.bodies[b];
-    scene.add(group);
-    bodies.push(group);
+    const bone = new THREE.Bone(); // a body, posed from the stream; the bone of its geoms
+    bone.name = desc.bodies[b];
+    scene.add(bone);
+    bodies.push(bone);
   }
-  const opaque = desc.bodies.map(() => []); // per body: its opaque geoms, merged below
+  const opaque = [];
   for (const g of desc.geoms) {
     const geometry = geometryOf(g);
     const [r, gr, b, a] = g.rgba;
@@ -165,17 +174,17 @@ function buildScene(desc) {
       bodies[g.body].add(place);
     } else {
       place.updateMatrix();
-      opaque[g.body].push({ geometry, matrix: place.matrix, rgb: [r, gr, b] });
+      opaque.push({ geometry, matrix: place.matrix, rgb: [r, gr, b], body: g.body });
     }
   }
-  const material = new THREE.MeshLambertMaterial({ vertexColors: true });
-  for (let b = 0; b < opaque.length; b++) {
-    if (opaque[b].length === 0) continue;
-    const mesh = new THREE.Mesh(mergeGeometries(opaque[b]), material);
-    mesh.name = `${desc.bodies[b]} geoms`;
-    bodies[b].add(mesh);
-    for (const { geometry } of opaque[b]) geometry.dispose();
-  }
+  if (opaque.length === 0) return;
+  const mesh = new THREE.SkinnedMesh(mergeGeometries(opaque), new THREE.MeshLambertMaterial({ vertexColors: true }));
+  for (const { geometry } of opaque) geometry.dispose();
+  mesh.name = "opaque geoms";
+  mesh.frustumCulled = false; // its bounds move with the bodies
+  scene.add(mesh);
+  // Bone inverses and bind matrix identity: a vertex goes through its body's world pose.
+  mesh.bind(new THREE.Skeleton(bodies, bodies.map(() => new THREE.Matrix4())), new THREE.Matrix4());
 }
 
 // -- the eyes ---------------------------------------------------------------------------------
