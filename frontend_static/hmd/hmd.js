@@ -36,6 +36,8 @@ const hmd = (window.__hmd = {
   calibrated: false, // the adaptive scale has had its first CALIBRATION samples
   probe: false, // benchmark: wait for the GPU after every draw and log when it finished
   source: "mouse",
+  xr: false, // in an immersive WebXR session
+  xrFrames: 0,
 });
 
 const $ = (id) => document.getElementById(id);
@@ -564,10 +566,21 @@ function xrFrame() {
   }
   renderer.setScissorTest(false);
   renderer.render(scene, xrCamera);
-  renderer.xr.getCamera().getWorldQuaternion(xrQuat);
+  hmd.xrFrames += 1;
+  // The XR camera's world matrix (rig x headset pose) as the draw set it: not
+  // getWorldQuaternion, which recomputes it from the parentless camera's own matrix.
+  xrQuat.setFromRotationMatrix(renderer.xr.getCamera().matrixWorld);
   forward.set(0, 0, -1).applyQuaternion(xrQuat); // in the remote frame now
   look(Math.atan2(forward.y, forward.x), Math.atan2(-forward.z, Math.hypot(forward.x, forward.y)), "webxr");
 }
+
+// The views XR drew last (tests): per eye its position [m] and forward direction in the
+// remote frame.
+hmd.xrViews = () =>
+  renderer.xr.getCamera().cameras.map((c) => ({
+    position: new THREE.Vector3().setFromMatrixPosition(c.matrixWorld).toArray(),
+    forward: new THREE.Vector3(0, 0, -1).transformDirection(c.matrixWorld).toArray(),
+  }));
 
 if (navigator.xr && navigator.xr.isSessionSupported) {
   navigator.xr
@@ -583,7 +596,9 @@ if (navigator.xr && navigator.xr.isSessionSupported) {
           renderer.xr.setReferenceSpaceType("local");
           await renderer.xr.setSession(session);
           renderer.setAnimationLoop(xrFrame);
+          hmd.xr = true;
           session.addEventListener("end", () => {
+            hmd.xr = false;
             renderer.setAnimationLoop(null);
             renderer.xr.enabled = false;
             renderer.setScissorTest(true);

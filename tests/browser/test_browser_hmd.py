@@ -1,7 +1,10 @@
 """The HMD page (/hmd/?session=ID) in headless Chromium with software WebGL: two non-blank
 eye views side by side, rendered by three.js from the remote scene's geoms and the slave
 head's eye poses; a DeviceOrientation event or a mouse drag turns the robot head (its state
-on the server changes) and the views change with it."""
+on the server changes) and the views change with it. WebXR: Chromium has no headset here,
+so an emulated one (IWER, Meta's Immersive Web Emulation Runtime, vendored in
+vendor/iwer/) provides `navigator.xr`; the page enters immersive-vr, draws both eyes from
+the headset's pose and the headset's turn turns the robot head."""
 
 from __future__ import annotations
 
@@ -18,6 +21,8 @@ from browser_support import CHROMIUM, SKIP_REASON, wait_until
 pytestmark = [pytest.mark.browser, pytest.mark.skipif(not CHROMIUM.exists(), reason=SKIP_REASON)]
 
 
+#: The WebXR emulator (npm `iwer` 2.5.0, build/iwer.min.js, MIT: vendor/iwer/LICENSE).
+IWER = Path(__file__).parent / "vendor" / "iwer" / "iwer.min.js"
 #: Where the head looks when the page opens [rad].
 START = {"yaw": -0.5, "pitch": 0.7}
 
@@ -35,8 +40,8 @@ def _non_blank(img: np.ndarray) -> bool:
     return float(img.mean(axis=2).std()) > 8 and len(colours) > 20
 
 
-@pytest.fixture()
-def hmd(server: Any, browser_context: Any) -> Iterator[tuple[Any, str]]:
+def _open_hmd(server: Any, browser_context: Any, init_scripts: tuple[str, ...] = ()) -> tuple[Any, str]:
+    """A session whose head looks at START and the HMD page on it (ready and drawn)."""
     sid = server.post("/api/sessions", {})["id"]
     # Looking down at the table and the slave's hand (straight ahead there is only floor).
     server.request("PUT", f"/api/sessions/{sid}/head", START)
@@ -49,11 +54,19 @@ def hmd(server: Any, browser_context: Any) -> Iterator[tuple[Any, str]]:
     errors: list[str] = []
     page.on("pageerror", lambda exc: errors.append(str(exc)))
     page.js_errors = errors
+    for script in init_scripts:
+        page.add_init_script(script=script)
     page.set_viewport_size({"width": 960, "height": 540})
     page.goto(f"{server.url}/hmd/?session={sid}")
     page.wait_for_function(
         "() => window.__hmd && window.__hmd.ready && window.__hmd.frames > 5", timeout=90_000
     )
+    return page, sid
+
+
+@pytest.fixture()
+def hmd(server: Any, browser_context: Any) -> Iterator[tuple[Any, str]]:
+    page, sid = _open_hmd(server, browser_context)
     try:
         yield page, sid
     finally:
@@ -151,3 +164,47 @@ def test_console_links_to_the_hmd_page(server: Any, new_page: Any) -> None:
     link = new_page.locator("#sessions-body tr[data-id='default'] a[data-action='hmd']")
     link.wait_for(timeout=30_000)
     assert link.get_attribute("href") == "hmd/?session=default"
+
+
+def test_webxr_immersive_session_draws_both_eyes_from_the_headset(server: Any, browser_context: Any) -> None:
+    # A stereo headset (IPD 63 mm) at the XR origin, level, looking along -z.
+    device = (
+        "window.__xrDevice = new IWER.XRDevice(IWER.metaQuest3, {stereoEnabled: true, ipd: 0.063});"
+        "window.__xrDevice.installRuntime({forceInstall: true});"
+    )
+    page, sid = _open_hmd(server, browser_context, (IWER.read_text(), device))
+    try:
+        page.locator("#xr").click()  # shown once isSessionSupported('immersive-vr') said yes
+        page.wait_for_function("() => window.__hmd.xr && window.__hmd.xrFrames > 10", timeout=60_000)
+        views = page.evaluate("() => window.__hmd.xrViews()")
+        assert len(views) == 2  # both eyes drawn
+        left, right = (np.asarray(v["position"]) for v in views)
+        # The eyes are the headset's IPD apart, at the robot head (remote frame: y left, z up).
+        assert np.linalg.norm(left - right) == pytest.approx(0.063, abs=1e-6)
+        assert left[1] > right[1]
+        head = _head(server, sid)
+        centre = (np.asarray(head["left"]["position"]) + np.asarray(head["right"]["position"])) / 2
+        assert np.linalg.norm((left + right) / 2 - centre) < 0.01
+        # Level and straight ahead: both eyes look along the remote +x; the robot head follows.
+        for v in views:
+            assert v["forward"] == pytest.approx([1.0, 0.0, 0.0], abs=1e-6)
+        wait_until(
+            lambda: np.allclose(_head(server, sid)["target"], [0.0, 0.0], atol=1e-6), 30, "head to 0, 0"
+        )
+        # Turn the headset 30 deg left (about XR +y): the eyes and the robot head turn with it.
+        page.evaluate(
+            "(a) => window.__xrDevice.quaternion.set(0, Math.sin(a / 2), 0, Math.cos(a / 2))",
+            math.radians(30),
+        )
+        want = math.radians(30.0)
+        wait_until(
+            lambda: abs(_head(server, sid)["q"][0] - want) < 0.01, 30, "the robot head to follow the headset"
+        )
+        page.wait_for_timeout(300)
+        for v in page.evaluate("() => window.__hmd.xrViews()"):
+            assert v["forward"] == pytest.approx([math.cos(want), math.sin(want), 0.0], abs=1e-6)
+        assert page.evaluate("() => window.__hmd.source") == "webxr"
+        assert not page.js_errors
+    finally:
+        page.close()
+        server.delete(f"/api/sessions/{sid}")
