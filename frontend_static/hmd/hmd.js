@@ -69,10 +69,60 @@ renderer.setPixelRatio(DPR * scale);
 renderer.setScissorTest(true);
 const scene = new THREE.Scene();
 scene.background = new THREE.Color(0x1b2430);
-scene.add(new THREE.HemisphereLight(0xffffff, 0x404850, 1.6));
-const sun = new THREE.DirectionalLight(0xffffff, 1.4);
-sun.position.set(0.5, 0.3, 2.0);
+// Light: a sky/ground hemisphere about the remote +z and a sun towards SUN. Its one
+// Lambert shading is done per vertex (Gouraud, `litMaterial`) and, for the floor (flat: one
+// colour), once: software WebGL pays for every fragment's shader, and these small curved
+// geoms look the same lit per vertex.
+const SKY = new THREE.Color(0xffffff).multiplyScalar(1.6);
+const GROUND = new THREE.Color(0x404850).multiplyScalar(1.6);
+const SUN = new THREE.Color(0xffffff).multiplyScalar(1.4);
+const SUN_DIR = new THREE.Vector3(0.5, 0.3, 2.0).normalize();
+scene.add(new THREE.HemisphereLight(SKY, GROUND, 1).translateZ(1)); // for the transparent geoms
+const sun = new THREE.DirectionalLight(SUN, 1);
+sun.position.copy(SUN_DIR);
 scene.add(sun);
+
+// Lambert's diffuse (as three.js: albedo / pi x irradiance) of a surface with unit normal n.
+function lambert(albedo, n) {
+  const sky = 0.5 * n.z + 0.5;
+  const irradiance = GROUND.clone().lerp(SKY, sky).add(SUN.clone().multiplyScalar(Math.max(0, n.dot(SUN_DIR))));
+  return albedo.clone().multiply(irradiance).multiplyScalar(1 / Math.PI);
+}
+
+// Vertex colours lit per vertex; skinned (each vertex through its body's pose).
+function litMaterial() {
+  return new THREE.ShaderMaterial({
+    vertexColors: true,
+    uniforms: {
+      sky: { value: SKY },
+      ground: { value: GROUND },
+      sunColor: { value: SUN },
+      sunDir: { value: SUN_DIR },
+    },
+    vertexShader: `
+      #include <common>
+      #include <skinning_pars_vertex>
+      uniform vec3 sky, ground, sunColor, sunDir;
+      varying vec3 vLit;
+      void main() {
+        #include <skinbase_vertex>
+        #include <beginnormal_vertex>
+        #include <skinnormal_vertex>
+        #include <begin_vertex>
+        #include <skinning_vertex>
+        #include <project_vertex>
+        vec3 n = normalize(objectNormal); // the mesh is at the origin: world = object frame
+        vec3 irradiance = mix(ground, sky, 0.5 * n.z + 0.5) + sunColor * max(dot(n, sunDir), 0.0);
+        vLit = color * irradiance * RECIPROCAL_PI;
+      }`,
+    fragmentShader: `
+      varying vec3 vLit;
+      void main() {
+        gl_FragColor = vec4(vLit, 1.0);
+        #include <colorspace_fragment>
+      }`,
+  });
+}
 const GRID_SIZE = 4; // [m]
 const bodies = []; // body index -> THREE.Group, posed from the stream
 
@@ -161,7 +211,8 @@ function buildScene(desc) {
     place.quaternion.set(g.wxyz[1], g.wxyz[2], g.wxyz[3], g.wxyz[0]);
     place.name = g.name;
     if (g.type === "plane") {
-      const floor = new THREE.Mesh(geometry, new THREE.MeshLambertMaterial({ color: 0x2c3e50 }));
+      const up = new THREE.Vector3(0, 0, 1).applyQuaternion(place.quaternion); // a static plane
+      const floor = new THREE.Mesh(geometry, new THREE.MeshBasicMaterial({ color: lambert(new THREE.Color(0x2c3e50), up) }));
       // A 0.25 m grid over GRID_SIZE around the robot: beyond it the lines are sub-pixel
       // moire, and each costs the rasteriser (software WebGL) for nothing.
       const side = Math.min(geometry.parameters.width, GRID_SIZE);
@@ -180,7 +231,7 @@ function buildScene(desc) {
     }
   }
   if (opaque.length === 0) return;
-  const mesh = new THREE.SkinnedMesh(mergeGeometries(opaque), new THREE.MeshLambertMaterial({ vertexColors: true }));
+  const mesh = new THREE.SkinnedMesh(mergeGeometries(opaque), litMaterial());
   for (const { geometry } of opaque) geometry.dispose();
   mesh.name = "opaque geoms";
   mesh.frustumCulled = false; // its bounds move with the bodies
