@@ -69,15 +69,17 @@ renderer.setPixelRatio(DPR * scale);
 renderer.setScissorTest(true);
 const scene = new THREE.Scene();
 scene.background = new THREE.Color(0x1b2430);
-// Light: a sky/ground hemisphere about the remote +z and a sun towards SUN. Its one
-// Lambert shading is done per vertex (Gouraud, `litMaterial`) and, for the floor (flat: one
-// colour), once: software WebGL pays for every fragment's shader, and these small curved
-// geoms look the same lit per vertex.
+// Light: a sky/ground hemisphere about the remote +z and a sun towards SUN_DIR. Lambert
+// shading is done per vertex (Gouraud, `litMaterial`) and, for the flat floor (one colour),
+// once: software WebGL pays for every fragment's shader, and these small curved geoms look
+// the same lit per vertex.
 const SKY = new THREE.Color(0xffffff).multiplyScalar(1.6);
 const GROUND = new THREE.Color(0x404850).multiplyScalar(1.6);
 const SUN = new THREE.Color(0xffffff).multiplyScalar(1.4);
 const SUN_DIR = new THREE.Vector3(0.5, 0.3, 2.0).normalize();
-scene.add(new THREE.HemisphereLight(SKY, GROUND, 1).translateZ(1)); // for the transparent geoms
+const hemisphere = new THREE.HemisphereLight(SKY, GROUND, 1); // for the transparent geoms
+hemisphere.position.set(0, 0, 1); // its sky direction
+scene.add(hemisphere);
 const sun = new THREE.DirectionalLight(SUN, 1);
 sun.position.copy(SUN_DIR);
 scene.add(sun);
