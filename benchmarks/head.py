@@ -131,7 +131,7 @@ def motion_to_photon(trials: int, step_deg: float, trace: bool = False) -> dict[
         with sync_playwright() as pw:
             browser = pw.chromium.launch(executable_path=str(CHROMIUM), headless=True, args=CHROMIUM_ARGS)
             page = browser.new_page(viewport=VIEW)
-            page.goto(f"{url}/hmd/?session={sid}")
+            page.goto(f"{url}/hmd/?session={sid}", timeout=90_000)
             page.wait_for_function(
                 "() => window.__hmd && window.__hmd.ready && window.__hmd.calibrated", timeout=90_000
             )
