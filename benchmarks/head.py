@@ -23,7 +23,7 @@ motion-to-photon latency.
   was submitted (`submitted`), the GPU finished it (`gpu_done`), the browser could show it
   (`shown`, = motion-to-photon).
 
-    python benchmarks/head.py [--trials 40] [--renders 10] [--step 3] [--json]
+    python benchmarks/head.py [--trials 40] [--renders 10] [--step 3] [--trace] [--json]
 """
 
 from __future__ import annotations
