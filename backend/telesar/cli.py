@@ -145,10 +145,15 @@ def main(argv: list[str] | None = None) -> int:
         "--out", default="sweep-out", help="output directory (table, stability.png, force_vs_delay.png)"
     )
     p.add_argument("--format", choices=("parquet", "csv"), default="parquet", help="table format")
-    p.add_argument("--backend", default="local", help="local (processes) or dask")
-    p.add_argument("--address", default=None, help="dask scheduler address (default: a local cluster)")
+    p.add_argument("--backend", default="local", help="local (processes), dask or ray")
     p.add_argument(
-        "--workers", type=int, default=None, help="processes (local) or workers (local dask cluster)"
+        "--address",
+        default=None,
+        help="the cluster: a Dask scheduler (tcp://HOST:PORT), a Ray cluster (HOST:PORT, "
+        "ray://HOST:PORT or auto); default: a local cluster started for the sweep",
+    )
+    p.add_argument(
+        "--workers", type=int, default=None, help="processes (local) or the size of a local dask/ray cluster"
     )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=_sweep)

@@ -40,3 +40,7 @@ class UnreachableError(TelesarError, ValueError):
 
 class StateError(TelesarError, RuntimeError):
     """An action does not fit the current state (e.g. stepping a realtime session)."""
+
+
+class BackendError(TelesarError, RuntimeError):
+    """A distributed backend (Dask, Ray) is not installed, or its cluster cannot be reached."""

@@ -1,15 +1,45 @@
-"""Several experiments at once, one process per core: each experiment is a deterministic
-headless run of its own sessions, so running them side by side gives the same results as
-one after another, in about 1 / cores of the time."""
+"""Where runs execute. `completed(fn, items, backend, address, workers)` calls `fn` on every
+item and yields `(index, result)` as each run finishes, on one of three backends:
+
+- "local": processes on this machine (forked: the children start with this process's imports);
+- "dask": the Dask scheduler at `address` (tcp://host:port), or a local cluster started for
+  the call and closed after it;
+- "ray": the Ray cluster at `address` (host:port of its GCS, ray://host:port for Ray Client,
+  or auto), or a local one started for the call and shut down after it. The call ships this
+  process's telesar package (with the robot models) to the workers, so a cluster runs the
+  caller's code whatever telesar its nodes have; the nodes need the third-party packages
+  (numpy, mujoco, pin) and Ray and Python versions equal to the caller's.
+
+Each run is a deterministic function of its item (an experiment, a contact run), so every
+backend gives the same results: one after another, side by side or on a cluster.
+"""
 
 from __future__ import annotations
 
+import importlib
+import logging
 import multiprocessing
 import os
-from collections.abc import Sequence
-from concurrent.futures import ProcessPoolExecutor
+import shutil
+import socket
+import sys
+import tempfile
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+from types import ModuleType
+from typing import Any, TypeVar
 
+from telesar.errors import BackendError, ParameterError
 from telesar.experiments import registry
+
+BACKENDS = ("local", "dask", "ray")
+EXTRA = "sweep"  # the pyproject extra that brings Dask and Ray
+CONNECT_TIMEOUT = 30.0  # s: to reach a cluster's address (Ray and Dask may then take longer to start)
+
+T = TypeVar("T")
+R = TypeVar("R")
+Runner = Callable[[Callable[[Any], Any], list[Any], str | None, int], Iterator[tuple[int, Any]]]
 
 
 def _workers() -> int:
@@ -17,6 +47,157 @@ def _workers() -> int:
         return max(1, len(os.sched_getaffinity(0)))
     except (AttributeError, OSError):
         return max(1, os.cpu_count() or 1)
+
+
+def completed(
+    fn: Callable[[T], R],
+    items: Sequence[T],
+    backend: str = "local",
+    address: str | None = None,
+    workers: int = 0,
+) -> Iterator[tuple[int, R]]:
+    """`(index into items, fn(item))` in the order the runs finish. `workers`: processes
+    (local; 1: in this process) or the size of a cluster started for the call (0: one per
+    core); a cluster at `address` has its own size. Raises ParameterError for an unknown
+    backend, BackendError when the backend is not installed or `address` cannot be reached."""
+    if backend not in BACKENDS:
+        raise ParameterError("backend", f"unknown backend {backend!r}", ", ".join(BACKENDS))
+    if backend == "local" and address is not None:
+        raise ParameterError(
+            "address", "the local backend runs on this machine", "dask or ray with an address"
+        )
+    if not items:
+        return iter(())
+    return _RUNNERS[backend](fn, list(items), address, workers if workers > 0 else _workers())
+
+
+def _local(
+    fn: Callable[[Any], Any], items: list[Any], address: str | None, workers: int
+) -> Iterator[tuple[int, Any]]:
+    count = min(len(items), workers)
+    if count <= 1:
+        for i, item in enumerate(items):
+            yield i, fn(item)
+        return
+    # fork: the children start with this process's imports (no second start-up cost).
+    ctx = multiprocessing.get_context(
+        "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
+    )
+    pool = ProcessPoolExecutor(max_workers=count, mp_context=ctx)
+    try:
+        futures = {pool.submit(fn, item): i for i, item in enumerate(items)}
+        for f in as_completed(futures):
+            yield futures[f], f.result()
+    finally:  # also when the caller stops early: drop the runs not started
+        pool.shutdown(wait=True, cancel_futures=True)
+
+
+def _dask(
+    fn: Callable[[Any], Any], items: list[Any], address: str | None, workers: int
+) -> Iterator[tuple[int, Any]]:
+    distributed = _require("distributed", "dask")
+    cluster = None
+    if address is None:  # no scheduler given: a local one for this call, on the loopback only
+        cluster = distributed.LocalCluster(
+            n_workers=workers, threads_per_worker=1, processes=True, dashboard_address="127.0.0.1:0"
+        )
+        address = cluster.scheduler_address
+    else:
+        _probe(address, "Dask scheduler")
+    try:
+        try:
+            client = distributed.Client(address, timeout=CONNECT_TIMEOUT)
+        except (OSError, TimeoutError) as exc:
+            raise BackendError(f"cannot connect to the Dask scheduler at {address}: {exc}") from None
+        with client:
+            futures = [client.submit(fn, item, pure=False) for item in items]
+            index = {f.key: i for i, f in enumerate(futures)}
+            for done in distributed.as_completed(futures):
+                yield index[done.key], done.result()
+    finally:
+        if cluster is not None:
+            cluster.close()
+
+
+def _ray(
+    fn: Callable[[Any], Any], items: list[Any], address: str | None, workers: int
+) -> Iterator[tuple[int, Any]]:
+    if address is None and "ray" not in sys.modules:
+        # A cluster of our own binds the loopback interface only: Ray's single-machine mode,
+        # which it reads when it is imported (otherwise its servers listen on every interface).
+        os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
+    ray = _require("ray", "ray")
+    if ray.is_initialized():  # a job's code goes with ray.init, so the connection must be ours
+        raise BackendError("this process is already connected to Ray: ray.shutdown() first")
+    if address is not None:
+        _probe(address, "Ray cluster")
+    stage = _package_copy()
+    options: dict[str, Any] = {
+        "runtime_env": {"py_modules": [str(stage / "telesar")]},  # uploaded by ray.init
+        "logging_level": logging.WARNING,
+        "log_to_driver": False,
+    }
+    try:
+        try:
+            if address is None:
+                ray.init(num_cpus=workers, include_dashboard=False, **options)
+            else:
+                ray.init(address=address, **options)
+        except (ConnectionError, TimeoutError, RuntimeError, ValueError) as exc:
+            where = f"the Ray cluster at {address}" if address else "a local Ray cluster"
+            raise BackendError(f"cannot connect to {where}: {exc}") from None
+        task = ray.remote(num_cpus=1)(fn)
+        refs = [task.remote(item) for item in items]
+        index = {ref: i for i, ref in enumerate(refs)}
+        pending = refs
+        while pending:
+            ready, pending = ray.wait(pending, num_returns=1)
+            for ref in ready:
+                yield index[ref], ray.get(ref)
+    finally:  # the job ends: a cluster at `address` drops its runs, a local one stops
+        ray.shutdown()
+        shutil.rmtree(stage, ignore_errors=True)
+
+
+_RUNNERS: dict[str, Runner] = {"local": _local, "dask": _dask, "ray": _ray}
+
+
+def _require(module: str, backend: str) -> ModuleType:
+    try:
+        return importlib.import_module(module)
+    except ImportError as exc:
+        raise BackendError(
+            f"the {backend} backend needs {module}, which is not installed ({exc}): "
+            f"pip install 'telesar[{EXTRA}]'"
+        ) from None
+
+
+def _probe(address: str, what: str) -> None:
+    """Fail at once, naming the address, when nothing listens at a host:port (Dask would wait
+    its timeout; Ray retries for minutes and then exits the process). Other addresses (auto,
+    other schemes) go to the backend as given."""
+    scheme, _, rest = address.rpartition("://")
+    host, sep, port = rest.rpartition(":")
+    if scheme not in ("", "tcp", "tls", "ray") or not sep or not port.isdigit():
+        return
+    try:
+        socket.create_connection((host.strip("[]"), int(port)), timeout=CONNECT_TIMEOUT).close()
+    except OSError as exc:
+        raise BackendError(f"cannot connect to the {what} at {address}: {exc.strerror or exc}") from None
+
+
+def _package_copy() -> Path:
+    """A temporary copy of this process's telesar package with the robot models inside it
+    (the bundled layout `telesar.paths.models_dir` finds), for Ray to ship to its workers."""
+    import telesar
+    from telesar.paths import models_dir
+
+    stage = Path(tempfile.mkdtemp(prefix="telesar-ray-"))
+    pkg = stage / "telesar"
+    shutil.copytree(Path(telesar.__file__).parent, pkg, ignore=shutil.ignore_patterns("__pycache__", "*.pyc"))
+    if not (pkg / "models").exists():
+        shutil.copytree(models_dir(), pkg / "models")
+    return stage
 
 
 def _run(name: str) -> registry.Result:
@@ -30,12 +211,5 @@ def run_many(names: Sequence[str], workers: int = 0) -> dict[str, registry.Resul
     in the order given; `workers` processes (0: one per core; 1: in this process)."""
     for name in names:
         registry.get(name)
-    count = min(len(names), workers if workers > 0 else _workers())
-    if count <= 1:
-        return {name: registry.run(name) for name in names}
-    # fork: the children start with this process's imports (no second start-up cost).
-    ctx = multiprocessing.get_context(
-        "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
-    )
-    with ProcessPoolExecutor(max_workers=count, mp_context=ctx) as pool:
-        return dict(zip(names, pool.map(_run, names), strict=True))
+    results = dict(completed(_run, list(names), "local", workers=workers))
+    return {name: results[i] for i, name in enumerate(names)}

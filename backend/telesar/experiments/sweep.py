@@ -8,8 +8,9 @@ A spec (JSON or TOML file, or inline JSON) gives lists; the grid is their produc
 Gains set the rig's axis (the x-translation entry) of the law's parameters: the impedance
 law's M, B, K [kg, N s/m, N/m]; the position servos' Kp = K and Kv = B (M does not apply:
 those rows are not repeated). Wave variables run only with the position-force law.
-Backends: "local" (processes on this machine) or "dask" (a distributed scheduler at
-`address`, or a local cluster started for the sweep). Results come back in grid order.
+Backends (telesar.experiments.parallel): "local" (processes on this machine), "dask" or
+"ray" (a cluster at `address`, or a local one started for the sweep). Results come back in
+grid order whatever the order the runs finish in.
 """
 
 from __future__ import annotations
@@ -17,19 +18,19 @@ from __future__ import annotations
 import itertools
 import json
 import math
-import os
 import sys
 import tomllib
-from collections.abc import Callable, Iterable
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from telesar.control import registry
 from telesar.control.passivity import POSITION_FORCE, TOOLS
 from telesar.errors import ParameterError
+from telesar.experiments import parallel
 from telesar.experiments.stability import DURATION, WALLS, RunSpec, contact_run
 
-BACKENDS = ("local", "dask")
+BACKENDS = parallel.BACKENDS
 COLUMNS = (
     "law",
     "tool",
@@ -161,44 +162,15 @@ def run(
     workers: int | None = None,
     progress: Callable[[int, int], None] | None = None,
 ) -> list[dict[str, Any]]:
-    """Run the grid; rows in grid order. `progress(done, total)` after each run."""
-    if backend not in BACKENDS:
-        raise ParameterError("backend", f"unknown backend {backend!r}", ", ".join(BACKENDS))
+    """Run the grid on `backend` (parallel.completed); rows in grid order.
+    `progress(done, total)` after each run."""
     results: list[dict[str, Any] | None] = [None] * len(runs)
-    for i, r in _execute(runs, backend, address, workers or (os.cpu_count() or 1)):
+    finished = parallel.completed(contact_run, runs, backend, address, workers or 0)
+    for done, (i, r) in enumerate(finished, start=1):
         results[i] = r
         if progress is not None:
-            progress(sum(x is not None for x in results), len(runs))
+            progress(done, len(runs))
     return [_row(s, r) for s, r in zip(runs, results, strict=True) if r is not None]
-
-
-def _execute(
-    runs: list[RunSpec], backend: str, address: str | None, workers: int
-) -> Iterable[tuple[int, dict[str, Any]]]:
-    if backend == "local":
-        from concurrent.futures import ProcessPoolExecutor, as_completed
-
-        with ProcessPoolExecutor(max(1, workers)) as ex:
-            futures = {ex.submit(contact_run, s): i for i, s in enumerate(runs)}
-            for f in as_completed(futures):
-                yield futures[f], f.result()
-        return
-    from distributed import Client, LocalCluster
-    from distributed import as_completed as dask_completed
-
-    cluster = None
-    if address is None:  # no scheduler given: a local one for this sweep
-        cluster = LocalCluster(n_workers=max(1, workers), threads_per_worker=1, processes=True)
-        address = cluster.scheduler_address
-    try:
-        with Client(address) as client:
-            submitted = [client.submit(contact_run, s, pure=False) for s in runs]
-            index = {f.key: i for i, f in enumerate(submitted)}
-            for done in dask_completed(submitted):
-                yield index[done.key], done.result()
-    finally:
-        if cluster is not None:
-            cluster.close()
 
 
 def write_table(rows: list[dict[str, Any]], path: Path) -> Path:

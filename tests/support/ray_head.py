@@ -1,0 +1,130 @@
+"""A local Ray cluster in its own process, for tests and benchmarks (test support: on the
+path through pytest's `pythonpath` setting; benchmarks add tests/support themselves).
+
+`with ray_head(num_cpus) as head:` starts `ray.init(num_cpus=..., include_dashboard=False)`
+in a child process (loopback only, no PYTHONPATH, another working directory: its workers
+import only what a job ships to them), yields its GCS address (`head.address`) and, on exit,
+shuts it down and waits until every process of its tree is gone. `descendants(pid)` lists a
+process tree (Linux /proc), to check that nothing is left behind.
+"""
+
+from __future__ import annotations
+
+import os
+import select
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+
+LOOPBACK = {"RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0"}  # Ray's single-machine mode: 127.0.0.1 only
+START_TIMEOUT = 300.0  # s: generous, Ray starts slowly on a loaded machine
+STOP_TIMEOUT = 120.0  # s
+
+
+@dataclass
+class Head:
+    address: str
+    pid: int
+    processes: dict[int, str] = field(default_factory=dict)  # its tree while it ran: pid -> cmdline
+
+
+def descendants(pid: int) -> dict[int, str]:
+    """pid -> command line of every live (not zombie) process below `pid`."""
+    children: dict[int, list[int]] = {}
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            stat = (d / "stat").read_text()
+        except OSError:
+            continue
+        state, ppid = stat.rsplit(")", 1)[1].split()[:2]
+        if state != "Z":
+            children.setdefault(int(ppid), []).append(int(d.name))
+    out: dict[int, str] = {}
+    todo = list(children.get(pid, []))
+    while todo:
+        p = todo.pop()
+        out[p] = _cmdline(p)
+        todo.extend(children.get(p, []))
+    return out
+
+
+def alive(processes: dict[int, str]) -> dict[int, str]:
+    """Those of `processes` still running the same command line (not zombies)."""
+    out = {}
+    for p, cmd in processes.items():
+        try:
+            state = Path(f"/proc/{p}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            continue
+        if state != "Z" and _cmdline(p) == cmd:
+            out[p] = cmd
+    return out
+
+
+def wait_gone(processes: dict[int, str], timeout: float = STOP_TIMEOUT) -> dict[int, str]:
+    """Poll until none of `processes` runs; those still running after `timeout` seconds."""
+    deadline = time.monotonic() + timeout
+    while (left := alive(processes)) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    return left
+
+
+def _cmdline(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+    except OSError:
+        return ""
+
+
+@contextmanager
+def ray_head(num_cpus: int = 2) -> Iterator[Head]:
+    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"} | LOOPBACK
+    with tempfile.TemporaryDirectory(prefix="ray-head-") as cwd:
+        proc = subprocess.Popen(
+            [sys.executable, str(Path(__file__).resolve()), str(num_cpus)],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            cwd=cwd,
+            env=env,
+            text=True,
+        )
+        assert proc.stdout is not None and proc.stdin is not None
+        try:
+            ready, _, _ = select.select([proc.stdout], [], [], START_TIMEOUT)
+            line = proc.stdout.readline().strip() if ready else ""
+            if not line:
+                raise RuntimeError(
+                    f"the Ray head did not start within {START_TIMEOUT} s (exit {proc.poll()})"
+                )
+            head = Head(address=line, pid=proc.pid)
+            yield head
+            head.processes = descendants(proc.pid)
+        finally:
+            proc.stdin.close()  # the head shuts Ray down and exits
+            try:
+                proc.wait(STOP_TIMEOUT)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+
+
+def _serve(num_cpus: int) -> None:
+    import logging
+
+    import ray
+
+    ctx = ray.init(num_cpus=num_cpus, include_dashboard=False, logging_level=logging.WARNING)
+    print(ctx.address_info["gcs_address"], flush=True)
+    sys.stdin.read()  # until the parent closes it
+    ray.shutdown()
+
+
+if __name__ == "__main__":
+    _serve(int(sys.argv[1]))
