@@ -1,14 +1,44 @@
-"""Sweep throughput: contact runs per second on local processes and on a local Dask
-cluster (`--json`: one JSON object). Default: a 20-run grid of 0.5 s runs per backend."""
+"""Sweep throughput: contact runs per second on local processes, on a local Dask cluster and
+on a local Ray cluster (`--json`: one JSON object). Default: a 20-run grid of 0.5 s runs per
+backend. Each cluster is started before its clock starts (`*_start_s` says how long that
+took); the Ray figure includes what every Ray sweep pays: connecting, shipping telesar to the
+cluster and starting the job's workers."""
 
 from __future__ import annotations
 
 import argparse
 import json
 import os
+import sys
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "support"))
+from ray_head import LOOPBACK, ray_head
 
 from telesar.experiments import sweep
+
+BACKENDS = ("local", "dask", "ray")
+
+
+@contextmanager
+def _cluster(backend: str, workers: int) -> Iterator[str | None]:
+    """The address to sweep on (None: local processes)."""
+    if backend == "local":
+        yield None
+    elif backend == "dask":
+        from distributed import LocalCluster
+
+        with LocalCluster(
+            n_workers=workers, threads_per_worker=1, processes=True, dashboard_address="127.0.0.1:0"
+        ) as cluster:
+            yield cluster.scheduler_address
+    else:
+        os.environ.update(LOOPBACK)  # before ray is imported: the cluster is on the loopback
+        with ray_head(num_cpus=workers) as head:
+            yield head.address
 
 
 def main() -> None:
@@ -16,8 +46,12 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=20, help="grid size per backend (rounded to 2 x 2 x n)")
     ap.add_argument("--duration", type=float, default=0.5, help="sim time per run [s]")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--backends", default=",".join(BACKENDS), help="comma-separated, of local,dask,ray")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
+    unknown = set(args.backends.split(",")) - set(BACKENDS)
+    if unknown:
+        ap.error(f"--backends: unknown {', '.join(sorted(unknown))} (allowed: {', '.join(BACKENDS)})")
     n = max(1, args.runs // 4)
     spec = {
         "laws": ["symmetric", "impedance"],
@@ -26,20 +60,23 @@ def main() -> None:
         "duration": args.duration,
     }
     runs = sweep.grid(spec)
-    out: dict[str, object] = {"runs": len(runs), "duration_s": args.duration, "workers": args.workers}
-    for backend in ("local", "dask"):
-        if backend == "dask":
-            from distributed import LocalCluster
-
-            cluster = LocalCluster(n_workers=args.workers, threads_per_worker=1, processes=True)
-            address = cluster.scheduler_address
+    out: dict[str, object] = {
+        "runs": len(runs),
+        "duration_s": args.duration,
+        "workers": args.workers,
+        "load_average_1min": round(os.getloadavg()[0], 2),
+    }
+    rates: dict[str, float] = {}
+    for backend in args.backends.split(","):
         t0 = time.perf_counter()
-        sweep.run(runs, backend, address if backend == "dask" else None, args.workers)
-        dt = time.perf_counter() - t0
-        if backend == "dask":
-            cluster.close()
-        out[f"{backend}_runs_per_s"] = round(len(runs) / dt, 3)
-    out["runs_per_s"] = {"local": out["local_runs_per_s"], "dask": out["dask_runs_per_s"]}
+        with _cluster(backend, args.workers) as address:
+            if backend != "local":
+                out[f"{backend}_start_s"] = round(time.perf_counter() - t0, 2)
+            t1 = time.perf_counter()
+            sweep.run(runs, backend, address, args.workers)
+            rates[backend] = round(len(runs) / (time.perf_counter() - t1), 3)
+        out[f"{backend}_runs_per_s"] = rates[backend]
+    out["runs_per_s"] = rates
     print(json.dumps(out) if args.json else "\n".join(f"{k}: {v}" for k, v in out.items()))
 
 

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from ray_head import LOOPBACK, descendants, ray_head, wait_gone
+from ray_head import LOOPBACK, ray_head, ray_processes, wait_gone
 
 import telesar
 from telesar import cli
@@ -91,7 +91,7 @@ def test_grid_of_100_is_the_same_on_a_ray_cluster(local: list[dict[str, Any]]) -
 
     def progress(done: int, total: int) -> None:
         if done == 1:
-            during.update(descendants(head.pid))
+            during.update(ray_processes(head.pid))
 
     with ray_head(num_cpus=2) as head:
         remote = sweep.run(sweep.grid(SPEC), "ray", head.address, progress=progress)
@@ -111,7 +111,7 @@ def test_a_sweeps_own_ray_cluster_gives_the_same_rows_and_stops(local: list[dict
 
     def progress(done: int, total: int) -> None:
         if done == 1:
-            during.update(descendants(os.getpid()))
+            during.update(ray_processes(os.getpid()))
 
     rows = sweep.run(sweep.grid(small), "ray", workers=2, progress=progress)
     by_key = {_key(r): r for r in local}

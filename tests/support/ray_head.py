@@ -2,14 +2,16 @@
 path through pytest's `pythonpath` setting; benchmarks add tests/support themselves).
 
 `with ray_head(num_cpus) as head:` starts `ray.init(num_cpus=..., include_dashboard=False)`
-in a child process (loopback only, no PYTHONPATH, another working directory: its workers
-import only what a job ships to them), yields its GCS address (`head.address`) and, on exit,
-shuts it down and waits until every process of its tree is gone. `descendants(pid)` lists a
-process tree (Linux /proc), to check that nothing is left behind.
+in a child process (loopback only; no PYTHONPATH and another working directory, so its
+workers do not see the caller's source tree), yields its GCS address (`head.address`) and,
+on exit, notes its Ray processes (`head.processes`), shuts it down and waits for it to exit.
+`descendants(pid)` lists a process tree (Linux /proc), `ray_processes(pid)` the Ray ones in
+it, `wait_gone` polls until such processes have ended: nothing may be left behind.
 """
 
 from __future__ import annotations
 
+import importlib.util
 import os
 import select
 import subprocess
@@ -53,6 +55,19 @@ def descendants(pid: int) -> dict[int, str]:
         out[p] = _cmdline(p)
         todo.extend(children.get(p, []))
     return out
+
+
+def ray_processes(pid: int) -> dict[int, str]:
+    """The Ray processes below `pid`: its servers and agents (programs and scripts in the ray
+    package) and its workers (named ray::...). Other children, such as multiprocessing's
+    resource tracker, live as long as their parent by design."""
+    spec = importlib.util.find_spec("ray")  # where ray is installed (not imported)
+    where = list(spec.submodule_search_locations or []) if spec else []
+    return {
+        p: cmd
+        for p, cmd in descendants(pid).items()
+        if cmd.startswith("ray::") or any(d + os.sep in cmd for d in where)
+    }
 
 
 def alive(processes: dict[int, str]) -> dict[int, str]:
@@ -105,7 +120,7 @@ def ray_head(num_cpus: int = 2) -> Iterator[Head]:
                 )
             head = Head(address=line, pid=proc.pid)
             yield head
-            head.processes = descendants(proc.pid)
+            head.processes = ray_processes(proc.pid)
         finally:
             proc.stdin.close()  # the head shuts Ray down and exits
             try:
