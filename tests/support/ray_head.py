@@ -1,10 +1,11 @@
 """A local Ray cluster in its own process, for tests and benchmarks (test support: on the
 path through pytest's `pythonpath` setting; benchmarks add tests/support themselves).
 
-`with ray_head(num_cpus) as head:` starts `ray.init(num_cpus=..., include_dashboard=False)`
-in a child process (loopback only; no PYTHONPATH and another working directory, so its
-workers do not see the caller's source tree), yields its GCS address (`head.address`) and,
-on exit, notes its Ray processes (`head.processes`), shuts it down and waits for it to exit.
+`with ray_head(num_cpus) as head:` starts a local Ray cluster the way a sweep without an
+address does (`telesar.experiments.ray_local`: `ray.init(num_cpus=..., include_dashboard=False)`
+in a child process, loopback only), but with no PYTHONPATH and another working directory, so
+its workers do not see the caller's source tree; yields its GCS address (`head.address`)
+and, on exit, notes its Ray processes (`head.processes`) and shuts it down.
 `descendants(pid)` lists a process tree (Linux /proc), `ray_processes(pid)` the Ray ones in
 it, `wait_gone` polls until such processes have ended: nothing may be left behind.
 """
@@ -13,9 +14,6 @@ from __future__ import annotations
 
 import importlib.util
 import os
-import select
-import subprocess
-import sys
 import tempfile
 import time
 from collections.abc import Iterator
@@ -23,9 +21,10 @@ from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 
-LOOPBACK = {"RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0"}  # Ray's single-machine mode: 127.0.0.1 only
-START_TIMEOUT = 300.0  # s: generous, Ray starts slowly on a loaded machine
-STOP_TIMEOUT = 120.0  # s
+from telesar.experiments import ray_local
+from telesar.experiments.ray_local import LOOPBACK, local_cluster
+
+__all__ = ["LOOPBACK", "Head", "alive", "descendants", "ray_head", "ray_processes", "wait_gone"]
 
 
 @dataclass
@@ -58,15 +57,16 @@ def descendants(pid: int) -> dict[int, str]:
 
 
 def ray_processes(pid: int) -> dict[int, str]:
-    """The Ray processes below `pid`: its servers and agents (programs and scripts in the ray
-    package) and its workers (named ray::...). Other children, such as multiprocessing's
-    resource tracker, live as long as their parent by design."""
+    """The Ray processes below `pid`: a local cluster's child (ray_local), Ray's servers and
+    agents (programs and scripts in the ray package) and its workers (named ray::...). Other
+    children, such as multiprocessing's resource tracker, live as long as their parent."""
     spec = importlib.util.find_spec("ray")  # where ray is installed (not imported)
-    where = list(spec.submodule_search_locations or []) if spec else []
+    marks = [d + os.sep for d in (spec.submodule_search_locations or [])] if spec else []
+    marks.append(str(Path(ray_local.__file__).resolve()))
     return {
         p: cmd
         for p, cmd in descendants(pid).items()
-        if cmd.startswith("ray::") or any(d + os.sep in cmd for d in where)
+        if cmd.startswith("ray::") or any(m in cmd for m in marks)
     }
 
 
@@ -83,7 +83,7 @@ def alive(processes: dict[int, str]) -> dict[int, str]:
     return out
 
 
-def wait_gone(processes: dict[int, str], timeout: float = STOP_TIMEOUT) -> dict[int, str]:
+def wait_gone(processes: dict[int, str], timeout: float = ray_local.STOP_TIMEOUT) -> dict[int, str]:
     """Poll until none of `processes` runs; those still running after `timeout` seconds."""
     deadline = time.monotonic() + timeout
     while (left := alive(processes)) and time.monotonic() < deadline:
@@ -101,45 +101,7 @@ def _cmdline(pid: int) -> str:
 @contextmanager
 def ray_head(num_cpus: int = 2) -> Iterator[Head]:
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"} | LOOPBACK
-    with tempfile.TemporaryDirectory(prefix="ray-head-") as cwd:
-        proc = subprocess.Popen(
-            [sys.executable, str(Path(__file__).resolve()), str(num_cpus)],
-            stdin=subprocess.PIPE,
-            stdout=subprocess.PIPE,
-            cwd=cwd,
-            env=env,
-            text=True,
-        )
-        assert proc.stdout is not None and proc.stdin is not None
-        try:
-            ready, _, _ = select.select([proc.stdout], [], [], START_TIMEOUT)
-            line = proc.stdout.readline().strip() if ready else ""
-            if not line:
-                raise RuntimeError(
-                    f"the Ray head did not start within {START_TIMEOUT} s (exit {proc.poll()})"
-                )
-            head = Head(address=line, pid=proc.pid)
-            yield head
-            head.processes = ray_processes(proc.pid)
-        finally:
-            proc.stdin.close()  # the head shuts Ray down and exits
-            try:
-                proc.wait(STOP_TIMEOUT)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
-
-
-def _serve(num_cpus: int) -> None:
-    import logging
-
-    import ray
-
-    ctx = ray.init(num_cpus=num_cpus, include_dashboard=False, logging_level=logging.WARNING)
-    print(ctx.address_info["gcs_address"], flush=True)
-    sys.stdin.read()  # until the parent closes it
-    ray.shutdown()
-
-
-if __name__ == "__main__":
-    _serve(int(sys.argv[1]))
+    with tempfile.TemporaryDirectory(prefix="ray-head-") as cwd, local_cluster(num_cpus, env, cwd) as h:
+        head = Head(address=h.address, pid=h.pid)
+        yield head
+        head.processes = ray_processes(h.pid)

@@ -5,7 +5,8 @@ item and yields `(index, result)` as each run finishes, on one of three backends
 - "dask": the Dask scheduler at `address` (tcp://host:port), or a local cluster started for
   the call and closed after it;
 - "ray": the Ray cluster at `address` (host:port of its GCS, ray://host:port for Ray Client,
-  or auto), or a local one started for the call and shut down after it. The call ships this
+  or auto), or a local one started for the call and shut down after it (`ray_local`, in a
+  child process, listening on the loopback only). The call ships this
   process's telesar package (with the robot models) to the workers, so a cluster runs the
   caller's code whatever telesar its nodes have; the nodes need the third-party packages
   (numpy, mujoco, pin) and Ray and Python versions equal to the caller's.
@@ -31,7 +32,7 @@ from types import ModuleType
 from typing import Any, TypeVar
 
 from telesar.errors import BackendError, ParameterError
-from telesar.experiments import registry
+from telesar.experiments import ray_local, registry
 
 BACKENDS = ("local", "dask", "ray")
 EXTRA = "sweep"  # the pyproject extra that brings Dask and Ray
@@ -123,29 +124,35 @@ def _ray(
     fn: Callable[[Any], Any], items: list[Any], address: str | None, workers: int
 ) -> Iterator[tuple[int, Any]]:
     if address is None and "ray" not in sys.modules:
-        # A cluster of our own binds the loopback interface only: Ray's single-machine mode,
-        # which it reads when it is imported (otherwise its servers listen on every interface).
-        os.environ.setdefault("RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER", "0")
+        # Our own cluster listens on the loopback only, and a client of such a cluster must
+        # know it when ray is imported (if it already was, the cluster is Ray's default).
+        os.environ.update(ray_local.LOOPBACK)
     ray = _require("ray", "ray")
     if ray.is_initialized():  # a job's code goes with ray.init, so the connection must be ours
         raise BackendError("this process is already connected to Ray: ray.shutdown() first")
     if address is not None:
-        _probe(address, "Ray cluster")
+        yield from _on_ray(ray, fn, items, address)
+        return
+    with ray_local.local_cluster(workers) as head:
+        yield from _on_ray(ray, fn, items, head.address)
+
+
+def _on_ray(
+    ray: ModuleType, fn: Callable[[Any], Any], items: list[Any], address: str
+) -> Iterator[tuple[int, Any]]:
+    """The runs as one Ray job on the cluster at `address`; the job ends with the call."""
+    _probe(address, "Ray cluster")
     stage = _package_copy()
-    options: dict[str, Any] = {
-        "runtime_env": {"py_modules": [str(stage / "telesar")]},  # uploaded by ray.init
-        "logging_level": logging.WARNING,
-        "log_to_driver": False,
-    }
     try:
         try:
-            if address is None:
-                ray.init(num_cpus=workers, include_dashboard=False, **options)
-            else:
-                ray.init(address=address, **options)
+            ray.init(
+                address=address,
+                runtime_env={"py_modules": [str(stage / "telesar")]},  # uploaded by ray.init
+                logging_level=logging.WARNING,
+                log_to_driver=False,
+            )
         except (ConnectionError, TimeoutError, RuntimeError, ValueError) as exc:
-            where = f"the Ray cluster at {address}" if address else "a local Ray cluster"
-            raise BackendError(f"cannot connect to {where}: {exc}") from None
+            raise BackendError(f"cannot connect to the Ray cluster at {address}: {exc}") from None
         task = ray.remote(num_cpus=1)(fn)
         refs = [task.remote(item) for item in items]
         index = {ref: i for i, ref in enumerate(refs)}
@@ -154,7 +161,7 @@ def _ray(
             ready, pending = ray.wait(pending, num_returns=1)
             for ref in ready:
                 yield index[ref], ray.get(ref)
-    finally:  # the job ends: a cluster at `address` drops its runs, a local one stops
+    finally:  # the job ends: the cluster drops its runs and workers
         ray.shutdown()
         shutil.rmtree(stage, ignore_errors=True)
 
