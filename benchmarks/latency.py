@@ -55,6 +55,7 @@ from telesar.control.base import DT
 from telesar.sim.config import SessionConfig
 from telesar.sim.runner import Runner
 from telesar.sim.session import Session
+from telesar.viz.guard import RELAY_HEADER
 from telesar.viz.hub import ViewerHub
 from telesar.viz.viewer import RESPONSE_TICKS, SessionViewer, ViewerOptions, sim_time_of_status
 
@@ -72,13 +73,17 @@ def _camera() -> vm.ViewerCameraMessage:
 
 
 async def _browsers(port: int, n: int, updates: int, interval: float, home: list[float],
-                    wxyz: list[float], seed: int) -> dict[str, Any]:  # fmt: skip
+                    wxyz: list[float], seed: int, secret: str | None = None) -> dict[str, Any]:  # fmt: skip
     from websockets.asyncio.client import connect
 
     url = f"ws://127.0.0.1:{port}"
+    # The viser server admits only the relay's handshake (telesar.viz.guard): present its secret.
+    headers = {RELAY_HEADER: secret} if secret else None
     conns = [
-        await connect(url, subprotocols=[SUBPROTOCOL], max_size=None, compression=None) for _ in range(n)
-    ]
+        await connect(url, subprotocols=[SUBPROTOCOL], max_size=None, compression=None,
+                      additional_headers=headers)
+        for _ in range(n)
+    ]  # fmt: skip
     frames: list[list[tuple[float, bytes]]] = [[] for _ in range(n)]
 
     async def read(i: int) -> None:
@@ -187,12 +192,12 @@ def _p50(x: list[float]) -> float | None:
 
 
 def measure(port: int, session: Session, viewer: SessionViewer, runner_stats: Any, n: int,
-            updates: int, interval: float, seed: int) -> dict[str, Any]:  # fmt: skip
+            updates: int, interval: float, seed: int, secret: str | None = None) -> dict[str, Any]:  # fmt: skip
     log = GoalLog(session)
     snap = session.snapshot()
     ctx = mp.get_context("spawn")
     parent, child = ctx.Pipe()
-    args = (port, n, updates, interval, snap.target_position.tolist(), snap.target_wxyz.tolist(), seed)
+    args = (port, n, updates, interval, snap.target_position.tolist(), snap.target_wxyz.tolist(), seed, secret)
     proc = ctx.Process(target=_browser_process, args=(child, *args), daemon=True)
     cpu0, wall0, frames0 = time.process_time(), time.perf_counter(), viewer.frames
     proc.start()
@@ -301,7 +306,7 @@ def main(argv: list[str] | None = None) -> int:
         time.sleep(1.0)  # settle
         for n in args.viewers:
             out["viewers"][str(n)] = measure(port, session, viewer, handle.stats, n, args.updates,
-                                             args.interval, args.seed + n)  # fmt: skip
+                                             args.interval, args.seed + n, hub.relay_secret("bench"))  # fmt: skip
     finally:
         hub.stop_all()
         runner.stop()

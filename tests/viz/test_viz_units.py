@@ -106,3 +106,16 @@ def test_y_axes_use_readable_tick_spacings() -> None:
 
     assert Y_INCRS[0] == 1e-3 and list(Y_INCRS) == sorted(set(Y_INCRS))
     assert {round(x / 10 ** np.floor(np.log10(x)), 6) for x in Y_INCRS} == {1.0, 2.0, 5.0}
+
+
+def test_opencv_camera_orientation_is_the_half_turn_about_x() -> None:
+    from telesar.viz.head import _MJ_TO_CV, opencv_wxyz
+
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        q = rng.normal(size=4)
+        q /= np.linalg.norm(q)
+        expected = np.empty(4)
+        mujoco.mju_mulQuat(expected, q, _MJ_TO_CV)
+        np.testing.assert_allclose(opencv_wxyz(q), expected, atol=1e-15)
+        np.testing.assert_allclose(opencv_wxyz(q), quat_mul(q, _MJ_TO_CV), atol=1e-15)

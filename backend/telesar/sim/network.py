@@ -34,7 +34,7 @@ flight keep their arrival times).
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import dataclass, fields, replace
 from typing import Any
 
 import numpy as np
@@ -137,7 +137,9 @@ class NetworkSettings:
     to_master: LinkSettings = LinkSettings()
 
     def as_dict(self) -> dict[str, dict[str, float]]:
-        return {"to_slave": asdict(self.to_slave), "to_master": asdict(self.to_master)}
+        # Flat float fields: a copy of each instance dict is `asdict` without its deep
+        # copy (this runs in every snapshot, i.e. every viewer and stream frame).
+        return {"to_slave": dict(vars(self.to_slave)), "to_master": dict(vars(self.to_master))}
 
     @staticmethod
     def from_dict(data: dict[str, Any] | None) -> NetworkSettings:

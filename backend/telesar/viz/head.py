@@ -18,7 +18,7 @@ import viser
 from telesar.sim import eyes
 from telesar.sim.head import HeadSnapshot
 from telesar.viz.gui import set_value
-from telesar.viz.scene import WorldView, quat_mul
+from telesar.viz.scene import WorldView
 
 log = logging.getLogger(__name__)
 
@@ -34,7 +34,9 @@ ASPECT = 4.0 / 3.0
 
 def opencv_wxyz(mujoco_wxyz: np.ndarray) -> np.ndarray:
     """A MuJoCo camera's orientation as an OpenCV camera's (w, x, y, z)."""
-    return quat_mul(np.asarray(mujoco_wxyz, dtype=float), _MJ_TO_CV)
+    # quat_mul(q, _MJ_TO_CV) written out: on one pair the numpy calls cost ~20x this.
+    w, x, y, z = np.asarray(mujoco_wxyz, dtype=float).tolist()
+    return np.array([-x, w, z, -y])
 
 
 class HeadView:

@@ -15,7 +15,7 @@ import viser
 
 from telesar.sim.controls import Controls
 from telesar.sim.session import Session
-from telesar.viz import guard
+from telesar.viz import guard, wire
 from telesar.viz.viewer import SessionViewer, ViewerOptions
 
 
@@ -45,6 +45,7 @@ class ViewerHub:
                     raise ValueError(f"viewer {session_id!r} is open for another session")
                 return entry.server.get_port()
             guard.install()  # reachable only through the relay (telesar.viz.guard)
+            wire.install()  # a frame encoded once for all its viewers (telesar.viz.wire)
             server = viser.ViserServer(host=self.host, port=0, label=f"telesar {session_id}", verbose=False)
             guard.register(server.get_port())
             guard.harden(server)

@@ -9,6 +9,8 @@ smoothed hand target.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import trimesh
 import viser
@@ -50,6 +52,7 @@ class ForceArrow:
 
     def __init__(self, server: viser.ViserServer, name: str, color: tuple[int, int, int]) -> None:
         self._last: Array | None = None
+        self._visible = False  # what was sent: a visibility set is a message per frame otherwise
         self.handle = server.scene.add_arrows(
             name,
             np.zeros((1, 2, 3), dtype=np.float32),
@@ -62,14 +65,18 @@ class ForceArrow:
 
     def update(self, point: Array, force: Array) -> None:
         f = np.asarray(force[:3], dtype=float)
-        if not np.all(np.isfinite(f)) or np.linalg.norm(f) < MIN_FORCE:
-            self.handle.visible = False
+        if not np.all(np.isfinite(f)) or math.hypot(*f.tolist()) < MIN_FORCE:
+            self._show(False)
             return
         pts = np.stack([point, point + FORCE_SCALE * f]).astype(np.float32)[None]
         if self._last is None or np.abs(pts - self._last).max() > ARROW_TOLERANCE:
             self.handle.points = pts
             self._last = pts
-        self.handle.visible = True
+        self._show(True)
+
+    def _show(self, visible: bool) -> None:
+        if visible != self._visible:
+            self.handle.visible = self._visible = visible
 
 
 class Ghost:

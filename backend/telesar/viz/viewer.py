@@ -69,10 +69,14 @@ REJECTION_SHOWN = 10.0
 @dataclass(frozen=True)
 class ViewerOptions:
     """fps: scene frames [Hz] (>= 30); plot_hz: chart updates [Hz]; plot_seconds: chart
-    window [s]; remote_offset: where the remote site stands beside the operator site [m]."""
+    window [s]; remote_offset: where the remote site stands beside the operator site [m].
 
-    fps: float = 40.0
-    plot_hz: float = 20.0
+    30 fps moves the twin smoothly (a drag is answered sooner than the frame clock anyway,
+    see RESPONSE_TICKS); the charts, which replace a 6 s window per update, at 10 Hz cost
+    a fraction of their 20 Hz price and scroll as readably."""
+
+    fps: float = 30.0
+    plot_hz: float = 10.0
     plot_seconds: float = 6.0
     remote_offset: tuple[float, float, float] = (0.0, -1.2, 0.0)
 
@@ -208,7 +212,8 @@ class SessionViewer:
         self._next_plot = -math.inf
         self._stats_time = -math.inf
         self._stats_cache: dict[str, Any] = {}
-        self._env_seen: dict[str, Any] | None = None
+        self._env_seen: Environment | None = None
+        self._env_shown: tuple[Environment, dict[str, Any]] | None = None
         self._apply(snap, self._read_alpha(), False)
 
     # -- lifecycle ------------------------------------------------------------------------------
@@ -351,9 +356,8 @@ class SessionViewer:
         with self._lock:
             reset, self._reset_seen = self._reset_seen, False
         now = time.monotonic()
-        env = _env_dict(snap.environment)
         alpha = None
-        if reset or env != self._env_seen or now - self._alpha_time > ALPHA_REFRESH:
+        if reset or snap.environment != self._env_seen or now - self._alpha_time > ALPHA_REFRESH:
             alpha = self._read_alpha()
         plots = reset
         if now >= self._next_plot:
@@ -367,7 +371,7 @@ class SessionViewer:
     def _apply(
         self, snap: Snapshot, alpha: list[np.ndarray] | None, plots: bool, reset: bool = False
     ) -> None:
-        env = _env_dict(snap.environment)
+        env = self._env_dict(snap.environment)
         control = self.control.resolve((snap.law, snap.params), snap.tick)
         environment = self.environment.resolve(env, snap.tick)
         paused = bool(self.controls.paused)
@@ -386,7 +390,7 @@ class SessionViewer:
             if alpha is not None:
                 for view, a in zip(self.views, alpha, strict=True):
                     view.refresh_alpha(a)
-                self._env_seen, self._alpha_time = env, time.monotonic()
+                self._env_seen, self._alpha_time = snap.environment, time.monotonic()
             for view in self.views:
                 xpos, xquat = snap.bodies[view.key]
                 view.set_poses(xpos, xquat)
@@ -400,6 +404,13 @@ class SessionViewer:
             self.panel.network.show(snap)  # network readout (issue 10)
             if plots:
                 self.plots.push()
+
+    def _env_dict(self, env: Environment) -> dict[str, Any]:
+        """`env` as a dict, converted only when it changed (`asdict` every frame costs)."""
+        shown = self._env_shown
+        if shown is None or shown[0] != env:
+            self._env_shown = shown = (env, _env_dict(env))
+        return dict(shown[1])
 
     def _stats(self) -> dict[str, Any]:
         """The runner's stats, refreshed every STATS_INTERVAL (they summarise ~1 s anyway)."""
