@@ -3,9 +3,11 @@ server CPU share of 16 sessions x (viewer at 30 fps + stream at 30 Hz) computed 
 
 In-process, no runner: N `telesar` sessions (compiled engine when built), each with its
 `SessionViewer` on its own viser server (127.0.0.1) and `--viewers` protocol clients per
-session in a child process (the "browsers": they only count what they receive). Between
-frames every session is stepped by 33 ticks (1/30 s, outside the measurement), so each
-frame shows the twin moving and takes a fresh snapshot, as at 30 fps in real time.
+session in a child process (the "browsers": they only count what they receive). Frames
+are paced at 30 Hz of wall time; between frames every session's operator goal moves along
+a +-5 cm, 0.5 Hz path in y (as a driving script's would; `--still`: an idle twin) and the
+session is stepped by 33 ticks (1/30 s, outside the measurement), so each frame shows the
+twin moving and takes a fresh snapshot, as at 30 fps in real time.
 
 - viewer frame [us]: process CPU (every thread: the frame thread's build, viser's
   per-client encoding and sending on its event loop) from `SessionViewer.frame()` until
@@ -14,9 +16,12 @@ frame shows the twin moving and takes a fresh snapshot, as at 30 fps in real tim
   text, as the stream's `_frame` makes it (the WebSocket send is not included).
 - `server_cpu_16x30`: 16 x 30 x (viewer + stream) us per second, as a share of one core.
 
-Also per N: cProfile's top functions of the viewer frame with `--profile`.
+Also per N: cProfile's top functions of the viewer and stream frames with `--profile`.
+`--per-client-encoding` leaves viser's own producer in place (each viewer's copy of a
+frame encoded again, as before `telesar.viz.wire`) for comparison at `--viewers` > 1.
 
-    python benchmarks/frames.py [--sessions 1 4] [--viewers 1] [--frames 60] [--json] [--profile]
+    python benchmarks/frames.py [--sessions 1 4] [--viewers 1] [--frames 60] [--json]
+        [--profile] [--still] [--per-client-encoding]
 """
 
 from __future__ import annotations
@@ -27,6 +32,7 @@ import contextlib
 import cProfile
 import io
 import json
+import math
 import multiprocessing as mp
 import os
 import pstats
@@ -36,6 +42,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import viser
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "support"))
@@ -51,9 +58,12 @@ from telesar.viz.viewer import SessionViewer, ViewerOptions
 
 #: Ticks stepped between frames (1/30 s at 1 kHz).
 TICKS_PER_FRAME = 33
+#: The operator goal's path: +-MOVE_AMPLITUDE [m] in y at MOVE_HZ [Hz] (`--still`: none).
+MOVE_AMPLITUDE, MOVE_HZ = 0.05, 0.5
 #: Wait [s] after a frame for viser to encode and send it (its event loop is a thread).
 SEND_WAIT = 0.004
 SESSIONS_TARGET, RATE = 16, 30.0
+SHARED_ENCODING = True  # --per-client-encoding: False
 
 
 # -- the browsers (child process) ------------------------------------------------------------
@@ -85,12 +95,20 @@ def _browser_process(ports: list[int], per: int, counts: Any, ready: Any, stop: 
 class Rig:
     """N sessions, their viewers and stream entries."""
 
-    def __init__(self, n: int, fps: float) -> None:
+    def __init__(self, n: int, fps: float, moving: bool) -> None:
+        if SHARED_ENCODING:
+            with contextlib.suppress(ImportError):  # a tree from before telesar.viz.wire
+                from telesar.viz import wire
+
+                wire.install()
         self.runner = Runner()
         self.sessions = [Session(SessionConfig(scenario="telesar")) for _ in range(n)]
         self.handles = [self.runner.add(s, clock="manual") for s in self.sessions]
         for s in self.sessions:
             s.step(500)
+        snaps = [s.snapshot() for s in self.sessions]
+        self.homes = [(sn.target_position.copy(), sn.target_wxyz.copy(), sn.swivel) for sn in snaps]
+        self.moving = moving
         self.servers = [viser.ViserServer(host="127.0.0.1", port=0, verbose=False) for _ in range(n)]
         self.viewers = [
             SessionViewer(srv, s, h, ViewerOptions(fps=fps))
@@ -102,8 +120,12 @@ class Rig:
         ]
         self.engine = self.sessions[0].config.engine
 
-    def step(self) -> None:
-        for s in self.sessions:
+    def step(self, k: int) -> None:
+        """Frame k: move every operator goal along its path, then step 1/30 s."""
+        for s, home in zip(self.sessions, self.homes, strict=True):
+            if self.moving:
+                y = MOVE_AMPLITUDE * math.sin(2.0 * math.pi * MOVE_HZ * k / RATE)
+                s.set_operator_goal(home[0] + np.array([0.0, y, 0.0]), home[1], home[2])
             s.step(TICKS_PER_FRAME)
 
     def close(self) -> None:
@@ -112,7 +134,6 @@ class Rig:
             v.head_view.stop()
         for srv in self.servers:
             srv.stop()
-
 
 
 @contextlib.contextmanager
@@ -133,8 +154,8 @@ def _top(prof: cProfile.Profile, n: int = 22) -> str:
     return s.getvalue()
 
 
-def measure(n: int, per: int, frames: int, fps: float, profile: bool) -> dict[str, Any]:
-    rig = Rig(n, fps)
+def measure(n: int, per: int, frames: int, fps: float, profile: bool, moving: bool) -> dict[str, Any]:
+    rig = Rig(n, fps, moving)
     ctx = mp.get_context("spawn")
     counts = ctx.Array("q", n * per)
     ready, stop = ctx.Event(), ctx.Event()
@@ -148,7 +169,7 @@ def measure(n: int, per: int, frames: int, fps: float, profile: bool) -> dict[st
             time.sleep(0.05)
         time.sleep(1.0)  # the initial scene has gone out
         for v in rig.viewers:  # warm up: first frames send every pose
-            rig.step()
+            rig.step(0)
             v.frame()
         time.sleep(0.2)
         total: list[float] = []
@@ -157,12 +178,12 @@ def measure(n: int, per: int, frames: int, fps: float, profile: bool) -> dict[st
         vprof, sprof = (cProfile.Profile(), cProfile.Profile()) if profile else (None, None)
         bytes0 = sum(counts[:])
         next_at = time.perf_counter()
-        for _ in range(frames):
+        for k in range(frames):
             # Paced at RATE in wall time, as the viewers' and streams' clocks are (the
             # plots' own rate is in wall time too).
             next_at += 1.0 / RATE
             time.sleep(max(0.0, next_at - time.perf_counter()))
-            rig.step()
+            rig.step(k)
             for e in rig.entries:
                 e.handle.invalidate()  # a fresh snapshot for the viewer, as in real time
             c0, b = time.process_time(), 0.0
@@ -208,12 +229,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--fps", type=float, default=ViewerOptions().fps, help="the viewers' option (plots pace)")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     ap.add_argument("--profile", action="store_true", help="print cProfile's top functions")
+    ap.add_argument("--still", action="store_true", help="no operator motion (an idle twin)")
+    ap.add_argument("--per-client-encoding", action="store_true", help="viser's producer: no shared encoding")
     args = ap.parse_args(argv)
-    by_n = {str(n): measure(n, args.viewers, args.frames, args.fps, args.profile) for n in args.sessions}
+    global SHARED_ENCODING
+    SHARED_ENCODING = not args.per_client_encoding
+    by_n = {
+        str(n): measure(n, args.viewers, args.frames, args.fps, args.profile, not args.still)
+        for n in args.sessions
+    }
     ref = by_n[str(max(args.sessions))]
     per_s = RATE * (ref["viewer_frame_us"] + ref["stream_frame_us"])
     out: dict[str, Any] = {
         "viewers_per_session": args.viewers,
+        "moving": not args.still,
+        "shared_encoding": SHARED_ENCODING,
         "viewer_frame_us": ref["viewer_frame_us"],
         "stream_frame_us": ref["stream_frame_us"],
         "server_cpu_16x30": round(SESSIONS_TARGET * per_s * 1e-6, 3),

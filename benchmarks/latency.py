@@ -197,7 +197,16 @@ def measure(port: int, session: Session, viewer: SessionViewer, runner_stats: An
     snap = session.snapshot()
     ctx = mp.get_context("spawn")
     parent, child = ctx.Pipe()
-    args = (port, n, updates, interval, snap.target_position.tolist(), snap.target_wxyz.tolist(), seed, secret)
+    args = (
+        port,
+        n,
+        updates,
+        interval,
+        snap.target_position.tolist(),
+        snap.target_wxyz.tolist(),
+        seed,
+        secret,
+    )
     proc = ctx.Process(target=_browser_process, args=(child, *args), daemon=True)
     cpu0, wall0, frames0 = time.process_time(), time.perf_counter(), viewer.frames
     proc.start()

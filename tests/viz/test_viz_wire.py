@@ -18,7 +18,9 @@ def _bodies_shown(c: ViserClient, twin: Twin) -> bool:
             node = c.nodes.get(handle.name)
             if node is None or not view._shown[b]:
                 continue
-            if not (np.allclose(node.position, xpos[b], atol=1e-6) and np.allclose(node.wxyz, xquat[b], atol=1e-6)):
+            if not (
+                np.allclose(node.position, xpos[b], atol=1e-6) and np.allclose(node.wxyz, xquat[b], atol=1e-6)
+            ):
                 return False
     return True
 

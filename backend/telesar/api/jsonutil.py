@@ -7,12 +7,18 @@ import json
 import math
 from typing import Any
 
+import msgspec
 import numpy as np
 from starlette.responses import JSONResponse
+
+#: Exact types `sanitize` returns as they are (checked first: most leaves are these).
+_PLAIN = frozenset({int, str, bool, type(None)})
 
 
 def sanitize(obj: Any) -> Any:
     """`obj` with numpy values as Python ones and non-finite floats as None."""
+    if type(obj) in _PLAIN:
+        return obj
     if isinstance(obj, float):
         return obj if math.isfinite(obj) else None
     if isinstance(obj, dict):
@@ -29,20 +35,30 @@ def sanitize(obj: Any) -> Any:
 def array(a: np.ndarray) -> list[Any]:
     """A float array as nested lists, non-finite entries as None."""
     a = np.asarray(a)
-    if a.dtype.kind == "f":
-        bad = ~np.isfinite(a)
-        if bad.any():
-            out = a.astype(object)
-            out[bad] = None
-            return list(out.tolist())
-    return a.tolist()
+    out = a.tolist()
+    if a.dtype.kind != "f":
+        return out
+    # A vector (most of a state body) is finite when its sum is: one C loop over the list
+    # instead of two numpy calls; a sum that overflows takes the exact path below.
+    if a.ndim == 1 and math.isfinite(sum(out)):
+        return out
+    bad = ~np.isfinite(a)
+    if bad.any():
+        obj = a.astype(object)
+        obj[bad] = None
+        return list(obj.tolist())
+    return out
+
+
+#: msgspec writes JSON ~5x faster than json and writes non-finite floats as null.
+_encoder = msgspec.json.Encoder()
 
 
 def dumps(obj: Any) -> str:
     """Compact JSON of `obj` (sanitized if needed); never emits NaN or Infinity."""
     try:
-        return json.dumps(obj, allow_nan=False, separators=(",", ":"))
-    except (TypeError, ValueError):
+        return _encoder.encode(obj).decode()
+    except (TypeError, ValueError, OverflowError):  # numpy scalars, odd keys: the json path
         return json.dumps(sanitize(obj), allow_nan=False, separators=(",", ":"))
 
 

@@ -128,5 +128,5 @@ def install() -> None:
 
     if viser.__version__ != "1.1.1" or not hasattr(_infra, "_message_producer"):
         return  # the wire format above is viser 1.1.1's: leave another version alone
-    _infra._message_producer = _shared_producer  # type: ignore[assignment]
+    _infra._message_producer = _shared_producer
     _installed = True
