@@ -45,6 +45,33 @@ def set_value(handle: Any, value: Any) -> None:
     handle.value = value
 
 
+def send_prop(handle: Any, name: str, value: Any) -> None:
+    """Set a GUI element's prop `name` to `value`, already of the prop's type (e.g. a
+    tuple of float64 arrays for a chart's data), for per-frame updates.
+
+    The public setter casts the value (a copy of every array), compares it with the old
+    one and queues a `GuiUpdateMessage`; this queues the same message (viser 1.1.1's
+    `_queue_update`, so late joiners see the same state) and keeps the handle's props in
+    step. Without that hook it falls back to the setter."""
+    impl, queue = getattr(handle, "_impl", None), getattr(handle, "_queue_update", None)
+    if impl is None or not callable(queue) or not hasattr(impl.props, name):
+        setattr(handle, name, value)
+        return
+    if impl.removed:
+        return  # a removed element takes no updates (the setter raises)
+    setattr(impl.props, name, value)
+    queue(name, value)
+
+
+def send_markdown(handle: Any, text: str) -> None:
+    """A markdown element's content (`send_prop`; `text` must hold no image links)."""
+    if hasattr(handle, "_content"):
+        handle._content = text
+        send_prop(handle, "_markdown", text)
+    else:
+        handle.content = text
+
+
 def _step(values: Sequence[float], hi: float) -> float:
     """An input step [unit] two decades below the smallest non-zero default."""
     nonzero = [abs(v) for v in values if v]

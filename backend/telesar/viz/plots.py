@@ -13,6 +13,7 @@ from viser.uplot import Axis, Scale, Series
 
 from telesar.control.base import DT
 from telesar.sim.session import Session
+from telesar.viz.gui import send_prop
 
 Array = np.ndarray
 
@@ -128,14 +129,15 @@ class Plots:
         tail = self.tail
         if len(tail.data) < 2:
             return
-        t = tail.column("t")[:, 0]
-        fo, fe = tail.column("F_o")[:, :3], tail.column("F_e")[:, :3]
+        # Fresh contiguous float64 columns (the prop's type): sent without the setter's casts.
+        t = np.ascontiguousarray(tail.column("t")[:, 0])
+        fo, fe = tail.column("F_o")[:, :3].T.copy(), tail.column("F_e")[:, :3].T.copy()
         for i, h in enumerate(self.force[:3]):
-            h.data = (t, fo[:, i].copy(), fe[:, i].copy())
-        self.force[3].data = (t, np.linalg.norm(fo, axis=1), np.linalg.norm(fe, axis=1))
-        e = 1000.0 * tail.column("error")
+            send_prop(h, "data", (t, fo[i], fe[i]))
+        send_prop(self.force[3], "data", (t, np.sqrt((fo * fo).sum(axis=0)), np.sqrt((fe * fe).sum(axis=0))))
+        e = 1000.0 * tail.column("error").T
         if self.error_dim >= 3:
-            p = e[:, :3]
-            self.error.data = (t, *(p[:, i].copy() for i in range(3)), np.linalg.norm(p, axis=1))
+            p = e[:3].copy()
+            send_prop(self.error, "data", (t, p[0], p[1], p[2], np.sqrt((p * p).sum(axis=0))))
         else:
-            self.error.data = (t, e[:, 0].copy())
+            send_prop(self.error, "data", (t, e[0].copy()))

@@ -40,7 +40,7 @@ from telesar.sim.config import Environment
 from telesar.sim.controls import Controls
 from telesar.sim.session import Session
 from telesar.sim.snapshot import Snapshot
-from telesar.viz.gui import ControlPanel
+from telesar.viz.gui import ControlPanel, send_markdown
 from telesar.viz.head import HeadView
 from telesar.viz.insight import Insight
 from telesar.viz.overlays import F_E_COLOR, F_O_COLOR, ForceArrow, Ghost
@@ -386,7 +386,7 @@ class SessionViewer:
         with self.server.atomic():
             # The status (with the sim time) first: a client that reads a frame in order
             # knows the tick of the poses that follow.
-            self.panel.status.content = status
+            send_markdown(self.panel.status, status)  # every frame: the sim time changes
             if alpha is not None:
                 for view, a in zip(self.views, alpha, strict=True):
                     view.refresh_alpha(a)
