@@ -3,11 +3,15 @@ viewer still mirrors the twin."""
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 import numpy as np
-from conftest import Twin
 from viser_wire import ViserClient
 
 from telesar.viz import wire
+
+if TYPE_CHECKING:  # the fixture's class (tests/viz/conftest.py), for annotations only
+    from conftest import Twin
 
 
 def _bodies_shown(c: ViserClient, twin: Twin) -> bool:
