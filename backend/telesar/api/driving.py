@@ -2,12 +2,12 @@
 
 A client takes the lock (POST /api/sessions/{id}/lock {"client": NAME}) to move the
 operator target or change the session (PUT operator, control, environment; POST step,
-pause, resume, reset). While someone holds it, those writes from anyone else get 409
+pause, resume, reset, recording start/stop; DELETE the session). While someone holds it, those writes from anyone else get 409
 naming the holder; while nobody holds it they are allowed (scripts keep working). A
 write is the holder's only when it carries the lease (`X-Telesar-Lease`), a secret only
 the holder has: the holder's name (shown in 409s and GET .../lock) grants nothing, and a
 lock is renewed only with its lease. Taking a held lock needs {"takeover": true}. E-stop,
-recording, reads and the stream's frames need no lock. A 3D viewer may take the lock too
+reads and the stream's frames need no lock. A 3D viewer may take the lock too
 (kind "viewer", its button "Take control"; released when it disconnects).
 
 A REST lease expires after `timeout` [s] (the session's operator_timeout x

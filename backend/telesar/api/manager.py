@@ -245,20 +245,22 @@ class SessionManager:
             try:
                 from telesar.api.viewer_lock import ViewerControls  # (imports this module)
 
-                await anyio.to_thread.run_sync(self.hub.open, sid, session, ViewerControls(entry))
-                self._attach_recordings(entry)
+                controls = ViewerControls(entry)
+                await anyio.to_thread.run_sync(self.hub.open, sid, session, controls)
+                self._attach_recordings(entry, controls)
             except Exception:
                 log.exception("viewer for session %s failed to open", sid)
         return entry
 
-    def _attach_recordings(self, entry: ManagedSession) -> None:
-        """Give the session's 3D viewer its Recordings folder (a viewer that has one)."""
+    def _attach_recordings(self, entry: ManagedSession, controls: Any) -> None:
+        """Give the session's 3D viewer its Recordings folder (a viewer that has one);
+        `controls`: the viewer's `ViewerControls` (its start/stop obey the control lock)."""
         from telesar.api.viewer_recordings import ViewerRecordings
 
         viewer = getattr(self.hub, "viewer", lambda _sid: None)(entry.id)
         attach = getattr(getattr(viewer, "insight", None), "attach_recordings", None)
         if callable(attach):
-            attach(ViewerRecordings(self, entry, asyncio.get_running_loop()))
+            attach(ViewerRecordings(self, entry, asyncio.get_running_loop(), controls))
 
     def _attach(self, sid: str, session: Session, req: SessionCreate, default: bool) -> ManagedSession:
         runner: Runner | None = None

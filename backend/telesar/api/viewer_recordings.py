@@ -1,6 +1,8 @@
 """The recordings as the 3D viewer's Recordings folder sees them (`telesar.viz.recordings_panel`):
 one session's start/stop, the list, play and delete, through the manager's store. Play
-runs on the server's event loop (it opens a new session and its viewer)."""
+runs on the server's event loop (it opens a new session and its viewer). Start and stop
+are writes of the session: allowed to the viewer client only if nobody else holds its
+control lock (`ViewerControls.check`, as the viewer's other inputs)."""
 
 from __future__ import annotations
 
@@ -11,6 +13,7 @@ from telesar.errors import StateError
 
 if TYPE_CHECKING:
     from telesar.api.manager import ManagedSession, SessionManager
+    from telesar.api.viewer_lock import ViewerControls
 
 #: Seconds a play request may take (building the session, opening its viewer).
 PLAY_TIMEOUT = 60.0
@@ -20,17 +23,25 @@ class ViewerRecordings:
     """`Recordings` for the viewer of `entry` (methods block: call from a worker thread)."""
 
     def __init__(
-        self, manager: SessionManager, entry: ManagedSession, loop: asyncio.AbstractEventLoop
+        self,
+        manager: SessionManager,
+        entry: ManagedSession,
+        loop: asyncio.AbstractEventLoop,
+        controls: ViewerControls,
     ) -> None:
         self.manager = manager
         self.entry = entry
         self.loop = loop
+        self.controls = controls  # the viewer's control lock per client
         self.session_id = entry.id
 
-    def start(self) -> str:
+    def start(self, client_id: int | None) -> str:
+        """Start recording for viewer client `client_id` (LockHeldError if another holds the lock)."""
+        self.controls.check(client_id)
         return self.manager.start_recording(self.entry).id
 
-    def stop(self) -> str | None:
+    def stop(self, client_id: int | None) -> str | None:
+        self.controls.check(client_id)
         meta = self.manager.stop_recording(self.entry)
         if meta is None:
             raise StateError(f"session {self.entry.id!r} is not recording")

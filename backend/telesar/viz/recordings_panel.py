@@ -3,7 +3,8 @@ recordings (size, duration, law, status) with a download link, play (a new realt
 re-enacts it; a link opens its viewer) and delete.
 
 The viewer knows nothing of the recordings folder: the server hands it a `Recordings`
-provider (`telesar.api.viewer_recordings`). Button callbacks only hand the work to the
+provider (`telesar.api.viewer_recordings`); start and stop say which viewer client asked,
+so the provider can refuse them while another client holds the control lock. Button callbacks only hand the work to the
 viewer's worker (`Actions.submit`); errors come back as the viewer's red notifications.
 """
 
@@ -25,8 +26,9 @@ class Recordings(Protocol):
 
     session_id: str
 
-    def start(self) -> str: ...
-    def stop(self) -> str | None: ...
+    # client_id: the viewer client that asked (the control lock decides whether it may).
+    def start(self, client_id: int | None) -> str: ...
+    def stop(self, client_id: int | None) -> str | None: ...
     def list(self) -> list[dict[str, Any]]: ...
     def play(self, rec_id: str) -> str: ...
     def delete(self, rec_id: str) -> None: ...
@@ -35,6 +37,10 @@ class Recordings(Protocol):
 class Actions(Protocol):
     def rejected(self, client: viser.ClientHandle | None, what: str, exc: Exception) -> None: ...
     def submit(self, fn: Any) -> None: ...
+
+
+def _client_id(event: viser.GuiEvent) -> int | None:
+    return None if event.client is None else int(event.client.client_id)
 
 
 def _size(b: int) -> str:
@@ -84,10 +90,12 @@ class RecordingsPanel:
 
     # -- callbacks (viser's loop): hand the work to the viewer's worker ----------------------
     async def _on_start(self, event: viser.GuiEvent) -> None:
-        self._run(event, "start recording", self.provider.start)
+        cid = _client_id(event)
+        self._run(event, "start recording", lambda: self.provider.start(cid))
 
     async def _on_stop(self, event: viser.GuiEvent) -> None:
-        self._run(event, "stop recording", self.provider.stop)
+        cid = _client_id(event)
+        self._run(event, "stop recording", lambda: self.provider.stop(cid))
 
     async def _on_play(self, event: viser.GuiEvent) -> None:
         rec_id = str(self.choice.value)

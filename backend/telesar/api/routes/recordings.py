@@ -2,7 +2,8 @@
 starting and stopping: `SessionManager.start_recording` / `stop_recording`).
 
 POST /api/sessions/{id}/recording {"action": "start" | "stop"} starts or stops a session's
-recording and returns it (its `id`); GET /api/recordings lists them (id, session, bytes,
+recording and returns it (its `id`); it is a write of the session, guarded by the control
+lock (409 `LockConflict` naming the holder when another client holds it); GET /api/recordings lists them (id, session, bytes,
 start and end times, state); GET /api/recordings/{id} downloads the MCAP file (one in
 progress: up to its last flushed chunk, which `telesar.recording.reader` reads); DELETE
 /api/recordings/{id} deletes a finished one (409 while in progress).
@@ -20,7 +21,7 @@ from fastapi import APIRouter, HTTPException
 from fastapi.responses import Response, StreamingResponse
 
 from telesar.api import schemas
-from telesar.api.deps import Entry, Manager
+from telesar.api.deps import Driven, Manager
 from telesar.api.errors import StrictJSONRoute
 from telesar.api.manager import ManagedSession
 from telesar.api.playback import play_checked
@@ -36,6 +37,14 @@ CHUNK = 256 * 1024
 Responses = dict[int | str, dict[str, Any]]
 _404: Responses = {404: {"model": schemas.ErrorBody, "description": "unknown session or recording"}}
 _409: Responses = {409: {"model": schemas.ErrorBody, "description": "does not fit the recording's state"}}
+#: A 409 of a lock-guarded write: the holder (null when the conflict is with the state).
+_409_LOCK: Responses = {
+    409: {
+        "model": schemas.LockConflict,
+        "description": "another client holds the control lock (holder), or the session records "
+        "already / records nothing (holder null)",
+    }
+}
 _422: Responses = {422: {"model": schemas.ValidationErrorBody, "description": "a value is invalid"}}
 
 
@@ -48,16 +57,17 @@ def _unknown(rec_id: str) -> HTTPException:
     response_model=schemas.RecordingInfo,
     responses={
         **_404,
-        **_409,
+        **_409_LOCK,
         **_422,
         503: {"model": schemas.ErrorBody, "description": "data folder not writable"},
     },
     summary="Start or stop the session's recording",
 )
-async def recording(entry: Entry, manager: Manager, body: schemas.RecordingAction) -> dict[str, Any]:
+async def recording(entry: Driven, manager: Manager, body: schemas.RecordingAction) -> dict[str, Any]:
     """{"action": "start"} records the session to a new MCAP file (409 if it records
     already); {"action": "stop"} stops and closes it (409 if it records nothing). Returns
-    the recording, with its `id`."""
+    the recording, with its `id`. A write: 409 naming the holder if another client holds
+    the control lock (send your X-Telesar-Lease)."""
     store = manager.recordings
     if body.action == "start" and body.eyes_hz is not None and entry.session.head is None:
         raise StateError(f"scenario {entry.request.scenario!r} has no robot head: no eyes to record")

@@ -2,8 +2,9 @@
 environment; step, pause, resume, reset, e-stop; state and telemetry.
 
 Writes that move the operator or change the session (control, operator, environment,
-step, pause, resume, reset) go through the control lock (`telesar.api.driving`): 409
-naming the holder when another client holds it. E-stop never needs the lock."""
+step, pause, resume, reset, delete; recording start/stop in `routes.recordings`) go through
+the control lock (`telesar.api.driving`): 409 naming the holder when another client holds
+it. E-stop never needs the lock."""
 
 from __future__ import annotations
 
@@ -57,9 +58,11 @@ async def get_session(entry: Entry) -> dict[str, Any]:
     return info_dict(entry)
 
 
-@router.delete("/{session_id}", status_code=204, responses=_404)
-async def delete_session(entry: Entry, manager: Manager) -> Response:
-    """Stop and delete a session and its viewer."""
+@router.delete("/{session_id}", status_code=204, responses={**_404, **_LOCK})
+async def delete_session(entry: Driven, manager: Manager) -> Response:
+    """Stop and delete a session and its viewer (its recording is closed first). Guarded
+    by the control lock like every other write: 409 naming the holder if another client
+    holds it."""
     await manager.delete(entry.id)
     return Response(status_code=204)
 
