@@ -205,6 +205,7 @@ def test_length_limit_stops_the_recording_with_a_reason(tmp_path: Path) -> None:
     s.step(500)
     assert rec.closed and rec.stop_reason is not None and "0.2 s" in rec.stop_reason
     assert s.snapshot().recording is None
+    rec.close()  # its writer thread finishes the file (the server's manager does this on its next sync)
     from telesar.recording import reader
 
     data = reader.read(rec.path)

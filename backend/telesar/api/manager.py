@@ -28,7 +28,8 @@ from telesar.api.recording_store import RecordingMeta, RecordingStore
 from telesar.api.schemas import OperatorUpdate, SessionCreate
 from telesar.config import Settings
 from telesar.errors import ParameterError, StateError
-from telesar.recording.writer import McapRecorder, start_recording
+from telesar.recording.queued import QueuedRecorder
+from telesar.recording.writer import start_recording
 from telesar.sim.config import Environment, SessionConfig
 from telesar.sim.controls import Controls
 from telesar.sim.priority import raise_server_priority
@@ -362,12 +363,13 @@ class SessionManager:
         return await self.adopt(lambda: playback_session(path), req)
 
     def _finish(self, rec: Any) -> RecordingMeta | None:
-        """The index's record of a closed recorder (its sim time and why it stopped)."""
+        """The index's record of a closed recorder (its sim time, why it stopped, whether
+        the session had to wait for its writer)."""
         return self.recordings.finish(
             PurePath(rec.path).stem,
             int(rec.messages),
             getattr(rec, "seconds", None),
-            getattr(rec, "stop_reason", None),
+            getattr(rec, "note", None) or getattr(rec, "stop_reason", None),
         )
 
     def sync_recordings(self) -> None:
@@ -380,7 +382,7 @@ class SessionManager:
     def _sync_recordings(self) -> None:
         for entry in list(self.sessions.values()):
             rec = entry.session.recorder
-            if not isinstance(rec, McapRecorder):
+            if not isinstance(rec, QueuedRecorder):
                 continue
             if rec.closed:
                 entry.session.stop_recording()  # detach (closing again is a no-op)

@@ -60,7 +60,7 @@ def _post_batch(s: Session, e: CompiledEngine) -> None:
         finally:
             s.total_ticks += 1
     if s.journal.recorder is not None and s.total_ticks % s.config.record_every == 0:
-        s.journal.state(s.total_ticks, s.record_state())
+        s.journal.state(s.total_ticks, s.record_sample())  # copies; encoded by the recorder's thread
 
 
 def _prepare(s: Session, e: CompiledEngine | None, left: int) -> int:

@@ -85,12 +85,19 @@ def frame_ids(rig: Rig) -> list[list[str]]:
     return [[body_frame(w.model, site_of(w), b) for b in range(w.model.nbody)] for w in rig.worlds]
 
 
-def transforms(rig: Rig, t_ns: int, frames: list[list[str]] | None = None) -> bytes:
+def transforms(
+    rig: Rig,
+    t_ns: int,
+    frames: list[list[str]] | None = None,
+    bodies: tuple[tuple[Array, Array], ...] | None = None,
+) -> bytes:
     """`/tf`: every body's pose, and each site's root, as one FrameTransforms message
-    (`frames`: `frame_ids(rig)`, computed here if not given)."""
+    (`frames`: `frame_ids(rig)`, computed here if not given; `bodies`: per world the
+    (xpos, xquat) copied at the recorded tick, else the worlds' poses now)."""
     ts = timestamp(t_ns)
     out: list[fm.FrameTransform] = []
-    for w, frames_w in zip(rig.worlds, frames or frame_ids(rig), strict=True):
+    poses = bodies or tuple((w.data.xpos, w.data.xquat) for w in rig.worlds)
+    for w, frames_w, (pos_w, quat_w) in zip(rig.worlds, frames or frame_ids(rig), poses, strict=True):
         site = site_of(w)
         ox, oy, oz = SITE_OFFSETS[site]
         out.append(
@@ -102,7 +109,7 @@ def transforms(rig: Rig, t_ns: int, frames: list[list[str]] | None = None) -> by
                 rotation=fm.Quaternion(x=0.0, y=0.0, z=0.0, w=1.0),
             )
         )
-        xpos, xquat = w.data.xpos.tolist(), w.data.xquat.tolist()
+        xpos, xquat = pos_w.tolist(), quat_w.tolist()
         for b in range(1, w.model.nbody):
             (px, py, pz), (qw, qx, qy, qz) = xpos[b], xquat[b]
             out.append(
@@ -124,9 +131,9 @@ def _pose(pos: Array, quat: Array) -> fm.Pose:
     )
 
 
-def _geom_primitives(m: mujoco.MjModel, g: int, prims: dict[str, list[Any]]) -> None:
+def _geom_primitives(m: mujoco.MjModel, g: int, prims: dict[str, list[Any]], rgba: Array) -> None:
     gtype, size = int(m.geom_type[g]), m.geom_size[g]
-    r, gr, b, a = (float(c) for c in m.geom_rgba[g])
+    r, gr, b, a = (float(c) for c in rgba[g])
     if a < 1e-3:
         return  # removed (the wall, weight or partner when off)
     color = fm.Color(r=r, g=gr, b=b, a=a)
@@ -165,16 +172,24 @@ def _geom_primitives(m: mujoco.MjModel, g: int, prims: dict[str, list[Any]]) -> 
         )
 
 
-def scene(rig: Rig, t_ns: int) -> bytes:
-    """`/scene`: one entity per body with its geoms, on the body's frame."""
+def geom_colors(rig: Rig) -> list[Array]:
+    """Per world, a copy of the geoms' rgba: what an environment change alters of the
+    scene (the rest of the geometry is fixed), captured when it happens."""
+    return [w.model.geom_rgba.copy() for w in rig.worlds]
+
+
+def scene(rig: Rig, t_ns: int, colors: list[Array] | None = None) -> bytes:
+    """`/scene`: one entity per body with its geoms, on the body's frame (`colors`:
+    `geom_colors` as captured at the recorded tick; the models' now if None)."""
     ts = timestamp(t_ns)
     entities: list[fm.SceneEntity] = []
-    for w in rig.worlds:
+    for i, w in enumerate(rig.worlds):
         m, site = w.model, site_of(w)
+        rgba = m.geom_rgba if colors is None else colors[i]
         by_body: dict[int, dict[str, list[Any]]] = {}
         for g in range(m.ngeom):
             prims = by_body.setdefault(int(m.geom_bodyid[g]), {"spheres": [], "cylinders": [], "cubes": []})
-            _geom_primitives(m, g, prims)
+            _geom_primitives(m, g, prims, rgba)
         for body, prims in sorted(by_body.items()):
             # A body whose geoms are all hidden still gets its (empty) entity: it replaces
             # the one an earlier /scene drew (the wall taken away).

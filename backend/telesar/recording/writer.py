@@ -13,6 +13,12 @@ The recording starts from a snapshot of the session's complete state (an MCAP at
 
 Limits: `max_seconds` of sim time and `max_bytes` of file; past either, the recorder writes
 a `limit` event saying which, and closes (`stop_reason`); the session stays as it was.
+
+`McapRecorder` encodes and writes in the thread that calls it. A session's recording
+(`start_recording`) puts it behind `telesar.recording.queued.QueuedRecorder`: the stepping
+thread only copies the raw numbers into a bounded queue, and a writer thread of the
+recording's own encodes and writes them (issue 11: a recording no longer costs the tick
+its encoding; issue 12: starting one holds the session lock only for copies).
 """
 
 from __future__ import annotations
@@ -31,12 +37,11 @@ from mcap.writer import CompressionType, Writer
 import telesar
 from telesar.recording import foxglove as fox
 from telesar.recording.schema import FORMAT_VERSION, SNAPSHOT_MEDIA_TYPE, SNAPSHOT_NAME, TOPICS
+from telesar.sim.recorded import StateSample
 
 if TYPE_CHECKING:
+    from telesar.recording.queued import QueuedRecorder
     from telesar.sim.rig import Rig
-
-
-if TYPE_CHECKING:
     from telesar.sim.session import Session
 
 Array = np.ndarray
@@ -65,13 +70,28 @@ def _default(o: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
+def length_reason(max_seconds: float) -> str:
+    """Why a recording stopped at its length limit (the `limit` event's reason)."""
+    return f"the recording reached its length limit of {max_seconds:g} s (sim time)"
+
+
+def open_file(path: str | Path) -> IO[bytes]:
+    """Create the recording's file (and its folder); OSError if it cannot be written."""
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    return open(p, "wb")
+
+
 class McapRecorder:
-    """Writes one recording. Not thread-safe: call from the thread that steps the session.
+    """Writes one recording. Not thread-safe: call from one thread (a session's recording
+    calls it from its writer thread, `telesar.recording.queued`).
 
     `snapshot`: the session's state blob at the start; `rig`: its worlds and arms, for the
     Foxglove channels (none without it); `max_seconds` [s of sim time], `max_bytes`: the
     limits (None: none); `clock`: Unix time [s], for the log times and for when a flush is
-    due (injectable, so a test decides both)."""
+    due (injectable, so a test decides both); `file`: the file, already open (else `path`
+    is created); `start_time` [s]: the wall clock of the recording's start (else `clock()`
+    now); `colors`: the geoms' colours at the start (`foxglove.geom_colors`; else now)."""
 
     def __init__(
         self,
@@ -84,10 +104,12 @@ class McapRecorder:
         max_seconds: float | None = None,
         max_bytes: int | None = None,
         clock: Callable[[], float] = time.time,
+        file: IO[bytes] | None = None,
+        start_time: float | None = None,
+        colors: list[Array] | None = None,
     ) -> None:
         self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._file: IO[bytes] = open(self.path, "wb")  # noqa: SIM115  (closed in close())
+        self._file: IO[bytes] = file if file is not None else open_file(self.path)
         self._writer = Writer(self._file, compression=CompressionType.ZSTD)
         self._writer.start(profile="", library=f"telesar {telesar.__version__}")
         self._channels: dict[str, int] = {}
@@ -128,7 +150,7 @@ class McapRecorder:
         self.first_tick: int | None = int(config.get("start_tick", 0))
         self.last_tick: int | None = None
         self.closed = False
-        self.start_time = float(clock())
+        self.start_time = float(clock() if start_time is None else start_time)
         self._t0_ns = int(self.start_time * 1e9)
         self.write(
             "/telesar/config",
@@ -140,7 +162,7 @@ class McapRecorder:
             self._writer.add_attachment(t, t, SNAPSHOT_NAME, SNAPSHOT_MEDIA_TYPE, snapshot)
         if rig is not None:
             t = self._log_time(self.first_tick)
-            self._add("/scene", t, fox.scene(rig, t))
+            self._add("/scene", t, fox.scene(rig, t, colors))
         self.flush()
 
     def _log_time(self, tick: int) -> int:
@@ -152,26 +174,41 @@ class McapRecorder:
         self.messages += 1
         self._unflushed += len(data)
 
-    def write(self, topic: str, tick: int, payload: dict[str, Any]) -> None:
-        """Write one message stamped at `tick` (1 ms); a state also writes the Foxglove
-        channels. Past a limit, write the `limit` event and close."""
+    def write(
+        self, topic: str, tick: int, payload: dict[str, Any] | StateSample, colors: list[Array] | None = None
+    ) -> None:
+        """Write one message stamped at `tick` (1 ms); a state (a dict, or a `StateSample`
+        whose body poses then give `/tf`) also writes the Foxglove channels; an environment
+        input a new `/scene` (`colors`: the geoms' as captured then; else now). Past a
+        limit, write the `limit` event and close."""
         if self.closed:
             return
+        bodies = None
+        if isinstance(payload, StateSample):
+            bodies, payload = payload.bodies or None, payload.payload()
         t_ns = self._log_time(tick)
         self._add(topic, t_ns, _json(payload))
         self.last_tick = tick
         if topic == "/telesar/state" and self.rig is not None:
-            self._write_foxglove(t_ns, payload)
+            self._write_foxglove(t_ns, payload, bodies)
         elif topic == "/telesar/input" and payload.get("kind") == "environment" and self.rig is not None:
-            self._add("/scene", t_ns, fox.scene(self.rig, t_ns))  # the wall, weight or partner came or went
-        if self.clock() - self._last_flush >= self.flush_interval:
-            self.flush()
+            self._add(
+                "/scene", t_ns, fox.scene(self.rig, t_ns, colors)
+            )  # the wall, weight or partner came or went
+        self.flush_if_due()
         self._check_limits(tick)
 
-    def _write_foxglove(self, t_ns: int, state: dict[str, Any]) -> None:
+    def flush_if_due(self) -> None:
+        """Flush if `flush_interval` of the clock has passed since the last flush."""
+        if self._unflushed and self.clock() - self._last_flush >= self.flush_interval:
+            self.flush()
+
+    def _write_foxglove(
+        self, t_ns: int, state: dict[str, Any], bodies: tuple[tuple[Array, Array], ...] | None
+    ) -> None:
         rig = self.rig
         assert rig is not None
-        self._add("/tf", t_ns, fox.transforms(rig, t_ns, self._frames))
+        self._add("/tf", t_ns, fox.transforms(rig, t_ns, self._frames, bodies))
         for topic, side, k in (("/joints/master", rig.master, "m"), ("/joints/slave", rig.slave, "s")):
             q = state.get(f"q_{k}") or []
             if len(q) == len(side.model.joint_names):
@@ -188,7 +225,7 @@ class McapRecorder:
         reason = None
         length = (tick - (self.first_tick or 0)) * 0.001
         if self.max_seconds is not None and length >= self.max_seconds:
-            reason = f"the recording reached its length limit of {self.max_seconds:g} s (sim time)"
+            reason = length_reason(self.max_seconds)
         elif self.max_bytes is not None and self._file.tell() + self._unflushed >= self.max_bytes:
             reason = f"the recording reached its size limit of {self.max_bytes} bytes"
         if reason is not None:
@@ -227,13 +264,13 @@ class McapRecorder:
         return (self.last_tick - self.first_tick) * 0.001
 
 
-def start_recording(session: Session, path: str | Path, **options: Any) -> McapRecorder:
+def start_recording(session: Session, path: str | Path, **options: Any) -> QueuedRecorder:
     """Record `session` to a new MCAP file at `path` (`Session.start_recording`), from a
-    snapshot of its state, with the Foxglove channels of its rig; `options`: the limits
-    (`max_seconds`, `max_bytes`) and `clock`. Stop with `session.stop_recording()`."""
+    snapshot of its state, with the Foxglove channels of its rig, written by a thread of
+    the recording's own (`telesar.recording.queued.QueuedRecorder`); `options`: the limits
+    (`max_seconds`, `max_bytes`), `clock` and the queue's bounds. OSError (nothing left
+    behind) if the file cannot be created. Returns once the file holds the header. Stop
+    with `session.stop_recording()` (which writes everything queued, then the summary)."""
+    from telesar.recording.queued import QueuedRecorder
 
-    def open_recorder(header: dict[str, Any]) -> McapRecorder:
-        snapshot = header.pop("snapshot", None)
-        return McapRecorder(path, header, snapshot=snapshot, rig=session.rig, **options)
-
-    return session.start_recording(open_recorder)
+    return QueuedRecorder.start(session, path, **options)

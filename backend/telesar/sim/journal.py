@@ -4,16 +4,22 @@ inputs since, so the log does not grow with the session's age), the inputs sched
 later ticks (a recording played back) and the recorder the inputs, states and events go to
 while recording.
 
-The recorder is given by the caller (`Recorder`, e.g. `telesar.recording.writer.McapRecorder`),
-so the simulation never depends on how or where a recording is stored.
+The recorder is given by the caller (`Recorder`, e.g. `telesar.recording.queued.QueuedRecorder`),
+so the simulation never depends on how or where a recording is stored. It is called with
+the session lock held, from the stepping thread for states: a recorder only copies or
+enqueues there (states come as `telesar.sim.recorded.StateSample`, raw copies) and
+encodes elsewhere. Payloads handed to it are never changed afterwards.
 """
 
 from __future__ import annotations
 
 from collections import deque
-from typing import Any, Protocol, TypeVar
+from typing import TYPE_CHECKING, Any, Protocol, TypeVar
 
 from telesar.errors import StateError
+
+if TYPE_CHECKING:
+    from telesar.sim.recorded import StateSample
 
 #: The newest inputs the log keeps (for tests and debugging; ~0.75 KB an entry).
 MAX_INPUT_LOG = 10_000
@@ -24,13 +30,14 @@ EVENT_TOPIC = "/telesar/event"
 
 
 class Recorder(Protocol):
-    """Where a recording goes: messages stamped with a tick (1 ms), then `close`."""
+    """Where a recording goes: messages stamped with a tick (1 ms), then `close`. A
+    payload is a JSON-ready dict, or on the state topic a `StateSample`."""
 
     @property
     def path(self) -> Any: ...
     @property
     def messages(self) -> int: ...
-    def write(self, topic: str, tick: int, payload: dict[str, Any]) -> None: ...
+    def write(self, topic: str, tick: int, payload: Any) -> None: ...
     def close(self) -> None: ...
 
 
@@ -79,7 +86,7 @@ class InputJournal:
         if self.recorder is not None and not getattr(self.recorder, "closed", False):
             raise StateError(f"already recording to {self.recorder.path}")
 
-    def attach(self, recorder: R, tick: int, state: dict[str, Any]) -> R:
+    def attach(self, recorder: R, tick: int, state: StateSample | dict[str, Any]) -> R:
         """Start recording to `recorder` (opened with the session's state snapshot): it
         gets `state` at `tick`, then every input and state from here."""
         self.check_recordable()
@@ -92,7 +99,8 @@ class InputJournal:
         rec, self.recorder = self.recorder, None
         return rec
 
-    def state(self, tick: int, state: dict[str, Any]) -> None:
+    def state(self, tick: int, state: StateSample | dict[str, Any]) -> None:
+        """A recorded state (raw copies, `Session.record_sample`), while recording."""
         if self.recorder is not None:
             self.recorder.write(STATE_TOPIC, tick, state)
 

@@ -36,6 +36,7 @@ from telesar.control.task import TaskPose, TaskState
 from telesar.errors import ParameterError, StateError, UnreachableError
 from telesar.kinematics import swivel as swivel_ik
 from telesar.kinematics.accelerometer import ElbowAccelerometer
+from telesar.sim import recorded
 from telesar.sim.align import Aligner
 from telesar.sim.channel import Channel
 from telesar.sim.config import ENGINES, Environment, SessionConfig, config_to_dict
@@ -606,7 +607,7 @@ class Session:
         self.passivity.close_tick()
         self._record_energy()
         if self.journal.recorder is not None and self.total_ticks % self.config.record_every == 0:
-            self.journal.state(self.total_ticks, self.record_state())
+            self.journal.state(self.total_ticks, self.record_sample())
 
     def _trip(self, reason: str) -> None:
         if self.fault is None:
@@ -625,13 +626,13 @@ class Session:
 
     # -- recording -----------------------------------------------------------------------------
     def record_state(self) -> dict[str, Any]:
-        """The state as a recording stores it (JSON-ready)."""
-        row = self.telemetry.window(1)
-        out: dict[str, Any] = {"tick": self.total_ticks, "t": self.t, "status": self.status}
-        for key in ("q_m", "qd_m", "tau_m", "q_s", "qd_s", "tau_s", "x_m", "x_s", "F_o", "F_e"):
-            out[key] = row[key][0].tolist() if len(row["t"]) else []
-        out["q_head"] = [] if self.head is None else self.head.q().tolist()  # pan, tilt [rad]
-        return out
+        """The state as a recording stores it (JSON-ready; `telesar.sim.recorded`)."""
+        return recorded.sample(self, bodies=False).payload()
+
+    def record_sample(self) -> recorded.StateSample:
+        """The raw numbers of the state a recording stores now (copies, cheap: the recorder
+        encodes them off the stepping thread; call with the lock held)."""
+        return recorded.sample(self)
 
     # -- state snapshots (research: telesar.sim.state_io) --------------------------------------
     def save_state(self) -> bytes:
@@ -649,22 +650,29 @@ class Session:
             state_io.restore(self, blob)
 
     def start_recording(self, open_recorder: Callable[[dict[str, Any]], R]) -> R:
-        """Start recording: `open_recorder(header)` opens the recorder (an MCAP file:
-        `telesar.recording.writer.start_recording`) with the header {"session": the
-        configuration, "start_tick", "law", "snapshot": `save_state()`}; it then gets the
-        state now and every input and state from here, so `telesar replay` re-runs just the
-        recording from the snapshot. StateError (and `open_recorder` is not called) if the
-        session records already."""
+        """Start recording: `open_recorder(header)` opens the recorder (an MCAP file written
+        by a thread of its own: `telesar.recording.writer.start_recording`) with the header
+        {"session": the configuration, "start_tick", "law", "snapshot": the state captured
+        now, a `telesar.sim.state_io.SavedState` whose `encode()` gives the `save_state()`
+        blob}; it then gets the state now and every input and state from here, so `telesar
+        replay` re-runs just the recording from the snapshot. StateError (and
+        `open_recorder` is not called) if the session records already.
+
+        Under the lock only copies are made (the state's raw arrays and bytes; issue 12:
+        no request holds a session lock for long): `open_recorder` must do no I/O and leave
+        the snapshot's encoding to its writer."""
+        from telesar.sim import state_io
+
         with self.lock:
             self.journal.check_recordable()
             header = {
                 "session": config_to_dict(self.config),
                 "start_tick": self.total_ticks,
                 "law": self.law.name,
-                "snapshot": self.save_state(),
+                "snapshot": state_io.capture(self),
             }
             rec = open_recorder(header)
-            return self.journal.attach(rec, self.total_ticks, self.record_state())
+            return self.journal.attach(rec, self.total_ticks, self.record_sample())
 
     @property
     def recording_path(self) -> str | None:

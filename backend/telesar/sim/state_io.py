@@ -35,6 +35,7 @@ import contextlib
 import io
 import json
 import pickle
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import mujoco
@@ -223,13 +224,41 @@ _unpickle = safe_pickle.loads
 ENGINE_MAGIC = b"TSENGINE"  # the compiled engine's blobs start with it
 
 
+@dataclass(frozen=True)
+class SavedState:
+    """A session's complete state copied under its lock, not yet serialised: `encode()`
+    gives the blob (`save`) and may run in any thread later (a recording's writer does)."""
+
+    blob: bytes | None = None  # the compiled engine's (raw copies already)
+    meta: dict[str, Any] | None = None  # the Python engine's: the JSON part ...
+    arrays: dict[str, Array] | None = None  # ... and the arrays it names (copies)
+
+    def encode(self) -> bytes:
+        if self.blob is not None:
+            return self.blob
+        assert self.meta is not None and self.arrays is not None
+        buf = io.BytesIO()
+        members: dict[str, Any] = {
+            "meta": np.frombuffer(json.dumps(self.meta, allow_nan=True).encode(), np.uint8)
+        }
+        members.update(self.arrays)
+        np.savez_compressed(buf, *(), **members)
+        return buf.getvalue()
+
+
 def save(session: Session) -> bytes:
     """The session's complete state as a versioned blob (call with the lock held)."""
+    return capture(session).encode()
+
+
+def capture(session: Session) -> SavedState:
+    """Copy the session's complete state (call with the lock held): the compiled engine's
+    raw bytes, or the Python engine's values and array copies; no serialisation."""
     engine = getattr(session, "_engine", None)
     if engine is not None:
         from telesar.engine.state_io import save_state
 
-        return bytes(save_state(engine))
+        return SavedState(blob=bytes(save_state(engine)))
     s, p = session, _Packer()
     rig = s.rig
     blend = None
@@ -267,11 +296,9 @@ def save(session: Session) -> bytes:
         "worlds": [_save_world(w, p) for w in rig.worlds],
         "head": None if s.head is None else s.head.state(),
     }
-    buf = io.BytesIO()
-    members: dict[str, Any] = {"meta": np.frombuffer(json.dumps(meta, allow_nan=True).encode(), np.uint8)}
-    members.update(p.arrays)
-    np.savez_compressed(buf, *(), **members)
-    return buf.getvalue()
+    # `meta` holds only fresh values (packed copies, JSON scalars) and every array is a copy
+    # (`_Packer.pack`): nothing in it changes when the session ticks on.
+    return SavedState(meta=meta, arrays=p.arrays)
 
 
 def describe(blob: bytes) -> dict[str, Any]:
