@@ -11,7 +11,11 @@ own encodes the snapshot, the JSON and the Foxglove messages and writes them
 Nothing is lost and memory is bounded: when the queue holds `max_queued` messages or
 `max_queued_bytes`, `write` waits for the writer (the session then steps at the writer's
 pace, which only a session stepped faster than real time meets) and the wait is reported:
-counted (`stalls`, `stalled_s`), logged once, and noted in the recordings list. `close()`
+counted (`stalls`, `stalled_s`), logged once, and noted in the recordings list. The writer
+takes the whole queue at once, so a wait lasts at most one batch's encoding; a writer that
+makes no room for `max_wait` seconds (a stuck disk) would hold the session's lock, so the
+recording stops there instead, with a `limit` event and `stop_reason` saying so (everything
+queued before is written; an e-stop is never kept waiting for a disk). `close()`
 (the session's `stop_recording`, a delete, the server's shutdown on SIGTERM, the
 interpreter's exit) writes everything queued, then the summary. The length limit is
 applied where the message is queued, at the same tick as the writer applies it, so the
@@ -49,6 +53,8 @@ Array = np.ndarray
 #: most that plus the unflushed chunk), and most bytes (eye images are large).
 MAX_QUEUED = 32
 MAX_QUEUED_BYTES = 32 * 1024 * 1024
+#: Longest a write waits for room [s] before the recording stops (the writer is stuck).
+MAX_WAIT = 0.5
 
 _LIVE: weakref.WeakSet[QueuedRecorder] = weakref.WeakSet()
 
@@ -76,8 +82,8 @@ class QueuedRecorder:
 
     `rig`: the session's worlds (Foxglove channels); `max_seconds` [s of sim time],
     `max_bytes`: the limits; `clock`: Unix time [s] (log times, flushes; injectable);
-    `max_queued`, `max_queued_bytes`: the queue's bounds. Opening creates the file
-    (OSError if it cannot be written)."""
+    `max_queued`, `max_queued_bytes`: the queue's bounds; `max_wait` [s]: the longest a
+    write waits for room. Opening creates the file (OSError if it cannot be written)."""
 
     def __init__(
         self,
@@ -90,6 +96,7 @@ class QueuedRecorder:
         clock: Callable[[], float] = time.time,
         max_queued: int = MAX_QUEUED,
         max_queued_bytes: int = MAX_QUEUED_BYTES,
+        max_wait: float = MAX_WAIT,
     ) -> None:
         if max_queued < 1 or max_queued_bytes < 1:
             raise ValueError("max_queued and max_queued_bytes must be >= 1")
@@ -97,7 +104,7 @@ class QueuedRecorder:
         self._file = open_file(self.path)
         self.rig, self.flush_interval, self.clock = rig, flush_interval, clock
         self.max_seconds, self.max_bytes = max_seconds, max_bytes
-        self.max_queued, self.max_queued_bytes = max_queued, max_queued_bytes
+        self.max_queued, self.max_queued_bytes, self.max_wait = max_queued, max_queued_bytes, max_wait
         self.closed = False  # accepts nothing more (stopped, a limit, a writer error)
         self.error: BaseException | None = None
         self.first_tick = 0
@@ -160,12 +167,11 @@ class QueuedRecorder:
             colors = fox.geom_colors(self.rig)  # the scene as this input left it
         size = _size(payload)
         with self._cond:
-            q = self._queue
-            if len(q) >= self.max_queued or (q and self._queued_bytes + size > self.max_queued_bytes):
-                self._wait_for_room(size)
+            if self._full(size) and not self._wait_for_room(size, tick):
+                return  # stopped: the writer made no room (its `limit` event is queued)
             if self.closed:  # the writer failed or hit the size limit meanwhile
                 return
-            q.append((topic, tick, payload, colors, size))
+            self._queue.append((topic, tick, payload, colors, size))
             self._queued_bytes += size
             self._cond.notify_all()
         if self.max_seconds is not None and (tick - self.first_tick) * 0.001 >= self.max_seconds:
@@ -173,20 +179,38 @@ class QueuedRecorder:
             self._reason = length_reason(self.max_seconds)
             self.closed = True
 
-    def _wait_for_room(self, size: int) -> None:
-        """Wait (condition held) until the writer has made room; counted and reported."""
+    def _full(self, size: int) -> bool:
         q = self._queue
+        return len(q) >= self.max_queued or (bool(q) and self._queued_bytes + size > self.max_queued_bytes)
+
+    def _wait_for_room(self, size: int, tick: int) -> bool:
+        """Wait (condition held) until the writer has made room: True; counted and
+        reported. False if it made none for `max_wait` s: the recording stops at `tick`."""
         if self.stalls == 0:
             log.warning(
                 "recording %s: the writer falls behind (queue full); the session waits for it", self.path.name
             )
         self.stalls += 1
-        t0 = time.perf_counter()
-        while (
-            len(q) >= self.max_queued or (q and self._queued_bytes + size > self.max_queued_bytes)
-        ) and not (self.closed or self._closing):
-            self._cond.wait(0.1)
-        self.stalled_s += time.perf_counter() - t0
+        t0 = time.monotonic()
+        deadline = t0 + self.max_wait
+        while self._full(size) and not (self.closed or self._closing):
+            left = deadline - time.monotonic()
+            if left <= 0:
+                break
+            self._cond.wait(min(left, 0.1))
+        self.stalled_s += time.monotonic() - t0
+        if not self._full(size) or self.closed or self._closing:
+            return True
+        self._reason = (
+            f"the recording's writer made no room for {self.max_wait:g} s (a stuck disk?): "
+            f"stopped at tick {tick}, everything before it is in the file"
+        )
+        log.error("recording %s: %s", self.path.name, self._reason)
+        event = {"tick": tick, "kind": "limit", "reason": self._reason}
+        self._queue.append(("/telesar/event", tick, event, None, 256))  # one over the bound
+        self.closed = True
+        self._cond.notify_all()
+        return False
 
     # -- the writer thread --------------------------------------------------------------------------
     def _run(self) -> None:
