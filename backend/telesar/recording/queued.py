@@ -255,7 +255,11 @@ class QueuedRecorder:
                 self._cond.notify_all()  # room for waiting writers
             for topic, tick, payload, colors, _ in batch:
                 inner.write(topic, tick, payload, colors)
-            self.written += len(batch)
+                self.written += 1
+                # Hand the GIL back between messages: the stepping thread, returning from
+                # its GIL-free C batch, would otherwise wait out the interpreter's 5 ms
+                # switch interval behind this thread.
+                time.sleep(0)
             if inner.closed and not self.closed:  # the size limit
                 self.closed = True
             if done:
