@@ -55,6 +55,9 @@ MAX_QUEUED = 32
 MAX_QUEUED_BYTES = 32 * 1024 * 1024
 #: Longest a write waits for room [s] before the recording stops (the writer is stuck).
 MAX_WAIT = 0.5
+#: The writer takes what is queued at least this often [s] (sooner once half the queue is
+#: full): in batches, so that it hands the GIL to and fro less often than per message.
+POLL_S = 0.05
 
 _LIVE: weakref.WeakSet[QueuedRecorder] = weakref.WeakSet()
 
@@ -105,6 +108,7 @@ class QueuedRecorder:
         self.rig, self.flush_interval, self.clock = rig, flush_interval, clock
         self.max_seconds, self.max_bytes = max_seconds, max_bytes
         self.max_queued, self.max_queued_bytes, self.max_wait = max_queued, max_queued_bytes, max_wait
+        self._wake_at = max(1, max_queued // 2)  # queued messages that wake the writer at once
         self.closed = False  # accepts nothing more (stopped, a limit, a writer error)
         self.error: BaseException | None = None
         self.first_tick = 0
@@ -173,7 +177,8 @@ class QueuedRecorder:
                 return
             self._queue.append((topic, tick, payload, colors, size))
             self._queued_bytes += size
-            self._cond.notify_all()
+            if len(self._queue) >= self._wake_at:  # else the writer's poll takes it (fewer GIL handoffs)
+                self._cond.notify_all()
         if self.max_seconds is not None and (tick - self.first_tick) * 0.001 >= self.max_seconds:
             # The writer writes the `limit` event at this very message and closes the file.
             self._reason = length_reason(self.max_seconds)
@@ -191,6 +196,7 @@ class QueuedRecorder:
                 "recording %s: the writer falls behind (queue full); the session waits for it", self.path.name
             )
         self.stalls += 1
+        self._cond.notify_all()  # the writer takes the queue now
         t0 = time.monotonic()
         deadline = t0 + self.max_wait
         while self._full(size) and not (self.closed or self._closing):
@@ -247,7 +253,7 @@ class QueuedRecorder:
         while True:
             with self._cond:
                 if not self._queue and not self._closing:
-                    self._cond.wait(self.flush_interval)  # woken by a message or the close
+                    self._cond.wait(POLL_S)  # or woken by a filling queue, a waiting writer, the close
                 batch = list(self._queue)
                 self._queue.clear()
                 self._queued_bytes = 0
