@@ -48,8 +48,9 @@ PACED_BATCH = 4  # ticks per runner pass (Settings.batch_ticks)
 PACED_PERIOD = 0.004  # [s] between passes at real time
 
 
-def _session(age_s: float) -> Session:
-    s = Session(SessionConfig(scenario="telesar", seed=1))
+def _session(age_s: float, engine: str | None = None) -> Session:
+    cfg = SessionConfig(scenario="telesar", seed=1)
+    s = Session(cfg if engine is None else SessionConfig(scenario="telesar", seed=1, engine=engine))
     s.set_operator_goal(s.operator.goal_p + [0.04, 0.02, 0.0], [1, 0, 0, 0], s.operator.swivel)
     s.step(round(age_s * 1000))
     return s
@@ -119,8 +120,10 @@ def _timed_start(s: Session, start: Callable[[], Any]) -> tuple[Any, float]:
     return rec, held[0]
 
 
-def run(length: float, ages: tuple[float, float], repeats: int, paced_ticks: int) -> dict[str, Any]:
-    s = _session(0.5)
+def run(
+    length: float, ages: tuple[float, float], repeats: int, paced_ticks: int, engine: str | None = None
+) -> dict[str, Any]:
+    s = _session(0.5, engine)
     save, restore = [], []
     blob = b""
     for _ in range(repeats):
@@ -171,7 +174,7 @@ def run(length: float, ages: tuple[float, float], repeats: int, paced_ticks: int
         out["mcap_bytes_per_s"] = statistics.median(extra["bytes_per_s"])
         out["replay_s"] = {}
         for age in ages:
-            old = _session(age)
+            old = _session(age, engine)
             rec = start_recording(old, str(Path(tmp) / f"age{age:g}.mcap"))
             old.step(ticks)
             old.stop_recording()
@@ -194,9 +197,12 @@ def main() -> None:
         "--ages", type=float, nargs=2, default=(1.0, 20.0), help="session ages [s] (default 1 20)"
     )
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument(
+        "--engine", choices=("compiled", "python"), default=None, help="default: compiled if built"
+    )
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args()
-    out = run(args.length, tuple(args.ages), args.repeats, args.paced_ticks)
+    out = run(args.length, tuple(args.ages), args.repeats, args.paced_ticks, args.engine)
     if args.json:
         print(json.dumps(out))
         return
