@@ -180,7 +180,14 @@ def test_stream_rate_change_operator_and_errors(live: Live, http: httpx.Client) 
         state = http.get(f"/api/sessions/{sid}/state").json()
         assert state["operator"]["goal"]["position"] == [0.3, -0.05, -0.25]
         assert state["driver"] is not None  # the streaming client drives now
-        http.delete(f"/api/sessions/{sid}")
+        # Deleting is a write: refused while the stream holds the lock, allowed once released.
+        assert http.delete(f"/api/sessions/{sid}").status_code == 409
+        ws.send(json.dumps({"release": True}))
+        deadline = time.perf_counter() + 5
+        while http.get(f"/api/sessions/{sid}/lock").json()["holder"] is not None:
+            assert time.perf_counter() < deadline, "the stream did not release the lock"
+            time.sleep(0.02)
+        assert http.delete(f"/api/sessions/{sid}").status_code == 204
         with pytest.raises(ConnectionClosed) as exc:
             while True:
                 ws.recv(timeout=5)
