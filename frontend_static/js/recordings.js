@@ -65,9 +65,12 @@ async function action(kind) {
   if (!id) return;
   try {
     const rec = await post(`api/sessions/${encodeURIComponent(id)}/recording`, { action: kind });
+    clearMessage("recordings-action");
     showMessage("info", kind === "start" ? `recording ${rec.id} started` : `recording ${rec.id} stopped`, { context: "recordings-info" });
   } catch (err) {
-    showError(err, "recordings");
+    // Its own context: the list's refresh below clears "recordings" (the list's errors), and
+    // a refusal (409: another client holds the control lock) must stay on screen.
+    showError(err, "recordings-action");
   }
   await refresh();
 }
