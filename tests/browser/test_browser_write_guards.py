@@ -24,24 +24,25 @@ def test_console_delete_and_recording_obey_the_lock(server: Any, new_page: Any) 
     keep = threading.Thread(target=_keep_alive, args=(server, sid, lease, stop, renew_errors), daemon=True)
     keep.start()  # her lease would lapse after 10 s without a write: she renews it
     page = new_page
-    page.goto(server.url + "/")
-    page.wait_for_selector("body[data-ready='true']", timeout=30_000)
+    page.goto(server.url + "/", timeout=120_000)  # a loaded machine (other jobs) is slow to serve it
+    page.wait_for_selector("body[data-ready='true']", timeout=120_000)
     row = page.locator(f"#sessions-body tr[data-id='{sid}']")
     row.wait_for(timeout=60_000)
 
-    row.locator("button[data-action='delete']").click()
-    row.locator("button[data-action='delete']").click()  # confirm
-    msg = page.wait_for_selector(f".message-error[data-context='session-{sid}']", timeout=10_000).inner_text()
+    _delete(page, row)
+    msg = page.wait_for_selector(f".message-error[data-context='session-{sid}']", timeout=30_000).inner_text()
     assert "alice" in msg and "takeover" in msg
     assert sid in {s["id"] for s in server.get("/api/sessions")}
 
     row.click()  # select it: the recordings panel acts on the selected session
     page.wait_for_function(
-        f"document.querySelector('#live-session')?.textContent.includes('{sid}')", timeout=15_000
+        f"document.querySelector('#live-session')?.textContent.includes('{sid}')", timeout=30_000
     )
-    page.wait_for_selector("#rec-start:not([disabled])", timeout=15_000)
+    page.wait_for_selector("#rec-start:not([disabled])", timeout=30_000)
     page.click("#rec-start")
-    msg = page.wait_for_selector(".message-error[data-context='recordings-action']", timeout=10_000).inner_text()
+    msg = page.wait_for_selector(
+        ".message-error[data-context='recordings-action']", timeout=30_000
+    ).inner_text()
     assert "alice" in msg
     assert server.get(f"/api/sessions/{sid}/state")["recording"] is None
 
@@ -54,10 +55,28 @@ def test_console_delete_and_recording_obey_the_lock(server: Any, new_page: Any) 
     wait_until(lambda: server.get(f"/api/sessions/{sid}/state")["recording"] is not None, 15, "recording")
     page.click("#rec-stop")
     wait_until(lambda: server.get(f"/api/sessions/{sid}/state")["recording"] is None, 15, "stopped")
-    row.locator("button[data-action='delete']").click()
-    row.locator("button[data-action='delete']").click()
+    _delete(page, row)
     wait_until(lambda: sid not in {s["id"] for s in server.get("/api/sessions")}, 15, "the delete")
     assert page.js_errors == []
+
+
+def _delete(page: Any, row: Any) -> None:
+    """Delete, confirmed: the second click while the button still says Confirm (it re-arms
+    after a few seconds, and the table re-renders: a loaded machine may take that long)."""
+    from playwright.sync_api import TimeoutError as PlaywrightTimeout
+
+    btn = row.locator("button[data-action='delete']")
+    for _ in range(3):
+        try:
+            btn.click(timeout=30_000)
+            if btn.inner_text(timeout=30_000) == "Confirm":
+                btn.click(timeout=30_000)
+                return
+        except PlaywrightTimeout:
+            if row.count() == 0:  # deleted meanwhile: the confirm went through
+                return
+            raise
+    raise AssertionError("the Delete button never asked for confirmation")
 
 
 def _lease_call(server: Any, method: str, sid: str, lease: str, body: Any = None) -> int:
