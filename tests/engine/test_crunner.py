@@ -136,7 +136,7 @@ def test_recorded_messages_are_those_of_step() -> None:
 
         def open_recorder(header: dict[str, object]) -> _Spy:
             headers.append(repr({k: v for k, v in header.items() if k != "snapshot"}))
-            blobs.append(header["snapshot"])  # type: ignore[arg-type]
+            blobs.append(header["snapshot"].encode())  # type: ignore[attr-defined]  # a SavedState
             return spy
 
         s.start_recording(open_recorder)
