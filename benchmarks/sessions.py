@@ -167,6 +167,7 @@ async def sweep(args: argparse.Namespace, viewer: bool) -> dict[str, Any]:
             rate_limit="0",
             server_priority=args.server_priority,
         ),
+        args.server_log,
     )
     trials: list[dict[str, Any]] = []
     try:
@@ -253,6 +254,7 @@ def main() -> int:
     p.add_argument("--only", choices=["sessions", "viewer", "rest"], help="measure one figure only")
     p.add_argument("--quick", action="store_true", help="short run: 3 s trials, 1 s warm-up, <= 16 sessions")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--server-log", type=Path, default=None, help="write the server's output to this file")
     args = p.parse_args()
     if args.threshold not in LATE_LADDER_MS:
         p.error(f"--threshold: {args.threshold:g} ms is not a step of the runner's ladder {LATE_LADDER_MS}")

@@ -53,7 +53,6 @@ from telesar.sim.runner import (
     IDLE_WAIT,
     LATE_LADDER_MS,
     SATURATED,
-    STATS_MAX_AGE,
     WINDOW,
     YIELD,
     ClockKind,
@@ -70,6 +69,12 @@ I64, P, D = ctypes.c_int64, ctypes.c_void_p, ctypes.c_double
 WINDOW_TICKS = 100
 #: Ticks left in a window when C asks for the next one (the service thread's deadline).
 LOW = 50
+#: Age [s] up to which readers share a realtime session's snapshot (a stream and a viewer
+#: at 30 Hz take one snapshot between them; an input invalidates it at once).
+SHARE_AGE = 0.012
+#: Age [s] up to which `stats()` returns its last result (they summarise ~1 s of ticks;
+#: every stream frame and viewer status line reads them).
+STATS_AGE = 0.1
 #: Longest wait [s] of the service thread between requests (it also re-checks `stop`).
 SERVICE_WAIT = 0.05
 _NO_RELEASE = 2**63 - 1
@@ -293,6 +298,9 @@ class CSessionRunner(SessionRunner):
             return int(e.state.tick)
         return int(self.session.tick)
 
+    def snapshot(self, max_age: float = SHARE_AGE, min_tick: int | None = None, wait: float | None = None) -> Any:
+        return super().snapshot(max(max_age, SHARE_AGE) if max_age > 0 else 0.0, min_tick, wait)
+
     def prefetch(self) -> None:
         self._wanted = True
         self._runner.lib.ts_runner_post_service(self._runner.core)
@@ -325,7 +333,7 @@ class CSessionRunner(SessionRunner):
     def stats(self) -> dict[str, Any]:
         now = self.timebase.monotonic()
         cached = self._stats
-        if cached is not None and now - cached[0] < STATS_MAX_AGE:
+        if cached is not None and now - cached[0] < STATS_AGE:
             return dict(cached[1])
         p = self.pace
         n = min(int(p.count), WINDOW)
