@@ -10,7 +10,9 @@ Cases (each `--seconds` long, default 4 s):
 - session_churn: sessions created and deleted back to back;
 - slow_clients: 40 half-sent requests and 8 streams that never read.
 Probes: an e-stop + reset of a probe session every 0.2 s, GET /api/health every 0.1 s,
-the default session's sim time at the start and end (RTF = sim time / wall time).
+the default session's sim time at the start and end (RTF = sim time / wall time), the
+server's worst event-loop lag (`loop_lag_ms` of GET /api/health). `--trace FILE` runs the
+server under `_looptrace.py` (the loop's stacks while it stalls).
 Then memory: the server's resident size after `--cycles` create/delete cycles against
 after the first one. `--json` prints one object {"cases": {...}, "memory": {...}}.
 
@@ -49,12 +51,14 @@ def rss_mib(pid: int) -> float:
 
 
 class Probe:
-    """E-stop and health latencies [ms] while a case runs."""
+    """E-stop and health latencies [ms] while a case runs, and the server's worst event-loop
+    lag [ms] (GET /api/health's `loop_lag_ms`, the worst of the last second)."""
 
     def __init__(self, base: str, session: str) -> None:
         self.base, self.session = base, session
         self.estop: list[float] = []
         self.health: list[float] = []
+        self.lag: list[float] = []
         self.stop = threading.Event()
 
     def _estops(self) -> None:
@@ -71,8 +75,9 @@ class Probe:
         with httpx.Client(base_url=self.base, timeout=60) as h:
             while not self.stop.is_set():
                 t = time.perf_counter()
-                h.get("/api/health")
+                r = h.get("/api/health")
                 self.health.append((time.perf_counter() - t) * 1e3)
+                self.lag.append(float(r.json().get("loop_lag_ms", float("nan"))))
                 self.stop.wait(0.1)
 
     def __enter__(self) -> Probe:
@@ -188,17 +193,19 @@ def run_case(base: str, ws: str, name: str, seconds: float, probe_session: str) 
         t0, w0 = sim_time(h), time.perf_counter()
         stop = threading.Event()
         load = threading.Thread(target=CASES[name], args=(base, ws, stop), daemon=True)
-        with Probe(base, probe_session) as probe:
+        with Probe(base, probe_session) as probe:  # through the case's teardown too
             load.start()
             time.sleep(seconds)
             stop.set()
+            load.join(60)
         t1, w1 = sim_time(h), time.perf_counter()
-        load.join(60)
+        time.sleep(1.0)  # the loop-lag window (1 s) forgets this case before the next
     return {
         "rtf": round((t1 - t0) / (w1 - w0), 3),
         "estop_max_ms": round(max(probe.estop, default=float("nan")), 1),
         "estop_n": len(probe.estop),
         "health_max_ms": round(max(probe.health, default=float("nan")), 1),
+        "loop_lag_max_ms": round(max(probe.lag, default=float("nan")), 1),
     }
 
 
@@ -228,12 +235,21 @@ def main() -> int:
     p.add_argument("--cycles", type=int, default=100, help="create/delete cycles for the memory figure")
     p.add_argument("--cases", default=",".join(CASES), help="comma-separated cases")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument(
+        "--trace",
+        metavar="FILE",
+        help="run the server under benchmarks/_looptrace.py: the loop's stalled stacks to FILE (JSON)",
+    )
     args = p.parse_args()
     port = _port()
     data = tempfile.mkdtemp(prefix="telesar-abuse-")
     env = {**os.environ, "TELESAR_DATA_DIR": data, "TELESAR_LOG_LEVEL": "warning"}
+    cmd = [sys.executable, "-m", "telesar", "serve"]
+    if args.trace:
+        env["TELESAR_LOOPTRACE"] = os.path.abspath(args.trace)
+        cmd = [sys.executable, os.path.join(os.path.dirname(__file__), "_looptrace.py")]
     server = subprocess.Popen(
-        [sys.executable, "-m", "telesar", "serve", "--host", "127.0.0.1", "--port", str(port)],
+        [*cmd, "--host", "127.0.0.1", "--port", str(port)],
         env=env,
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
@@ -263,7 +279,8 @@ def main() -> int:
     else:
         for name, c in cases.items():
             print(
-                f"{name:18s} RTF {c['rtf']:.3f}  e-stop max {c['estop_max_ms']:7.1f} ms  health max {c['health_max_ms']:7.1f} ms"
+                f"{name:18s} RTF {c['rtf']:.3f}  e-stop max {c['estop_max_ms']:7.1f} ms  "
+                f"health max {c['health_max_ms']:7.1f} ms  loop lag max {c['loop_lag_max_ms']:7.1f} ms"
             )
         print(
             f"memory: {mem['start_mib']} MiB -> {mem['end_mib']} MiB after {mem['cycles']} create/delete cycles"

@@ -3,6 +3,7 @@ limits of `telesar serve`), each refused or bounded."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import socket
 import threading
@@ -464,6 +465,32 @@ def test_stream_refuses_big_and_malformed_messages(srv: Served) -> None:
                 ws.recv(timeout=10)
         assert exc.value.rcvd is not None and exc.value.rcvd.code == 1009
     assert httpx.get(f"{srv.url}/api/health", timeout=10).status_code == 200
+
+
+def test_flooding_stream_is_cut_off_after_its_refusals(srv: Served) -> None:
+    from telesar.api.routes.stream import REFUSAL_BURST
+
+    sent = 300
+    with connect(f"{srv.ws}/api/sessions/default/stream?hz=1", open_timeout=10, max_size=None) as ws:
+        json.loads(ws.recv(timeout=5))
+        with contextlib.suppress(ConnectionClosed):  # the server may close while we flood
+            for _ in range(sent):  # refused (422: unknown field), sent without reading answers
+                ws.send(json.dumps({"pad": "x" * 1000}))
+        errors = []
+        with pytest.raises(ConnectionClosed) as exc:
+            while True:
+                f = json.loads(ws.recv(timeout=10))
+                if f.get("type") == "error":
+                    errors.append(f)
+    assert exc.value.rcvd is not None and exc.value.rcvd.code == 1008
+    assert errors[-1]["status"] == 429 and "closed" in errors[-1]["detail"]
+    # One error frame per message read: the server stopped reading after its allowance
+    # (plus what refilled at 1/s while it read), not after the whole flood.
+    read = len(errors) - 1
+    assert REFUSAL_BURST < read < REFUSAL_BURST + 20 < sent
+    assert all(e["status"] == 422 for e in errors[:-1])
+    with connect(f"{srv.ws}/api/sessions/default/stream?hz=1", open_timeout=10) as ws:
+        assert "t" in json.loads(ws.recv(timeout=5))  # a new connection is served
 
 
 def test_half_sent_requests_time_out_and_connections_are_capped(srv: Served) -> None:

@@ -25,6 +25,7 @@ import telesar
 from telesar.api import docs, errors, playback
 from telesar.api.jsonutil import SafeJSONResponse
 from telesar.api.limits import redact_access_logs
+from telesar.api.looplag import LoopLag
 from telesar.api.manager import DEFAULT_ID, Hub, SessionManager
 from telesar.api.origin import OriginGuard
 from telesar.api.routes import (
@@ -91,12 +92,15 @@ def create_app(
         app.state.started = time.time()
         app.state.experiment_jobs = Jobs()  # experiments run as jobs, one at a time
         app.state.telemetry = asyncio.Semaphore(1)  # telemetry bodies are built one at a time
+        app.state.loop_lag = LoopLag()  # reported by GET /api/health
+        app.state.loop_lag.start()
         try:
             if settings.default_session:
                 await manager.create(SessionCreate(), session_id=DEFAULT_ID, default=True)
             yield
         finally:
             playback.stopping.set()  # fast-forwards in progress give up
+            await app.state.loop_lag.stop()
             await app.state.experiment_jobs.close()
             await manager.close()
             await asyncio.to_thread(close_eye_renderer)  # frees the GL context, if one was made

@@ -3,7 +3,8 @@
 
 - Incoming WebSocket messages are refused while being read once they pass
   `Settings.max_frame_bytes` (uvicorn's `ws_max_size`: close 1009 without buffering the
-  rest); pings every 5 s close a connection whose peer stops answering within 5 s.
+  rest); pings every 5 s close a connection whose peer stops answering within 5 s; a
+  connection the app closes for a flood (1008) is not read any further.
 - A client has `Settings.header_timeout_s` to send a request's headers (uvicorn itself
   waits forever for a half-sent request), at most 16 KiB of them (h11's incomplete-event
   limit), and an idle keep-alive connection is closed after 5 s.
@@ -26,6 +27,7 @@ from typing import Any
 
 from fastapi import HTTPException, Request
 from uvicorn.protocols.http.h11_impl import H11Protocol
+from uvicorn.protocols.websockets.websockets_sansio_impl import WebSocketsSansIOProtocol
 
 from telesar.api.jsonutil import dumps
 from telesar.api.security import RateLimiter
@@ -68,6 +70,38 @@ class TimedH11Protocol(H11Protocol):
             transport.close()
 
 
+class RefusingWebSocketsProtocol(WebSocketsSansIOProtocol):
+    """uvicorn's WebSocket protocol, except that a connection the app closes with 1008
+    (policy: a flood, `telesar.api.routes.stream`) is read no further: uvicorn would read and
+    discard everything the peer sends until its close reply (up to 10 s of a flood, the
+    event loop parsing each frame); here reading stops at once and the socket is closed
+    `REFUSED_LINGER` s later (the peer has had our close frame), aborted if still open
+    `REFUSED_ABORT` s later (a peer that does not read keeps the write buffer full)."""
+
+    refused = False  # closed for a flood: never read again
+
+    async def send(self, message: Any) -> None:
+        closing = message.get("type") == "websocket.close" and not self.close_sent
+        await super().send(message)
+        if closing and message.get("code") == 1008 and self.close_sent and not self.transport.is_closing():
+            self.refused = True
+            self.transport.pause_reading()
+            if self.close_timer is not None:
+                self.close_timer.cancel()
+            transport = self.transport
+            self.close_timer = self.loop.call_later(REFUSED_LINGER, transport.close)
+            self.loop.call_later(REFUSED_ABORT, transport.abort)
+
+    async def receive(self) -> Any:
+        if not self.refused:
+            return await super().receive()
+        return await self.queue.get()  # the disconnect queued by the close; reading stays paused
+
+
+#: After a refusal close (1008): time until the socket is closed, and until it is aborted [s].
+REFUSED_LINGER, REFUSED_ABORT = 0.5, 5.0
+
+
 def uvicorn_options(settings: Settings) -> dict[str, Any]:
     """Keyword arguments of `uvicorn.run` / `uvicorn.Config` for `settings`."""
     protocol = type("TimedH11", (TimedH11Protocol,), {"header_timeout": settings.header_timeout_s})
@@ -77,6 +111,7 @@ def uvicorn_options(settings: Settings) -> dict[str, Any]:
         "timeout_keep_alive": 5,
         "limit_concurrency": settings.max_connections,
         "timeout_graceful_shutdown": settings.shutdown_timeout_s,
+        "ws": RefusingWebSocketsProtocol,
         "ws_max_size": settings.max_frame_bytes,
         "ws_ping_interval": WS_PING,
         "ws_ping_timeout": WS_PING,

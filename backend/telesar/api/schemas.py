@@ -442,6 +442,9 @@ class Health(_Response):
     uptime_s: float = Field(description="time since start-up [s]")
     viewer: bool = Field(description="3D viewers are available")
     runner_load: float = Field(description="fraction of wall time the runner thread(s) step")
+    loop_lag_ms: float = Field(
+        description="worst lateness of the server's event loop over the last second [ms] (telesar.api.looplag)"
+    )
 
 
 class LockInfo(_Response):

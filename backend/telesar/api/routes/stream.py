@@ -18,9 +18,12 @@ the remote bodies' poses, `telesar.api.head_schemas.head_frame`) after each stat
 `?head=only` it sends only those (the HMD page), and for HEAD_BURST s after a head input
 at least every HEAD_BURST_PERIOD s, so a turn shows without waiting for the next frame.
 A bad message (binary, not JSON, too big, wrong fields or values, too many) gets an
-`{"type": "error", "status": 4xx, "detail": ...}` frame and changes nothing.
+`{"type": "error", "status": 4xx, "detail": ...}` frame and changes nothing; past
+REFUSAL_BURST refused messages (refilled at REFUSAL_RATE/s) a last error frame (429) and
+close 1008, after which the connection is not read any further.
 
-Close codes: 4404 unknown session, 4410 session deleted, 1008 bad hz or client in the URL.
+Close codes: 4404 unknown session, 4410 session deleted, 1008 bad hz or client in the URL
+or too many refused messages.
 With a token configured the handshake needs it (401 otherwise; `telesar.api.security`).
 """
 
@@ -44,7 +47,7 @@ from telesar.api.head_schemas import HeadUpdate, head_frame
 from telesar.api.jsonutil import dumps, loads_strict
 from telesar.api.manager import ManagedSession, SessionManager
 from telesar.api.schemas import NetworkUpdate, OperatorUpdate
-from telesar.api.security import SharedBucket
+from telesar.api.security import SharedBucket, TokenBucket
 from telesar.api.state import state_dict
 from telesar.config import Settings
 from telesar.errors import StateError, TelesarError
@@ -56,8 +59,14 @@ log = logging.getLogger("telesar.api")
 #: Exceptions that only mean the client went away.
 _GONE = (WebSocketDisconnect, ConnectionError, RuntimeError, ConnectionClosed)
 
-#: Messages refused in a row (rate limit) after which the connection is closed (1008).
-FLOOD_LIMIT = 10
+#: Each connection's allowance of refused messages (too many, malformed, invalid; not
+#: 408/409, which a well-behaved client meets in a race): REFUSAL_BURST, refilled at
+#: REFUSAL_RATE per s. A connection over it gets a last error frame and is closed (1008)
+#: and not read any further (`telesar.api.limits.RefusingWebSocketProtocol`), so a flood
+#: costs the loop at most this many messages.
+REFUSAL_BURST, REFUSAL_RATE = 10, 1.0
+#: Refusals that do not count against the allowance.
+_EXCUSED = frozenset({408, 409})
 #: Longest a state frame may take to send [s] before the connection is dropped.
 SEND_DEADLINE = 5.0
 MAX_HZ = 60.0
@@ -133,7 +142,7 @@ class _Stream:
         self.rate_changed = asyncio.Event()
         self.head_mode = "off"  # off | 1 (state + head frames) | only (head frames)
         self.head_burst_until = 0.0
-        self.refused = 0  # messages refused in a row for the rate limit
+        self.refusals = TokenBucket(REFUSAL_RATE, REFUSAL_BURST)
 
     async def send(self, text: str) -> None:
         async with self.send_lock:
@@ -178,28 +187,38 @@ class _Stream:
                 continue
             if message["type"] == "websocket.disconnect":
                 return
-            try:
-                self.handle(self.decode(message))
-                self.refused = 0
-            except BadMessageError as exc:
-                await self.error(exc.status, exc.detail, **exc.extra)
-                self.refused = self.refused + 1 if exc.status == 429 else 0
-                if self.refused > FLOOD_LIMIT:  # it does not listen: stop reading it
-                    await self.ws.close(1008, "too many messages")
-                    return
-            except LockHeldError as exc:
-                await self.error(409, str(exc), holder=exc.holder)
-            except ValidationError as exc:
-                await self.error(422, _validation_items(exc))
-            except StateError as exc:  # e.g. a head input under e-stop
-                await self.error(409, str(exc))
-            except (ValueError, TypeError, TelesarError) as exc:
-                await self.error(422, str(exc))
-            except Exception as exc:  # e.g. JSON nested too deep: an error frame, not a close
-                await self.error(400, f"message refused: {type(exc).__name__}")
+            status = await self.answer(message)
+            if status is not None and status not in _EXCUSED and self.refusals.take() > 0:
+                # It does not listen: a last error frame, then it is cut off (not read again).
+                detail = (
+                    f"connection closed: more than {REFUSAL_BURST} messages refused "
+                    f"(and {REFUSAL_RATE:g}/s after)"
+                )
+                await self.error(429, detail)
+                await self.ws.close(1008, "too many refused messages")
+                return
 
-    async def error(self, status: int, detail: Any, **extra: Any) -> None:
+    async def answer(self, message: Mapping[str, Any]) -> int | None:
+        """Apply one client message; None, or the status of the error frame it got."""
+        try:
+            self.handle(self.decode(message))
+            return None
+        except BadMessageError as exc:
+            return await self.error(exc.status, exc.detail, **exc.extra)
+        except LockHeldError as exc:
+            return await self.error(409, str(exc), holder=exc.holder)
+        except ValidationError as exc:
+            return await self.error(422, _validation_items(exc))
+        except StateError as exc:  # e.g. a head input under e-stop
+            return await self.error(409, str(exc))
+        except (ValueError, TypeError, TelesarError) as exc:
+            return await self.error(422, str(exc))
+        except Exception as exc:  # e.g. JSON nested too deep: an error frame, not a close
+            return await self.error(400, f"message refused: {type(exc).__name__}")
+
+    async def error(self, status: int, detail: Any, **extra: Any) -> int:
         await self.send(dumps({"type": "error", "status": status, "detail": detail, **extra}))
+        return status
 
     def decode(self, message: Mapping[str, Any]) -> Any:
         if self.bucket is not None:
