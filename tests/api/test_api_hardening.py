@@ -181,6 +181,38 @@ def test_long_step_then_delete_does_not_freeze_the_server(srv: Served) -> None:
         assert h.post("/api/sessions/default/reset").status_code == 200
 
 
+def test_estop_never_waits_on_the_event_loop_for_a_held_session_lock(srv: Served) -> None:
+    """A session lock held by something slow (here: this test) does not hold the loop: an
+    e-stop of that session waits off the loop, while health, another session's e-stop and
+    state reads are answered; it lands once the lock is free."""
+    with httpx.Client(base_url=srv.url, timeout=30) as h:
+        sid = new_manual(h)
+        lock = srv.manager.get(sid).session.lock
+        held, release = threading.Event(), threading.Event()
+
+        def hold() -> None:
+            with lock:
+                held.set()
+                release.wait(30)
+
+        holder = threading.Thread(target=hold, daemon=True)
+        holder.start()
+        assert held.wait(10)
+        try:
+            stop, out = _in_thread(lambda: h.post(f"/api/sessions/{sid}/estop"))
+            with httpx.Client(base_url=srv.url, timeout=10) as other:
+                assert other.get("/api/health").status_code == 200
+                assert other.post("/api/sessions/default/estop").json()["status"] == "estopped"
+                assert other.get(f"/api/sessions/{sid}/lock").status_code == 200
+            assert stop.is_alive() and holder.is_alive()  # all of that while the lock was held
+        finally:
+            release.set()
+        stop.join(30)
+        assert out["result"].status_code == 200 and out["result"].json()["status"] == "estopped"
+        assert h.post("/api/sessions/default/reset").status_code == 200
+        assert h.delete(f"/api/sessions/{sid}").status_code == 204
+
+
 def test_recording_start_does_not_hold_the_session_lock(srv: Served) -> None:
     """Starting a recording late in a long session used to write the whole input log under
     the session lock (9.2 s near its cap). A recording now starts from a snapshot of the

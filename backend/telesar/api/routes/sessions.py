@@ -16,6 +16,7 @@ from fastapi import APIRouter, Query, Request, Response
 from telesar.api import schemas
 from telesar.api.deps import ClientHeader, Driven, Entry, LeaseHeader, Manager
 from telesar.api.errors import StrictJSONRoute
+from telesar.api.estop import estop as fast_estop
 from telesar.api.jobs import long_step
 from telesar.api.jsonutil import array
 from telesar.api.limits import dumps_yielding, telemetry_charge
@@ -171,9 +172,8 @@ async def resume(entry: Driven) -> dict[str, Any]:
 async def estop(entry: Entry) -> dict[str, Any]:
     """Emergency stop: torques to damping only, latched until POST .../reset. Anyone may
     e-stop (no control lock, no rate limit)."""
-    entry.session.estop("api")
-    entry.handle.invalidate()
-    return state_dict(entry)
+    snap = await fast_estop(entry)  # never waits on the loop for a lock (telesar.api.estop)
+    return state_dict(entry, snap)
 
 
 @router.post("/{session_id}/reset", response_model=schemas.SessionState, responses={**_404, **_LOCK})
