@@ -17,11 +17,9 @@
 from __future__ import annotations
 
 import asyncio
-import json
 import logging
 import math
 import re
-import time
 from collections.abc import Callable
 from typing import Any
 
@@ -29,7 +27,6 @@ from fastapi import HTTPException, Request
 from uvicorn.protocols.http.h11_impl import H11Protocol
 from uvicorn.protocols.websockets.websockets_sansio_impl import WebSocketsSansIOProtocol
 
-from telesar.api.jsonutil import dumps
 from telesar.api.security import RateLimiter
 from telesar.config import Settings
 
@@ -163,15 +160,3 @@ def telemetry_charge(request: Request) -> Callable[[int], None]:
             )
 
     return charge
-
-
-def dumps_yielding(body: dict[str, Any]) -> str:
-    """`dumps` of a telemetry body, one signal at a time with the GIL handed over between
-    them (one big `json.dumps` holds it for tens of ms: the realtime runner would wait)."""
-    data = body.get("data", {})
-    parts = []
-    for name, values in data.items():
-        parts.append(f"{json.dumps(name)}:{dumps(values)}")
-        time.sleep(0)
-    head = dumps({k: v for k, v in body.items() if k != "data"})
-    return f'{head[:-1]},"data":{{{",".join(parts)}}}}}'

@@ -697,10 +697,11 @@ class Session:
                 "swivel": float(op.goal_swivel),
             }
 
-    def telemetry_window(self, rows: int | None = None) -> dict[str, Array]:
-        """The most recent `rows` telemetry rows (all stored if None), oldest first."""
+    def telemetry_window(self, rows: int | None = None, stride: int = 1) -> dict[str, Array]:
+        """The most recent `rows` telemetry rows (all stored if None), oldest first; every
+        `stride`-th of them, ending at the newest (only those are copied)."""
         with self.lock:
-            return self.telemetry.window(rows)
+            return self.telemetry.window(rows, stride)
 
     def telemetry_since(self, seen: int, most: int) -> tuple[int, dict[str, Array] | None]:
         """Telemetry rows written after the first `seen` (at most the newest `most`):
@@ -803,13 +804,13 @@ class Session:
         with self.lock:
             return {**self.passivity.settings.as_dict(), **self.passivity.meter.as_dict()}
 
-    def telemetry_with_energy(self, rows: int | None = None) -> dict[str, Array]:
-        """`telemetry_window(rows)` and the same rows of the network and energy telemetry
-        (ENERGY_FIELDS), read under one lock."""
+    def telemetry_with_energy(self, rows: int | None = None, stride: int = 1) -> dict[str, Array]:
+        """`telemetry_window(rows, stride)` and the same rows of the network and energy
+        telemetry (ENERGY_FIELDS), read under one lock."""
         with self.lock:
-            main = self.telemetry_window(rows)
+            main = self.telemetry_window(rows, stride)
             if self.energy_telemetry.count == self.telemetry.count:
-                return {**main, **self.energy_telemetry.window(rows)}
+                return {**main, **self.energy_telemetry.window(rows, stride)}
             # Rows the compiled engine ticked (it keeps no energy rows): NaN.
             n = len(main["t"])
             return {**main, **{k: np.full((n, 1), np.nan) for k in ENERGY_FIELDS}}

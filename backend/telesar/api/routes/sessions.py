@@ -18,10 +18,10 @@ from telesar.api.deps import ClientHeader, Driven, Entry, LeaseHeader, Manager
 from telesar.api.errors import StrictJSONRoute
 from telesar.api.estop import estop as fast_estop
 from telesar.api.jobs import long_step
-from telesar.api.jsonutil import array
-from telesar.api.limits import dumps_yielding, telemetry_charge
+from telesar.api.limits import telemetry_charge
 from telesar.api.manager import ManagedSession
 from telesar.api.state import info_dict, state_dict
+from telesar.api.telemetry_json import cached_body, encode_body
 from telesar.control.base import DT
 from telesar.errors import ParameterError, StateError
 
@@ -231,10 +231,8 @@ async def get_telemetry(
     async with request.app.state.telemetry:  # one body at a time: bounded CPU and memory
         if format != "json":
             return await anyio.to_thread.run_sync(_telemetry_file, entry, seconds, hz, fields, format, charge)
-        text = await anyio.to_thread.run_sync(
-            lambda: dumps_yielding(_telemetry(entry, seconds, hz, fields, charge))
-        )
-    return Response(text, media_type="application/json")
+        body = await anyio.to_thread.run_sync(_telemetry_json, entry, seconds, hz, fields, charge)
+    return Response(body, media_type="application/json")
 
 
 def _telemetry_file(
@@ -248,7 +246,7 @@ def _telemetry_file(
     from telesar.api import telemetry_export
 
     names, window, stride = _telemetry_window(entry, seconds, hz, fields, charge)
-    kept = {name: window[name][::-1][::stride][::-1] for name in names}
+    kept = {name: window[name] for name in names}
     rate = 1.0 / (stride * DT)
     data = telemetry_export.to_csv(kept) if fmt == "csv" else telemetry_export.to_parquet(kept, rate)
     name = f"telemetry-{entry.id}-t{entry.session.t:.3f}.{fmt}"
@@ -259,27 +257,29 @@ def _telemetry_file(
     )
 
 
-def _telemetry(
+def _telemetry_json(
     entry: ManagedSession,
     seconds: float,
     hz: float,
     fields: str | None,
     charge: Callable[[int], None] | None = None,
-) -> dict[str, Any]:
-    names, window, stride = _telemetry_window(entry, seconds, hz, fields, charge)
-    known = {**entry.session.telemetry.fields, **entry.session.energy_telemetry.fields}
-    data: dict[str, Any] = {}
-    for name in names:
-        a = window[name]
-        a = a[::-1][::stride][::-1]  # keep the newest row
-        data[name] = array(a[:, 0] if a.shape[1] == 1 else a)
-    n = len(next(iter(window.values()))) if window else 0
-    return {
-        "hz": 1.0 / (stride * DT),
-        "rows": -(-n // stride) if n else 0,
-        "fields": {name: known[name] for name in names},
-        "data": data,
-    }
+) -> bytes:
+    """The JSON body (worker thread): charged per request, built in bounded chunks and
+    shared while the window has not moved on (`telesar.api.telemetry_json`)."""
+    names, rows, stride = _telemetry_plan(entry, seconds, hz, fields, charge)
+
+    def build() -> bytes:
+        window = entry.session.telemetry_with_energy(rows, stride)  # only the rows sent
+        known = {**entry.session.telemetry.fields, **entry.session.energy_telemetry.fields}
+        data = {n: (window[n][:, 0] if window[n].shape[1] == 1 else window[n]) for n in names}
+        head = {
+            "hz": 1.0 / (stride * DT),
+            "rows": len(window["t"]),
+            "fields": {name: known[name] for name in names},
+        }
+        return encode_body(head, data)
+
+    return cached_body(entry, (rows, stride, tuple(names)), build)
 
 
 def _telemetry_window(
@@ -290,7 +290,21 @@ def _telemetry_window(
     charge: Callable[[int], None] | None = None,
 ) -> tuple[list[str], dict[str, Any], int]:
     """Validate a telemetry request (and charge the client's budget); the signals asked
-    for, the raw window and the stride."""
+    for, the window (every stride-th row, ending at the newest) and the stride."""
+    names, rows, stride = _telemetry_plan(entry, seconds, hz, fields, charge)
+    # With the network and energy-meter signals (telesar.sim.session.ENERGY_FIELDS), same rows.
+    return names, entry.session.telemetry_with_energy(rows, stride), stride
+
+
+def _telemetry_plan(
+    entry: ManagedSession,
+    seconds: float,
+    hz: float,
+    fields: str | None,
+    charge: Callable[[int], None] | None = None,
+) -> tuple[list[str], int, int]:
+    """Validate a telemetry request (and charge the client's budget): the signals asked
+    for, the rows of the window [ticks] and the stride [ticks]."""
     tl = entry.session.telemetry
     limit = tl.capacity * DT
     if seconds > limit + 1e-9:
@@ -317,6 +331,4 @@ def _telemetry_window(
         )
     if charge is not None:
         charge(values)
-    # With the network and energy-meter signals (telesar.sim.session.ENERGY_FIELDS), same rows.
-    window = entry.session.telemetry_with_energy(rows)
-    return names, window, stride
+    return names, rows, stride
