@@ -4,8 +4,11 @@ loop's time goes while it is stalled.
 A callback on the loop stamps a heartbeat every `PERIOD` s; a watcher thread samples the
 loop thread's Python stack every `PERIOD` s while the heartbeat is older than `STALL` s
 and counts the samples by the innermost frames of the project, starlette, uvicorn and
-websockets (one sample ~ `PERIOD` s of stalled loop). On SIGTERM the counts go to the file
-named by TELESAR_LOOPTRACE as JSON {"period_s", "stall_s", "samples": [[count, stack]]}.
+websockets (one sample ~ `PERIOD` s of stalled loop), each marked "busy" (the loop thread
+was on a CPU: its own work) or "waiting" (for the GIL, or for a CPU). On SIGTERM the counts go to the file
+named by TELESAR_LOOPTRACE as JSON {"period_s", "stall_s", "stalled_ms" (sampled),
+"cpu_ms_while_stalled" (CPU time of each of the server's threads meanwhile, by name: who
+had the GIL or the CPU), "samples": [[count, stack]]}.
 
     TELESAR_LOOPTRACE=out.json python benchmarks/_looptrace.py --host 127.0.0.1 --port 8000
 """
@@ -30,6 +33,8 @@ DEPTH = 6  # frames kept per sample
 KEEP = ("telesar", "starlette", "uvicorn", "websockets", "fastapi", "anyio", "asyncio", "h11")
 
 counts: collections.Counter[tuple[str, ...]] = collections.Counter()
+stall_cpu: collections.Counter[str] = collections.Counter()  # [ms] per thread name
+stall_wall = [0.0]  # [ms] of stalled loop sampled
 beat = [time.perf_counter()]
 
 
@@ -45,13 +50,46 @@ def _stack(frame: object) -> tuple[str, ...]:
     return tuple(out)
 
 
+def _cpu_ns() -> dict[int, int]:
+    """CPU time [ns] of each thread of this process (Linux schedstat)."""
+    out = {}
+    for tid in os.listdir("/proc/self/task"):
+        try:
+            with open(f"/proc/self/task/{tid}/schedstat") as f:
+                out[int(tid)] = int(f.read().split()[0])
+        except (OSError, ValueError, IndexError):
+            pass
+    return out
+
+
+def _name(native_id: int) -> str:
+    for t in threading.enumerate():
+        if t.native_id == native_id:
+            return t.name.rstrip("0123456789_-").split(" (")[0] or t.name
+    return "other (C threads)"
+
+
 def _watch(loop_thread: int) -> None:
+    clock = time.pthread_getcpuclockid(loop_thread)
+    wall0, cpu0, threads0 = time.perf_counter(), time.clock_gettime(clock), _cpu_ns()
+    me = threading.get_native_id()
     while True:
         time.sleep(PERIOD)
-        if time.perf_counter() - beat[0] > STALL:
+        wall, cpu = time.perf_counter(), time.clock_gettime(clock)
+        # The loop thread ran on a CPU for most of the interval (its own work), or did not
+        # (waiting for the GIL, or for a CPU the machine's other processes had).
+        state = "busy" if cpu - cpu0 >= 0.5 * (wall - wall0) else "waiting"
+        stalled = wall - beat[0] > STALL
+        threads = _cpu_ns() if stalled else {}
+        if stalled:
             frame = sys._current_frames().get(loop_thread)
             if frame is not None:
-                counts[_stack(frame)] += 1
+                counts[(state, *_stack(frame))] += 1
+            for tid, ns in threads.items():  # who ran while the loop stalled
+                if tid != me and tid in threads0 and ns > threads0[tid]:
+                    stall_cpu[_name(tid)] += (ns - threads0[tid]) / 1e6
+            stall_wall[0] += (wall - wall0) * 1e3
+        wall0, cpu0, threads0 = wall, cpu, threads or _cpu_ns()
 
 
 async def _heartbeat() -> None:
@@ -65,7 +103,9 @@ def _dump() -> None:
     if path:
         rows = [[n, list(s)] for s, n in counts.most_common(40)]
         with open(path, "w") as f:
-            json.dump({"period_s": PERIOD, "stall_s": STALL, "samples": rows}, f, indent=1)
+            cpu = {k: round(v, 1) for k, v in stall_cpu.most_common()}
+            out = {"period_s": PERIOD, "stall_s": STALL, "stalled_ms": round(stall_wall[0], 1)}
+            json.dump({**out, "cpu_ms_while_stalled": cpu, "samples": rows}, f, indent=1)
 
 
 def main() -> None:

@@ -25,6 +25,7 @@ import argparse
 import json
 import os
 import socket
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -203,6 +204,7 @@ def run_case(base: str, ws: str, name: str, seconds: float, probe_session: str) 
     return {
         "rtf": round((t1 - t0) / (w1 - w0), 3),
         "estop_max_ms": round(max(probe.estop, default=float("nan")), 1),
+        "estop_p50_ms": round(statistics.median(probe.estop), 1) if probe.estop else float("nan"),
         "estop_n": len(probe.estop),
         "health_max_ms": round(max(probe.health, default=float("nan")), 1),
         "loop_lag_max_ms": round(max(probe.lag, default=float("nan")), 1),

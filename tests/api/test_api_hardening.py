@@ -183,8 +183,15 @@ def test_long_step_then_delete_does_not_freeze_the_server(srv: Served) -> None:
 
 def test_estop_never_waits_on_the_event_loop_for_a_held_session_lock(srv: Served) -> None:
     """A session lock held by something slow (here: this test) does not hold the loop: an
-    e-stop of that session waits off the loop, while health, another session's e-stop and
-    state reads are answered; it lands once the lock is free."""
+    e-stop of that session and a state stream of it wait off the loop, while health,
+    another session's e-stop and its stream are answered; they land once the lock is free."""
+
+    def first_frame(session: str, connected: threading.Event | None = None) -> dict[str, Any]:
+        with connect(f"{srv.ws}/api/sessions/{session}/stream?hz=30", open_timeout=10) as ws:
+            if connected is not None:
+                connected.set()
+            return dict(json.loads(ws.recv(timeout=30)))
+
     with httpx.Client(base_url=srv.url, timeout=30) as h:
         sid = new_manual(h)
         lock = srv.manager.get(sid).session.lock
@@ -200,15 +207,21 @@ def test_estop_never_waits_on_the_event_loop_for_a_held_session_lock(srv: Served
         assert held.wait(10)
         try:
             stop, out = _in_thread(lambda: h.post(f"/api/sessions/{sid}/estop"))
+            connected = threading.Event()
+            stream, frame = _in_thread(lambda: first_frame(sid, connected))
+            assert connected.wait(10)  # its first frame is due now, with the lock held
             with httpx.Client(base_url=srv.url, timeout=10) as other:
                 assert other.get("/api/health").status_code == 200
                 assert other.post("/api/sessions/default/estop").json()["status"] == "estopped"
                 assert other.get(f"/api/sessions/{sid}/lock").status_code == 200
-            assert stop.is_alive() and holder.is_alive()  # all of that while the lock was held
+                assert first_frame("default")["id"] == "default"
+            assert stop.is_alive() and stream.is_alive() and holder.is_alive()  # all while it was held
         finally:
             release.set()
         stop.join(30)
+        stream.join(30)
         assert out["result"].status_code == 200 and out["result"].json()["status"] == "estopped"
+        assert frame["result"]["id"] == sid
         assert h.post("/api/sessions/default/reset").status_code == 200
         assert h.delete(f"/api/sessions/{sid}").status_code == 204
 

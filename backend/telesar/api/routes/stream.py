@@ -69,6 +69,10 @@ REFUSAL_BURST, REFUSAL_RATE = 10, 1.0
 _EXCUSED = frozenset({408, 409})
 #: Longest a state frame may take to send [s] before the connection is dropped.
 SEND_DEADLINE = 5.0
+#: A frame whose snapshot would wait on the loop for the session lock (a tick batch or a
+#: long request holds it) is put off until after the next prefetch, at most MAX_DEFERRED
+#: times in a row; then it is taken in a worker thread.
+MAX_DEFERRED = 3
 MAX_HZ = 60.0
 DEFAULT_HZ = 30.0
 _CLIENT = re.compile(CLIENT_PATTERN)
@@ -108,6 +112,18 @@ def _validation_items(exc: ValidationError, where: str = "operator") -> list[dic
     ]
 
 
+def _frame_now(entry: ManagedSession) -> str | None:
+    """`_frame`, or None instead of waiting for the session lock (a tick batch or a long
+    request holds it): the event loop calls this."""
+    lock = entry.session.lock
+    if not lock.acquire(blocking=False):
+        return None
+    try:  # with the lock ours, a snapshot taken here costs ~0.2 ms and never waits
+        return _frame(entry)
+    finally:
+        lock.release()
+
+
 def _frame(entry: ManagedSession) -> str:
     """The state frame, shared by every stream of the session while its snapshot is."""
     snap = entry.snapshot()
@@ -143,6 +159,7 @@ class _Stream:
         self.head_mode = "off"  # off | 1 (state + head frames) | only (head frames)
         self.head_burst_until = 0.0
         self.refusals = TokenBucket(REFUSAL_RATE, REFUSAL_BURST)
+        self.deferred = 0  # frames put off in a row because the session lock was held
 
     async def send(self, text: str) -> None:
         async with self.send_lock:
@@ -159,7 +176,14 @@ class _Stream:
             await asyncio.sleep(PREFETCH)
             # A client that stops reading fills the socket: the send stalls, and ends it.
             if self.head_mode != "only":
-                await asyncio.wait_for(self.send(_frame(self.entry)), SEND_DEADLINE)
+                text = _frame_now(self.entry)
+                if text is None:  # the session is mid-tick: try again after the next prefetch
+                    self.deferred += 1
+                    if self.deferred <= MAX_DEFERRED:
+                        continue
+                    text = await asyncio.to_thread(_frame, self.entry)  # waits for the lock, off the loop
+                self.deferred = 0
+                await asyncio.wait_for(self.send(text), SEND_DEADLINE)
             if self.head_mode != "off":
                 text = head_frame(self.entry)
                 if text is not None:
