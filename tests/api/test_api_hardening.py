@@ -214,12 +214,16 @@ def test_estop_never_waits_on_the_event_loop_for_a_held_session_lock(srv: Served
                 assert other.get("/api/health").status_code == 200
                 assert other.post("/api/sessions/default/estop").json()["status"] == "estopped"
                 assert other.get(f"/api/sessions/{sid}/lock").status_code == 200
+                state, read = _in_thread(lambda: httpx.get(f"{srv.url}/api/sessions/{sid}/state", timeout=30))
+                assert other.get("/api/health").status_code == 200  # while that read waits
                 assert first_frame("default")["id"] == "default"
             assert stop.is_alive() and stream.is_alive() and holder.is_alive()  # all while it was held
         finally:
             release.set()
         stop.join(30)
         stream.join(30)
+        state.join(30)
+        assert read["result"].status_code == 200 and read["result"].json()["id"] == sid
         assert out["result"].status_code == 200 and out["result"].json()["status"] == "estopped"
         assert frame["result"]["id"] == sid
         assert h.post("/api/sessions/default/reset").status_code == 200

@@ -5,7 +5,7 @@ ticks) it is set at once, on the loop (microseconds); if a tick batch or a long 
 holds it, a thread of this module's own pool waits for it, so the loop never waits for a
 lock and the e-stop never queues behind the shared worker threads (telemetry bodies,
 viewers, steps). The state in the answer is taken in that pool too (a fresh snapshot
-takes the session lock and ~1-5 ms of Python).
+takes the session lock and ~1-5 ms of Python). `snapshot` is the same for state reads.
 """
 
 from __future__ import annotations
@@ -35,6 +35,18 @@ def _stop_and_snapshot(entry: ManagedSession, source: str) -> Snapshot:
     _stop(entry, source)
     snap: Snapshot = entry.handle.snapshot()  # the worker's, right after its next tick
     return snap
+
+
+async def snapshot(entry: ManagedSession) -> Snapshot:
+    """`entry.snapshot()` without waiting on the loop for the session lock: taken here if
+    the lock is free, else in this module's pool (GET .../state)."""
+    lock = entry.session.lock
+    if lock.acquire(blocking=False):
+        try:
+            return entry.snapshot()
+        finally:
+            lock.release()
+    return await asyncio.get_running_loop().run_in_executor(_pool(), entry.snapshot)
 
 
 async def estop(entry: ManagedSession, source: str = "api") -> Snapshot:

@@ -17,6 +17,7 @@ from telesar.api import schemas
 from telesar.api.deps import ClientHeader, Driven, Entry, LeaseHeader, Manager
 from telesar.api.errors import StrictJSONRoute
 from telesar.api.estop import estop as fast_estop
+from telesar.api.estop import snapshot as snapshot_nowait
 from telesar.api.jobs import long_step
 from telesar.api.limits import telemetry_charge
 from telesar.api.manager import ManagedSession
@@ -188,7 +189,7 @@ async def reset(entry: Driven) -> dict[str, Any]:
 @router.get("/{session_id}/state", response_model=schemas.SessionState, responses=_404)
 async def get_state(entry: Entry) -> dict[str, Any]:
     """The latest consistent state (frames and signs: see the schema)."""
-    return state_dict(entry)
+    return state_dict(entry, await snapshot_nowait(entry))  # no lock wait on the loop
 
 
 @router.get(
