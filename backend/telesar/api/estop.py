@@ -40,23 +40,26 @@ def _stop_and_snapshot(entry: ManagedSession, source: str) -> Snapshot:
 async def snapshot(entry: ManagedSession) -> Snapshot:
     """`entry.snapshot()` without waiting on the loop for the session lock: taken here if
     the lock is free, else in this module's pool (GET .../state)."""
-    lock = entry.session.lock
-    if lock.acquire(blocking=False):
-        try:
-            return entry.snapshot()
-        finally:
-            lock.release()
+    if lock_is_free(entry):
+        return entry.snapshot()
     return await asyncio.get_running_loop().run_in_executor(_pool(), entry.snapshot)
+
+
+def lock_is_free(entry: ManagedSession) -> bool:
+    """Whether `entry`'s session lock is free now (probed, not kept: a reader must not hold
+    it while the runner takes its snapshot lock, which is taken before it there).
+    Between this and a read the runner may take it: the read then waits one tick batch."""
+    lock = entry.session.lock
+    if not lock.acquire(blocking=False):
+        return False
+    lock.release()
+    return True
 
 
 async def estop(entry: ManagedSession, source: str = "api") -> Snapshot:
     """E-stop `entry` now; the state after it (taken off the loop)."""
     loop = asyncio.get_running_loop()
-    lock = entry.session.lock
-    if lock.acquire(blocking=False):  # between ticks: latched now, on the loop
-        try:
-            _stop(entry, source)
-        finally:
-            lock.release()
+    if lock_is_free(entry):  # between ticks: latched now, on the loop
+        _stop(entry, source)
         return await loop.run_in_executor(_pool(), entry.handle.snapshot)
     return await loop.run_in_executor(_pool(), _stop_and_snapshot, entry, source)

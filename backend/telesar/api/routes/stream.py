@@ -43,6 +43,7 @@ from websockets.exceptions import ConnectionClosed
 
 from telesar.api.deps import get_manager, get_settings
 from telesar.api.driving import CLIENT_PATTERN, Lease, LockHeldError
+from telesar.api.estop import lock_is_free
 from telesar.api.head_schemas import HeadUpdate, head_frame
 from telesar.api.jsonutil import dumps, loads_strict
 from telesar.api.manager import ManagedSession, SessionManager
@@ -114,14 +115,11 @@ def _validation_items(exc: ValidationError, where: str = "operator") -> list[dic
 
 def _frame_now(entry: ManagedSession) -> str | None:
     """`_frame`, or None instead of waiting for the session lock (a tick batch or a long
-    request holds it): the event loop calls this."""
-    lock = entry.session.lock
-    if not lock.acquire(blocking=False):
+    request holds it): the event loop calls this. (Only a probe: holding the session lock
+    while the runner's snapshot lock is taken would invert their order and deadlock.)"""
+    if not lock_is_free(entry):
         return None
-    try:  # with the lock ours, a snapshot taken here costs ~0.2 ms and never waits
-        return _frame(entry)
-    finally:
-        lock.release()
+    return _frame(entry)
 
 
 def _frame(entry: ManagedSession) -> str:
