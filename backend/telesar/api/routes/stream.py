@@ -65,7 +65,7 @@ _GONE = (WebSocketDisconnect, ConnectionError, RuntimeError, ConnectionClosed)
 #: REFUSAL_RATE per s. A connection over it gets a last error frame and is closed (1008)
 #: and not read any further (`telesar.api.limits.RefusingWebSocketProtocol`), so a flood
 #: costs the loop at most this many messages.
-REFUSAL_BURST, REFUSAL_RATE = 10, 1.0
+REFUSAL_BURST, REFUSAL_RATE = 50, 1.0
 #: Refusals that do not count against the allowance.
 _EXCUSED = frozenset({408, 409})
 #: Longest a state frame may take to send [s] before the connection is dropped.
