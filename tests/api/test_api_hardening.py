@@ -3,6 +3,7 @@ limits of `telesar serve`), each refused or bounded."""
 
 from __future__ import annotations
 
+import contextlib
 import json
 import socket
 import threading
@@ -178,6 +179,55 @@ def test_long_step_then_delete_does_not_freeze_the_server(srv: Served) -> None:
         assert not step.is_alive() and out["result"].status_code == 200
         assert out["result"].json()["tick"] < 60_000  # the delete cut the step short
         assert h.post("/api/sessions/default/reset").status_code == 200
+
+
+def test_estop_never_waits_on_the_event_loop_for_a_held_session_lock(srv: Served) -> None:
+    """A session lock held by something slow (here: this test) does not hold the loop: an
+    e-stop of that session and a state stream of it wait off the loop, while health,
+    another session's e-stop and its stream are answered; they land once the lock is free."""
+
+    def first_frame(session: str, connected: threading.Event | None = None) -> dict[str, Any]:
+        with connect(f"{srv.ws}/api/sessions/{session}/stream?hz=30", open_timeout=10) as ws:
+            if connected is not None:
+                connected.set()
+            return dict(json.loads(ws.recv(timeout=30)))
+
+    with httpx.Client(base_url=srv.url, timeout=30) as h:
+        sid = new_manual(h)
+        lock = srv.manager.get(sid).session.lock
+        held, release = threading.Event(), threading.Event()
+
+        def hold() -> None:
+            with lock:
+                held.set()
+                release.wait(30)
+
+        holder = threading.Thread(target=hold, daemon=True)
+        holder.start()
+        assert held.wait(10)
+        try:
+            stop, out = _in_thread(lambda: h.post(f"/api/sessions/{sid}/estop"))
+            connected = threading.Event()
+            stream, frame = _in_thread(lambda: first_frame(sid, connected))
+            assert connected.wait(10)  # its first frame is due now, with the lock held
+            with httpx.Client(base_url=srv.url, timeout=10) as other:
+                assert other.get("/api/health").status_code == 200
+                assert other.post("/api/sessions/default/estop").json()["status"] == "estopped"
+                assert other.get(f"/api/sessions/{sid}/lock").status_code == 200
+                state, read = _in_thread(lambda: httpx.get(f"{srv.url}/api/sessions/{sid}/state", timeout=30))
+                assert other.get("/api/health").status_code == 200  # while that read waits
+                assert first_frame("default")["id"] == "default"
+            assert stop.is_alive() and stream.is_alive() and holder.is_alive()  # all while it was held
+        finally:
+            release.set()
+        stop.join(30)
+        stream.join(30)
+        state.join(30)
+        assert read["result"].status_code == 200 and read["result"].json()["id"] == sid
+        assert out["result"].status_code == 200 and out["result"].json()["status"] == "estopped"
+        assert frame["result"]["id"] == sid
+        assert h.post("/api/sessions/default/reset").status_code == 200
+        assert h.delete(f"/api/sessions/{sid}").status_code == 204
 
 
 def test_recording_start_does_not_hold_the_session_lock(srv: Served) -> None:
@@ -464,6 +514,32 @@ def test_stream_refuses_big_and_malformed_messages(srv: Served) -> None:
                 ws.recv(timeout=10)
         assert exc.value.rcvd is not None and exc.value.rcvd.code == 1009
     assert httpx.get(f"{srv.url}/api/health", timeout=10).status_code == 200
+
+
+def test_flooding_stream_is_cut_off_after_its_refusals(srv: Served) -> None:
+    from telesar.api.routes.stream import REFUSAL_BURST
+
+    sent = 300
+    with connect(f"{srv.ws}/api/sessions/default/stream?hz=1", open_timeout=10, max_size=None) as ws:
+        json.loads(ws.recv(timeout=5))
+        with contextlib.suppress(ConnectionClosed):  # the server may close while we flood
+            for _ in range(sent):  # refused (422: unknown field), sent without reading answers
+                ws.send(json.dumps({"pad": "x" * 1000}))
+        errors = []
+        with pytest.raises(ConnectionClosed) as exc:
+            while True:
+                f = json.loads(ws.recv(timeout=10))
+                if f.get("type") == "error":
+                    errors.append(f)
+    assert exc.value.rcvd is not None and exc.value.rcvd.code == 1008
+    assert errors[-1]["status"] == 429 and "closed" in errors[-1]["detail"]
+    # One error frame per message read: the server stopped reading after its allowance
+    # (plus what refilled at 1/s while it read), not after the whole flood.
+    read = len(errors) - 1
+    assert REFUSAL_BURST < read < REFUSAL_BURST + 20 < sent
+    assert all(e["status"] == 422 for e in errors[:-1])
+    with connect(f"{srv.ws}/api/sessions/default/stream?hz=1", open_timeout=10) as ws:
+        assert "t" in json.loads(ws.recv(timeout=5))  # a new connection is served
 
 
 def test_half_sent_requests_time_out_and_connections_are_capped(srv: Served) -> None:

@@ -18,9 +18,12 @@ the remote bodies' poses, `telesar.api.head_schemas.head_frame`) after each stat
 `?head=only` it sends only those (the HMD page), and for HEAD_BURST s after a head input
 at least every HEAD_BURST_PERIOD s, so a turn shows without waiting for the next frame.
 A bad message (binary, not JSON, too big, wrong fields or values, too many) gets an
-`{"type": "error", "status": 4xx, "detail": ...}` frame and changes nothing.
+`{"type": "error", "status": 4xx, "detail": ...}` frame and changes nothing; past
+REFUSAL_BURST refused messages (refilled at REFUSAL_RATE/s) a last error frame (429) and
+close 1008, after which the connection is not read any further.
 
-Close codes: 4404 unknown session, 4410 session deleted, 1008 bad hz or client in the URL.
+Close codes: 4404 unknown session, 4410 session deleted, 1008 bad hz or client in the URL
+or too many refused messages.
 With a token configured the handshake needs it (401 otherwise; `telesar.api.security`).
 """
 
@@ -40,11 +43,12 @@ from websockets.exceptions import ConnectionClosed
 
 from telesar.api.deps import get_manager, get_settings
 from telesar.api.driving import CLIENT_PATTERN, Lease, LockHeldError
+from telesar.api.estop import lock_is_free
 from telesar.api.head_schemas import HeadUpdate, head_frame
 from telesar.api.jsonutil import dumps, loads_strict
 from telesar.api.manager import ManagedSession, SessionManager
 from telesar.api.schemas import NetworkUpdate, OperatorUpdate
-from telesar.api.security import SharedBucket
+from telesar.api.security import SharedBucket, TokenBucket
 from telesar.api.state import state_dict
 from telesar.config import Settings
 from telesar.errors import StateError, TelesarError
@@ -56,10 +60,20 @@ log = logging.getLogger("telesar.api")
 #: Exceptions that only mean the client went away.
 _GONE = (WebSocketDisconnect, ConnectionError, RuntimeError, ConnectionClosed)
 
-#: Messages refused in a row (rate limit) after which the connection is closed (1008).
-FLOOD_LIMIT = 10
+#: Each connection's allowance of refused messages (too many, malformed, invalid; not
+#: 408/409, which a well-behaved client meets in a race): REFUSAL_BURST, refilled at
+#: REFUSAL_RATE per s. A connection over it gets a last error frame and is closed (1008)
+#: and not read any further (`telesar.api.limits.RefusingWebSocketProtocol`), so a flood
+#: costs the loop at most this many messages.
+REFUSAL_BURST, REFUSAL_RATE = 50, 1.0
+#: Refusals that do not count against the allowance.
+_EXCUSED = frozenset({408, 409})
 #: Longest a state frame may take to send [s] before the connection is dropped.
 SEND_DEADLINE = 5.0
+#: A frame whose snapshot would wait on the loop for the session lock (a tick batch or a
+#: long request holds it) is put off until after the next prefetch, at most MAX_DEFERRED
+#: times in a row; then it is taken in a worker thread.
+MAX_DEFERRED = 3
 MAX_HZ = 60.0
 DEFAULT_HZ = 30.0
 _CLIENT = re.compile(CLIENT_PATTERN)
@@ -99,6 +113,15 @@ def _validation_items(exc: ValidationError, where: str = "operator") -> list[dic
     ]
 
 
+def _frame_now(entry: ManagedSession) -> str | None:
+    """`_frame`, or None instead of waiting for the session lock (a tick batch or a long
+    request holds it): the event loop calls this. (Only a probe: holding the session lock
+    while the runner's snapshot lock is taken would invert their order and deadlock.)"""
+    if not lock_is_free(entry):
+        return None
+    return _frame(entry)
+
+
 def _frame(entry: ManagedSession) -> str:
     """The state frame, shared by every stream of the session while its snapshot is."""
     snap = entry.snapshot()
@@ -133,7 +156,8 @@ class _Stream:
         self.rate_changed = asyncio.Event()
         self.head_mode = "off"  # off | 1 (state + head frames) | only (head frames)
         self.head_burst_until = 0.0
-        self.refused = 0  # messages refused in a row for the rate limit
+        self.refusals = TokenBucket(REFUSAL_RATE, REFUSAL_BURST)
+        self.deferred = 0  # frames put off in a row because the session lock was held
 
     async def send(self, text: str) -> None:
         async with self.send_lock:
@@ -150,7 +174,14 @@ class _Stream:
             await asyncio.sleep(PREFETCH)
             # A client that stops reading fills the socket: the send stalls, and ends it.
             if self.head_mode != "only":
-                await asyncio.wait_for(self.send(_frame(self.entry)), SEND_DEADLINE)
+                text = _frame_now(self.entry)
+                if text is None:  # the session is mid-tick: try again after the next prefetch
+                    self.deferred += 1
+                    if self.deferred <= MAX_DEFERRED:
+                        continue
+                    text = await asyncio.to_thread(_frame, self.entry)  # waits for the lock, off the loop
+                self.deferred = 0
+                await asyncio.wait_for(self.send(text), SEND_DEADLINE)
             if self.head_mode != "off":
                 text = head_frame(self.entry)
                 if text is not None:
@@ -178,28 +209,38 @@ class _Stream:
                 continue
             if message["type"] == "websocket.disconnect":
                 return
-            try:
-                self.handle(self.decode(message))
-                self.refused = 0
-            except BadMessageError as exc:
-                await self.error(exc.status, exc.detail, **exc.extra)
-                self.refused = self.refused + 1 if exc.status == 429 else 0
-                if self.refused > FLOOD_LIMIT:  # it does not listen: stop reading it
-                    await self.ws.close(1008, "too many messages")
-                    return
-            except LockHeldError as exc:
-                await self.error(409, str(exc), holder=exc.holder)
-            except ValidationError as exc:
-                await self.error(422, _validation_items(exc))
-            except StateError as exc:  # e.g. a head input under e-stop
-                await self.error(409, str(exc))
-            except (ValueError, TypeError, TelesarError) as exc:
-                await self.error(422, str(exc))
-            except Exception as exc:  # e.g. JSON nested too deep: an error frame, not a close
-                await self.error(400, f"message refused: {type(exc).__name__}")
+            status = await self.answer(message)
+            if status is not None and status not in _EXCUSED and self.refusals.take() > 0:
+                # It does not listen: a last error frame, then it is cut off (not read again).
+                detail = (
+                    f"connection closed: more than {REFUSAL_BURST} messages refused "
+                    f"(and {REFUSAL_RATE:g}/s after)"
+                )
+                await self.error(429, detail)
+                await self.ws.close(1008, "too many refused messages")
+                return
 
-    async def error(self, status: int, detail: Any, **extra: Any) -> None:
+    async def answer(self, message: Mapping[str, Any]) -> int | None:
+        """Apply one client message; None, or the status of the error frame it got."""
+        try:
+            self.handle(self.decode(message))
+            return None
+        except BadMessageError as exc:
+            return await self.error(exc.status, exc.detail, **exc.extra)
+        except LockHeldError as exc:
+            return await self.error(409, str(exc), holder=exc.holder)
+        except ValidationError as exc:
+            return await self.error(422, _validation_items(exc))
+        except StateError as exc:  # e.g. a head input under e-stop
+            return await self.error(409, str(exc))
+        except (ValueError, TypeError, TelesarError) as exc:
+            return await self.error(422, str(exc))
+        except Exception as exc:  # e.g. JSON nested too deep: an error frame, not a close
+            return await self.error(400, f"message refused: {type(exc).__name__}")
+
+    async def error(self, status: int, detail: Any, **extra: Any) -> int:
         await self.send(dumps({"type": "error", "status": status, "detail": detail, **extra}))
+        return status
 
     def decode(self, message: Mapping[str, Any]) -> Any:
         if self.bucket is not None:
