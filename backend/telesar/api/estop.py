@@ -50,6 +50,9 @@ def lock_is_free(entry: ManagedSession) -> bool:
     it while the runner takes its snapshot lock, which is taken before it there).
     Between this and a read the runner may take it: the read then waits one tick batch."""
     lock = entry.session.lock
+    probe = getattr(lock, "is_free", None)  # a C runner's window lock: probed without its window
+    if probe is not None:
+        return bool(probe())
     if not lock.acquire(blocking=False):
         return False
     lock.release()

@@ -176,6 +176,14 @@ class WindowLock:
             self._depth -= 1
             self._inner.release()
 
+    def is_free(self) -> bool:
+        """Whether no other thread holds it now (probed, not kept; the C loop's brief hold
+        of the slot between ticks does not count)."""
+        if not self._inner.acquire(blocking=False):
+            return False
+        self._inner.release()
+        return True
+
     __enter__ = acquire
 
     def __exit__(self, *exc: object) -> None:
@@ -298,7 +306,9 @@ class CSessionRunner(SessionRunner):
             return int(e.state.tick)
         return int(self.session.tick)
 
-    def snapshot(self, max_age: float = SHARE_AGE, min_tick: int | None = None, wait: float | None = None) -> Any:
+    def snapshot(
+        self, max_age: float = SHARE_AGE, min_tick: int | None = None, wait: float | None = None
+    ) -> Any:
         return super().snapshot(max(max_age, SHARE_AGE) if max_age > 0 else 0.0, min_tick, wait)
 
     def prefetch(self) -> None:
