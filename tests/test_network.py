@@ -11,8 +11,8 @@ import pytest
 from telesar.control.base import ChannelFrame
 from telesar.control.task import TaskPose
 from telesar.errors import ParameterError
+from telesar.recording.queued import start_recording
 from telesar.recording.replay import replay
-from telesar.recording.writer import start_recording
 from telesar.sim.channel import Channel
 from telesar.sim.network import Link, LinkSettings, NetworkSettings, update_settings
 from telesar.sim.session import Session, SessionConfig

@@ -12,8 +12,8 @@ from telesar.api.app import create_app
 from telesar.config import Settings
 from telesar.engine import available as engine_available
 from telesar.errors import ParameterError
+from telesar.recording.queued import start_recording
 from telesar.recording.replay import replay
-from telesar.recording.writer import start_recording
 from telesar.sim.session import Session, SessionConfig
 
 JUMP = np.array([0.18, 0.0, 0.0])  # [m], as in the issue: F_e peaks of 156-325 N at the wall

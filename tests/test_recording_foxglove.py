@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 from mcap.reader import make_reader
 
-from telesar.recording.writer import start_recording
+from telesar.recording.queued import start_recording
 from telesar.sim.session import Session, SessionConfig
 
 # -- a minimal protobuf reader driven by a FileDescriptorSet ------------------------------------

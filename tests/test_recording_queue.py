@@ -13,9 +13,9 @@ import numpy as np
 import pytest
 
 from telesar.recording import reader
-from telesar.recording.queued import QueuedRecorder
+from telesar.recording.queued import QueuedRecorder, start_recording
 from telesar.recording.replay import replay
-from telesar.recording.writer import McapRecorder, start_recording
+from telesar.recording.writer import McapRecorder
 from telesar.sim import state_io
 from telesar.sim.config import SessionConfig
 from telesar.sim.session import Session

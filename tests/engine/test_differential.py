@@ -276,8 +276,8 @@ def test_state_save_and_restore_is_exact(config: SessionConfig) -> None:
 
 @pytest.mark.parametrize("config", [TELESAR, DUAL], ids=["telesar", "dual"])
 def test_replay_of_a_compiled_recording_is_exact(tmp_path: Path, config: SessionConfig) -> None:
+    from telesar.recording.queued import start_recording
     from telesar.recording.replay import replay
-    from telesar.recording.writer import start_recording
 
     s = Session(replace(config, engine="compiled", seed=3, ft_noise=(0.1, 0.005), accel_noise=0.05))
     s.step(100)

@@ -28,8 +28,7 @@ from telesar.api.recording_store import RecordingMeta, RecordingStore
 from telesar.api.schemas import OperatorUpdate, SessionCreate
 from telesar.config import Settings
 from telesar.errors import ParameterError, StateError
-from telesar.recording.queued import QueuedRecorder
-from telesar.recording.writer import start_recording
+from telesar.recording.queued import QueuedRecorder, start_recording
 from telesar.sim.config import Environment, SessionConfig
 from telesar.sim.controls import Controls
 from telesar.sim.priority import raise_server_priority

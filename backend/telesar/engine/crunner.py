@@ -1,5 +1,5 @@
-"""A stepping worker whose 1 kHz loop runs in C (issue 7: the runner out of the interpreter;
-long because the window lock, the handle and the worker share the window protocol below).
+"""A stepping worker whose 1 kHz loop runs in C (issue 7: the runner out of the interpreter)
+(long because the window lock, the handle and the worker share the window protocol below).
 
 `telesar.sim.runner.Runner` comes back to Python every millisecond for every session (the
 pacing, the Python side of each batch), which costs ~40-60 us of the GIL per session-tick

@@ -345,3 +345,13 @@ class QueuedRecorder:
     def queued(self) -> int:
         """Messages waiting for the writer now."""
         return len(self._queue)
+
+
+def start_recording(session: Session, path: str | Path, **options: Any) -> QueuedRecorder:
+    """Record `session` to a new MCAP file at `path` (`Session.start_recording`), from a
+    snapshot of its state, with the Foxglove channels of its rig, written by a thread of
+    the recording's own (`telesar.recording.queued.QueuedRecorder`); `options`: the limits
+    (`max_seconds`, `max_bytes`), `clock` and the queue's bounds. OSError (nothing left
+    behind) if the file cannot be created. Returns once the file holds the header. Stop
+    with `session.stop_recording()` (which writes everything queued, then the summary)."""
+    return QueuedRecorder.start(session, path, **options)

@@ -15,7 +15,7 @@ Limits: `max_seconds` of sim time and `max_bytes` of file; past either, the reco
 a `limit` event saying which, and closes (`stop_reason`); the session stays as it was.
 
 `McapRecorder` encodes and writes in the thread that calls it. A session's recording
-(`start_recording`) puts it behind `telesar.recording.queued.QueuedRecorder`: the stepping
+(`telesar.recording.queued.start_recording`) puts it behind `QueuedRecorder`: the stepping
 thread only copies the raw numbers into a bounded queue, and a writer thread of the
 recording's own encodes and writes them (issue 11: a recording no longer costs the tick
 its encoding; issue 12: starting one holds the session lock only for copies).
@@ -40,9 +40,7 @@ from telesar.recording.schema import FORMAT_VERSION, SNAPSHOT_MEDIA_TYPE, SNAPSH
 from telesar.sim.recorded import StateSample
 
 if TYPE_CHECKING:
-    from telesar.recording.queued import QueuedRecorder
     from telesar.sim.rig import Rig
-    from telesar.sim.session import Session
 
 Array = np.ndarray
 
@@ -262,15 +260,3 @@ class McapRecorder:
         if self.last_tick is None or self.first_tick is None:
             return 0.0
         return (self.last_tick - self.first_tick) * 0.001
-
-
-def start_recording(session: Session, path: str | Path, **options: Any) -> QueuedRecorder:
-    """Record `session` to a new MCAP file at `path` (`Session.start_recording`), from a
-    snapshot of its state, with the Foxglove channels of its rig, written by a thread of
-    the recording's own (`telesar.recording.queued.QueuedRecorder`); `options`: the limits
-    (`max_seconds`, `max_bytes`), `clock` and the queue's bounds. OSError (nothing left
-    behind) if the file cannot be created. Returns once the file holds the header. Stop
-    with `session.stop_recording()` (which writes everything queued, then the summary)."""
-    from telesar.recording.queued import QueuedRecorder
-
-    return QueuedRecorder.start(session, path, **options)

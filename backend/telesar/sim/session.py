@@ -647,7 +647,7 @@ class Session:
 
     def start_recording(self, open_recorder: Callable[[dict[str, Any]], R]) -> R:
         """Start recording: `open_recorder(header)` opens the recorder (an MCAP file written
-        by a thread of its own: `telesar.recording.writer.start_recording`) with the header
+        by a thread of its own: `telesar.recording.queued.start_recording`) with the header
         {"session": the configuration, "start_tick", "law", "snapshot": the state captured
         now, a `telesar.sim.state_io.SavedState` whose `encode()` gives the `save_state()`
         blob}; it then gets the state now and every input and state from here, so `telesar

@@ -1,4 +1,5 @@
-"""Save and restore the complete state of a session (the Python engine), as bytes.
+"""Save and restore the complete state of a session (the Python engine), as bytes
+(long because the capture, its encoding and the restore of every part of the state stay together).
 
 A recording starts from such a snapshot, so its replay and its playback cost what the
 recording lasts, bit for bit: restoring the blob into a session built from the same
