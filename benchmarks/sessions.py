@@ -179,7 +179,15 @@ async def sweep(args: argparse.Namespace, viewer: bool) -> dict[str, Any]:
             while bad - good > 1 and time.monotonic() - started < args.timeout:
                 await fleet.resize(n, args.hz)
                 await asyncio.sleep(args.warmup)
-                trial = await fleet.measure(args.seconds)
+                try:
+                    trial = await fleet.measure(args.seconds)
+                except httpx.HTTPError as exc:  # the server could not answer in time: not held
+                    trial = {
+                        "sessions": n,
+                        "error": repr(exc),
+                        f"max_share_late_{args.threshold:g}ms": 1.0,
+                        "min_rtf": 0.0,
+                    }
                 late = trial[f"max_share_late_{args.threshold:g}ms"]
                 trial["held"] = late <= 0.01 and trial["min_rtf"] >= args.min_rtf
                 trials.append(trial)

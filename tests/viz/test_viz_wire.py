@@ -62,3 +62,35 @@ def test_window_cache_tells_windows_apart_by_their_messages() -> None:
         cache.frame([vm.SetPositionMessage(f"/n{i}", (0.0, 0.0, float(i)))])
     cache.frame([a, b])
     assert cache.encoded == 4 + wire.CACHE_WINDOWS + 1
+
+
+def test_each_thread_compresses_with_its_own_compressor() -> None:
+    """Each session's viser server encodes on its own thread; a zstd compressor used by
+    two threads at once crashed the process, so every thread has its own, and frames
+    encoded concurrently all decompress to what was compressed."""
+    import threading
+
+    import zstandard
+
+    from telesar.viz import wire
+
+    got: dict[str, object] = {}
+    payload = bytes(range(256)) * 2000
+    bad: list[str] = []
+
+    def work(name: str) -> None:
+        comp = wire._zstd()
+        got[name] = comp
+        assert wire._zstd() is comp  # the same one for the same thread
+        dec = zstandard.ZstdDecompressor()
+        for i in range(100):
+            data = payload + name.encode() + bytes([i])
+            if dec.decompress(wire._zstd().compress(data)) != data:
+                bad.append(name)
+
+    threads = [threading.Thread(target=work, args=(f"t{i}",)) for i in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(60)
+    assert len({id(c) for c in got.values()}) == 4 and not bad

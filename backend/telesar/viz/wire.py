@@ -10,12 +10,14 @@ same message objects in the same order, the common case: every viewer of a sessi
 the same frames) is sent as the same bytes. A window that differs (a late joiner's
 backlog, a slow client's merged frames) is encoded as before.
 
-Everything runs on the viser server's event loop thread, so the cache needs no lock.
+Everything runs on the viser server's event loop thread, so the cache needs no lock (the
+compressor is per thread: one process runs a viser server per session).
 `timestampSec` in a shared frame is the time of its first encoding.
 """
 
 from __future__ import annotations
 
+import threading
 import time
 from collections import OrderedDict
 from typing import Any
@@ -51,16 +53,19 @@ def encode_window(outgoing: Any) -> bytes:
     return b"".join(parts)
 
 
-_compressor: Any = None
+_local = threading.local()
 
 
 def _zstd() -> Any:
-    global _compressor
-    if _compressor is None:
+    """This thread's compressor: a ZstdCompressor must not be used by two threads at once
+    (each session's viser server encodes on its own event loop thread; one shared
+    compressor crashed the process with several sessions' viewers)."""
+    comp = getattr(_local, "compressor", None)
+    if comp is None:
         import zstandard
 
-        _compressor = zstandard.ZstdCompressor(level=1)  # viser's level
-    return _compressor
+        comp = _local.compressor = zstandard.ZstdCompressor(level=1)  # viser's level
+    return comp
 
 
 class WindowCache:
