@@ -40,8 +40,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from telesar.recording.queued import start_recording
 from telesar.recording.replay import replay
-from telesar.recording.writer import McapRecorder, start_recording
+from telesar.recording.writer import McapRecorder
 from telesar.sim.session import Session, SessionConfig
 
 PACED_BATCH = 4  # ticks per runner pass (Settings.batch_ticks)

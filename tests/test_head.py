@@ -225,8 +225,8 @@ def test_dual_master_has_no_head() -> None:
 
 def test_head_inputs_are_recorded_and_replay_exactly(tmp_path) -> None:
     from telesar.recording import reader
+    from telesar.recording.queued import start_recording
     from telesar.recording.replay import replay
-    from telesar.recording.writer import start_recording
 
     s = _session()
     rec = start_recording(s, tmp_path / "head.mcap")

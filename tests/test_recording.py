@@ -17,8 +17,8 @@ import pytest
 
 from telesar import cli
 from telesar.recording import reader
+from telesar.recording.queued import start_recording
 from telesar.recording.replay import replay
-from telesar.recording.writer import start_recording
 from telesar.sim.config import Environment, SessionConfig
 from telesar.sim.session import Session
 
@@ -96,7 +96,7 @@ def test_cli_replay(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
 CHILD = textwrap.dedent(
     """
     import sys
-    from telesar.recording.writer import start_recording
+    from telesar.recording.queued import start_recording
     from telesar.sim.config import SessionConfig
     from telesar.sim.session import Session
     s = Session(SessionConfig(scenario="dual_master"))
