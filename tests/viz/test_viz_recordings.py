@@ -37,7 +37,8 @@ def _click(handler: Callable[[Any], Any]) -> None:
 
 
 def test_viewer_recordings_folder(tmp_path: Path) -> None:
-    settings = Settings(default_session=False, viewer=True, data_dir=tmp_path)
+    # The in-process TestClient calls itself "testserver": a name the Host check must know.
+    settings = Settings(default_session=False, viewer=True, data_dir=tmp_path, allowed_hosts="testserver")
     with TestClient(create_app(settings)) as c:
         sid = c.post("/api/sessions", json={"clock": "manual"}).json()["id"]
         manager = c.app.state.manager  # type: ignore[attr-defined]
