@@ -56,9 +56,8 @@ from telesar.sim.runner import (
     WINDOW,
     YIELD,
     ClockKind,
+    Pacing,
     SessionRunner,
-    _ms,
-    _quantile,
 )
 from telesar.sim.steppable import Steppable, step_all
 
@@ -340,59 +339,25 @@ class CSessionRunner(SessionRunner):
         with self.lock, self.session.lock:  # holds the slot: the window closes, then opens
             self.pace.due = 0
 
-    def stats(self) -> dict[str, Any]:
-        now = self.timebase.monotonic()
-        cached = self._stats
-        if cached is not None and now - cached[0] < STATS_AGE:
-            return dict(cached[1])
+    core = "c"
+    stats_age = STATS_AGE
+
+    def _pace(self) -> Pacing:
+        """The figures the C loop booked in the `Pace` struct."""
         p = self.pace
         n = min(int(p.count), WINDOW)
-        out: dict[str, Any] = {
-            "clock": self.clock,
-            "mode": self.mode,
-            "paused": self._paused,
-            "ticks": int(p.ticks) if self.clock == "realtime" else self.ticks,
-            "overruns": int(p.overruns),
-            "slipped_ticks": int(p.slipped),
-            "window_ticks": n,
-            "rtf": None,
-            "behind_ms": None,
-            "lateness_ms": None,
-            "tick_ms": None,
-            "error": self.error,
-            "worker": self.worker,
-            "priority": self.priority,
-            "late_ticks": None,
-            "core": "c",
-        }
-        if n:
-            cost = np.sort(self._cost_v[:n])
-            out["tick_ms"] = {"mean": _ms(cost.mean()), "p99": _ms(_quantile(cost, 0.99))}
-        if self.clock == "realtime":
-            hist = list(p.hist)
-            beyond = np.cumsum(hist[1:][::-1])[::-1].tolist()
-            out["late_ticks"] = {f"{t:g}": int(c) for t, c in zip(LATE_LADDER_MS, beyond, strict=True)}
-            m = min(int(p.rtf_n), _RTF)
-            if m >= 2 and not self._paused:
-                first, last = (int(p.rtf_n) - m) % _RTF, (int(p.rtf_n) - 1) % _RTF
-                w0, k0, w1, k1 = p.rtf_t[first], p.rtf_k[first], p.rtf_t[last], p.rtf_k[last]
-                if w1 > w0:
-                    out["rtf"] = round((k1 - k0) * DT / (w1 - w0), 4)
-            if not self._paused:
-                due = (self._runner.now_ns() - p.t0_ns) * 1e-9 / DT
-                out["behind_ms"] = _ms(max(0.0, due - p.d) * DT)
-            if n:
-                late = np.sort(self._late_v[:n])
-                out["lateness_ms"] = {
-                    "p50": _ms(_quantile(late, 0.5)),
-                    "p99": _ms(_quantile(late, 0.99)),
-                    "max": _ms(late[-1]),
-                }
-        else:
-            speed = self._manual_speed
-            out["rtf"] = None if speed is None else round(speed, 4)
-        self._stats = (now, out)
-        return dict(out)
+        m = min(int(p.rtf_n), _RTF)
+        span = None
+        if m >= 2:
+            first, last = (int(p.rtf_n) - m) % _RTF, (int(p.rtf_n) - 1) % _RTF
+            if p.rtf_t[last] > p.rtf_t[first]:
+                span = (p.rtf_t[first], p.rtf_k[first], p.rtf_t[last], p.rtf_k[last])
+        ticks = int(p.ticks) if self.clock == "realtime" else self.ticks
+        t0, done, now_ns = p.t0_ns, int(p.d), self._runner.now_ns
+        return Pacing(
+            ticks, int(p.overruns), int(p.slipped), self._cost_v[:n], self._late_v[:n],
+            list(p.hist), span, lambda _now: (now_ns() - t0) * 1e-9 / DT - done,
+        )  # fmt: skip
 
 
 class CRunner:

@@ -57,7 +57,7 @@ import os
 import threading
 from collections import deque
 from collections.abc import Callable, Sequence
-from typing import Any, Literal
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
 
@@ -343,23 +343,42 @@ class SessionRunner:
     def _on_event(self, event: str, data: dict[str, Any]) -> None:
         self._gen += 1  # a session listener: runs in the thread that changed the session
 
+    # -- the figures `stats()` summarises (the C-core handle reads them from its C struct) --
+    core = "python"  # where the pacing loop runs (`stats()["core"]`)
+    stats_age = STATS_MAX_AGE  # [s] a `stats()` result is reused for
+
+    def _pace(self) -> Pacing:
+        """The pacing figures `stats()` summarises, as booked by this runner."""
+        samples = list(self._rtf)
+        span = None
+        if len(samples) >= 2 and samples[-1][0] > samples[0][0]:
+            (w0, k0), (w1, k1) = samples[0], samples[-1]
+            span = (w0, k0, w1, k1)
+        n = min(self._count, WINDOW)
+        done = self.session.tick - self._k0
+        return Pacing(
+            self.ticks, self.overruns, self.slipped, self._cost[:n], self._late[:n],
+            self._late_hist, span, lambda now: (now - self._t0) / DT - done,
+        )  # fmt: skip
+
     def stats(self) -> dict[str, Any]:
         """Runner figures: real-time factor (sim time / wall time over the last ~2 s),
         overruns and slipped ticks (totals), lateness and tick cost [ms] over the last
         `WINDOW` ticks, the worker and its scheduling priority. Recomputed at most every
-        `STATS_MAX_AGE` s (viewers poll it)."""
+        `stats_age` s (viewers poll it)."""
         now = self.timebase.monotonic()
         cached = self._stats
-        if cached is not None and now - cached[0] < STATS_MAX_AGE:
+        if cached is not None and now - cached[0] < self.stats_age:
             return dict(cached[1])
-        n = min(self._count, WINDOW)
+        pace = self._pace()
+        n = len(pace.cost)
         out: dict[str, Any] = {
             "clock": self.clock,
             "mode": self.mode,
             "paused": self._paused,
-            "ticks": self.ticks,
-            "overruns": self.overruns,
-            "slipped_ticks": self.slipped,
+            "ticks": pace.ticks,
+            "overruns": pace.overruns,
+            "slipped_ticks": pace.slipped,
             "window_ticks": n,
             "rtf": None,
             "behind_ms": None,
@@ -369,23 +388,21 @@ class SessionRunner:
             "worker": self.worker,
             "priority": self.priority,
             "late_ticks": None,
-            "core": "python",
+            "core": self.core,
         }
         if n:
-            cost = np.sort(self._cost[:n])
+            cost = np.sort(pace.cost)
             out["tick_ms"] = {"mean": _ms(cost.mean()), "p99": _ms(_quantile(cost, 0.99))}
         if self.clock == "realtime":
-            beyond = list(itertools.accumulate(reversed(self._late_hist[1:])))[::-1]
-            out["late_ticks"] = {f"{t:g}": n for t, n in zip(LATE_LADDER_MS, beyond, strict=True)}
-            samples = list(self._rtf)
-            if len(samples) >= 2 and samples[-1][0] > samples[0][0] and not self._paused:
-                (w0, k0), (w1, k1) = samples[0], samples[-1]
+            beyond = list(itertools.accumulate(reversed(pace.hist[1:])))[::-1]
+            out["late_ticks"] = {f"{t:g}": int(c) for t, c in zip(LATE_LADDER_MS, beyond, strict=True)}
+            if pace.rtf_span is not None and not self._paused:
+                w0, k0, w1, k1 = pace.rtf_span
                 out["rtf"] = round((k1 - k0) * DT / (w1 - w0), 4)
             if not self._paused:
-                due = (now - self._t0) / DT
-                out["behind_ms"] = _ms(max(0.0, due - (self.session.tick - self._k0)) * DT)
+                out["behind_ms"] = _ms(max(0.0, pace.behind(now)) * DT)
             if n:
-                late = np.sort(self._late[:n])
+                late = np.sort(pace.late)
                 out["lateness_ms"] = {
                     "p50": _ms(_quantile(late, 0.5)),
                     "p99": _ms(_quantile(late, 0.99)),
@@ -396,6 +413,19 @@ class SessionRunner:
             out["rtf"] = None if speed is None else round(speed, 4)
         self._stats = (now, out)
         return dict(out)
+
+
+class Pacing(NamedTuple):
+    """What a runner booked of one session's pacing (`SessionRunner._pace`)."""
+
+    ticks: int  # stepped through the handle
+    overruns: int
+    slipped: int
+    cost: np.ndarray  # [s] per tick, the last <= WINDOW ticks
+    late: np.ndarray  # [s] per tick, the same ticks
+    hist: Sequence[int]  # ticks per bracket of the lateness ladder
+    rtf_span: tuple[float, float, float, float] | None  # (time [s], ticks) at both ends
+    behind: Callable[[float], float]  # ticks due at a clock time [s] but not stepped
 
 
 def _quantile(ordered: np.ndarray, q: float) -> float:
