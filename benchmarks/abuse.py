@@ -13,6 +13,7 @@ Probes: an e-stop + reset of a probe session every 0.2 s, GET /api/health every 
 the default session's sim time at the start and end (RTF = sim time / wall time), the
 server's worst event-loop lag (`loop_lag_ms` of GET /api/health). `--trace FILE` runs the
 server under `_looptrace.py` (the loop's stacks while it stalls).
+`--repeat N` runs every case N times: per case the worst figures and every run ("runs").
 Then memory: the server's resident size after `--cycles` create/delete cycles against
 after the first one. `--json` prints one object {"cases": {...}, "memory": {...}}.
 
@@ -202,6 +203,7 @@ def run_case(base: str, ws: str, name: str, seconds: float, probe_session: str) 
         t1, w1 = sim_time(h), time.perf_counter()
         time.sleep(1.0)  # the loop-lag window (1 s) forgets this case before the next
     return {
+        "load_avg_1min": round(os.getloadavg()[0], 2),
         "rtf": round((t1 - t0) / (w1 - w0), 3),
         "estop_max_ms": round(max(probe.estop, default=float("nan")), 1),
         "estop_p50_ms": round(statistics.median(probe.estop), 1) if probe.estop else float("nan"),
@@ -209,6 +211,35 @@ def run_case(base: str, ws: str, name: str, seconds: float, probe_session: str) 
         "health_max_ms": round(max(probe.health, default=float("nan")), 1),
         "loop_lag_max_ms": round(max(probe.lag, default=float("nan")), 1),
     }
+
+
+def worst(runs: list[dict[str, Any]]) -> dict[str, Any]:
+    """One case's repeated runs: the worst figure of each (lowest RTF, highest latencies)
+    and every run under "runs"."""
+    if len(runs) == 1:
+        return runs[0]
+    out: dict[str, Any] = {}
+    for key in runs[0]:
+        values = [r[key] for r in runs]
+        out[key] = min(values) if key == "rtf" else max(values)
+    out["estop_p50_ms"] = round(statistics.median(r["estop_p50_ms"] for r in runs), 1)
+    out["estop_n"] = sum(r["estop_n"] for r in runs)
+    return {**out, "runs": runs}
+
+
+def stop_server(server: subprocess.Popen[bytes], timeout: float = 20) -> dict[str, Any]:
+    """SIGTERM, then SIGKILL after `timeout` [s]: how long it took [s] and the exit code
+    (never leaves the server running)."""
+    t = time.perf_counter()
+    server.terminate()
+    try:
+        server.wait(timeout)
+        killed = False
+    except subprocess.TimeoutExpired:
+        server.kill()
+        server.wait()
+        killed = True
+    return {"seconds": round(time.perf_counter() - t, 2), "exit_code": server.returncode, "killed": killed}
 
 
 def memory(base: str, pid: int, cycles: int) -> dict[str, Any]:
@@ -236,7 +267,9 @@ def main() -> int:
     p.add_argument("--seconds", type=float, default=4.0, help="length of each case [s]")
     p.add_argument("--cycles", type=int, default=100, help="create/delete cycles for the memory figure")
     p.add_argument("--cases", default=",".join(CASES), help="comma-separated cases")
+    p.add_argument("--repeat", type=int, default=1, help="run each case this many times (all runs reported)")
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--server-log", metavar="FILE", help="the server's output to FILE (default: discarded)")
     p.add_argument(
         "--trace",
         metavar="FILE",
@@ -250,11 +283,10 @@ def main() -> int:
     if args.trace:
         env["TELESAR_LOOPTRACE"] = os.path.abspath(args.trace)
         cmd = [sys.executable, os.path.join(os.path.dirname(__file__), "_looptrace.py")]
+    log = open(args.server_log, "wb") if args.server_log else None  # noqa: SIM115
+    out = log if log is not None else subprocess.DEVNULL
     server = subprocess.Popen(
-        [*cmd, "--host", "127.0.0.1", "--port", str(port)],
-        env=env,
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
+        [*cmd, "--host", "127.0.0.1", "--port", str(port)], env=env, stdout=out, stderr=subprocess.STDOUT
     )
     base, ws = f"http://127.0.0.1:{port}", f"ws://127.0.0.1:{port}"
     try:
@@ -270,12 +302,18 @@ def main() -> int:
             time.sleep(0.25)
         probe = httpx.post(f"{base}/api/sessions", json={}, timeout=60).json()["id"]
         time.sleep(1.0)  # the default session settles
-        cases = {name: run_case(base, ws, name, args.seconds, probe) for name in args.cases.split(",")}
+        names = args.cases.split(",")
+        runs: dict[str, list[dict[str, Any]]] = {name: [] for name in names}
+        for _ in range(args.repeat):
+            for name in names:
+                runs[name].append(run_case(base, ws, name, args.seconds, probe))
+        cases = {name: worst(r) for name, r in runs.items()}
         mem = memory(base, server.pid, args.cycles)
     finally:
-        server.terminate()
-        server.wait(20)
-    out = {"seconds_per_case": args.seconds, "cases": cases, "memory": mem}
+        stopped = stop_server(server)
+        if log is not None:
+            log.close()
+    out = {"seconds_per_case": args.seconds, "cases": cases, "memory": mem, "shutdown": stopped}
     if args.json:
         print(json.dumps(out))
     else:
@@ -286,6 +324,9 @@ def main() -> int:
             )
         print(
             f"memory: {mem['start_mib']} MiB -> {mem['end_mib']} MiB after {mem['cycles']} create/delete cycles"
+        )
+        print(
+            f"shutdown: {stopped['seconds']} s, exit code {stopped['exit_code']}, killed {stopped['killed']}"
         )
     return 0
 

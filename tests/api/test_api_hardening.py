@@ -230,6 +230,112 @@ def test_estop_never_waits_on_the_event_loop_for_a_held_session_lock(srv: Served
         assert h.delete(f"/api/sessions/{sid}").status_code == 204
 
 
+def _ws_protocol(srv: Served, ws: Any) -> Any:
+    """The server's protocol object of the client connection `ws`."""
+    from telesar.api.limits import RefusingWebSocketsProtocol
+
+    port = ws.socket.getsockname()[1]
+    conns = list(srv.server.server_state.connections)
+    return next(c for c in conns if isinstance(c, RefusingWebSocketsProtocol) and c.client[1] == port)
+
+
+def _errors_until_closed(ws: Any) -> tuple[list[dict[str, Any]], int | None]:
+    errors = []
+    with pytest.raises(ConnectionClosed) as exc:
+        while True:
+            f = json.loads(ws.recv(timeout=20))
+            if f.get("type") == "error":
+                errors.append(f)
+    return errors, exc.value.rcvd.code if exc.value.rcvd is not None else None
+
+
+def test_stream_floods_are_parsed_a_slice_per_turn_of_the_loop(srv: Served) -> None:
+    """The review's stream floods, each written in one go so that one read of the server
+    holds thousands of frames: 40,000 tiny messages (uvicorn alone parses a whole 256 KiB
+    read, ~16,000 frames, in one callback that an e-stop waits behind), and a hundred 60 KiB
+    ones. Each connection's input is parsed a slice per turn of the loop, and no further
+    once the app has refused enough: the server parses a few hundred of the 40,000."""
+    from websockets.frames import Frame, Opcode
+
+    from telesar.api.limits import MAX_QUEUED, READ_SLICE, TURN_BYTES
+    from telesar.api.routes.stream import REFUSAL_BURST
+
+    tiny = Frame(Opcode.TEXT, b"{}").serialize(mask=True)  # 422: an empty object
+    big = Frame(Opcode.TEXT, json.dumps({"pad": "x" * 60_000}).encode()).serialize(mask=True)
+    url = f"{srv.ws}/api/sessions/default/stream?hz=1"
+    # Read eagerly (no max_queue): a client that stops reading while the server cuts it off
+    # loses the last frames when the socket is reset under them.
+    opts: dict[str, Any] = {"open_timeout": 10, "max_size": None, "max_queue": None}
+    with connect(url, **opts) as a, connect(url, **opts) as b:
+        json.loads(a.recv(timeout=10))
+        json.loads(b.recv(timeout=10))
+        pa, pb = _ws_protocol(srv, a), _ws_protocol(srv, b)
+        writers = [
+            _in_thread(lambda: a.socket.sendall(tiny * 40_000)),
+            _in_thread(lambda: b.socket.sendall(big * 100)),
+        ]
+        with httpx.Client(base_url=srv.url, timeout=30) as h:  # served meanwhile
+            assert h.post("/api/sessions/default/estop").json()["status"] == "estopped"
+        results = [_errors_until_closed(ws) for ws in (a, b)]
+        for t, _ in writers:
+            t.join(30)
+    for errors, code in results:
+        assert code == 1008 and errors[-1]["status"] == 429, [e["status"] for e in errors]
+        assert REFUSAL_BURST < len(errors) - 1 < REFUSAL_BURST + 20
+    # A slice holds at most READ_SLICE // 7 frames (7 bytes: the smallest masked frame).
+    assert 0 < pa.most_per_turn <= READ_SLICE // 7
+    assert pa.messages <= REFUSAL_BURST + 20 + MAX_QUEUED + READ_SLICE // 7 < 40_000 // 50
+    assert pb.most_bytes <= TURN_BYTES < len(big)  # a 60 KiB message took several turns
+    assert pb.messages < REFUSAL_BURST + 20 + MAX_QUEUED + 2 < 100
+    with httpx.Client(base_url=srv.url, timeout=30) as h:
+        assert h.post("/api/sessions/default/reset").status_code == 200
+
+
+def test_estop_answer_does_not_wait_for_the_runner_to_publish(srv: Served) -> None:
+    """The state in an e-stop's answer is taken by the e-stop's own thread: a realtime
+    session's reader used to wait up to `publish_wait` for the runner to take it (10 ms by
+    default, most of an e-stop's time). Here the runner never publishes and would be
+    waited for a minute: the e-stop comes back at once, e-stopped."""
+    with httpx.Client(base_url=srv.url, timeout=20) as h:
+        r = h.post("/api/sessions", json={"clock": "realtime"})
+        assert r.status_code == 201, r.text
+        sid = r.json()["id"]
+        handle = srv.manager.get(sid).handle
+        handle._publish = lambda: None  # the runner's snapshots never come
+        handle.publish_wait = 60.0
+        for _ in range(3):
+            r = h.post(f"/api/sessions/{sid}/estop")
+            assert r.status_code == 200 and r.json()["status"] == "estopped", r.text
+            assert h.post(f"/api/sessions/{sid}/reset").status_code == 200
+        assert h.delete(f"/api/sessions/{sid}").status_code == 204
+
+
+def test_routes_are_built_at_startup_not_by_the_first_request(
+    hub_class: Any, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """FastAPI builds an included router's routes when a request is first matched against
+    it (~0.2 s for this app, on the loop): a state stream, whose router comes late, was that
+    request in the flood case. Built at startup, the first requests to every router build
+    nothing."""
+    from fastapi import routing
+
+    built: list[Any] = []
+    original = routing._IncludedRouter._build_effective_context
+    with Served(Settings(viewer=False, default_session=True)) as s:
+        monkeypatch.setattr(
+            routing._IncludedRouter,
+            "_build_effective_context",
+            lambda self, route: built.append(route) or original(self, route),
+        )
+        with connect(f"{s.ws}/api/sessions/default/stream?hz=30", open_timeout=10) as ws:
+            assert json.loads(ws.recv(timeout=10))["id"] == "default"
+        with httpx.Client(base_url=s.url, timeout=30) as h:
+            for path in ("/api/health", "/api/laws", "/api/recordings", "/api/experiments", "/nowhere"):
+                assert h.get(path).status_code in (200, 404), path
+            assert h.post("/api/sessions/default/estop").status_code == 200
+    assert built == []
+
+
 def test_recording_start_does_not_hold_the_session_lock(srv: Served) -> None:
     """Starting a recording late in a long session used to write the whole input log under
     the session lock (9.2 s near its cap). A recording now starts from a snapshot of the
@@ -525,13 +631,8 @@ def test_flooding_stream_is_cut_off_after_its_refusals(srv: Served) -> None:
         with contextlib.suppress(ConnectionClosed):  # the server may close while we flood
             for _ in range(sent):  # refused (422: unknown field), sent without reading answers
                 ws.send(json.dumps({"pad": "x" * 1000}))
-        errors = []
-        with pytest.raises(ConnectionClosed) as exc:
-            while True:
-                f = json.loads(ws.recv(timeout=10))
-                if f.get("type") == "error":
-                    errors.append(f)
-    assert exc.value.rcvd is not None and exc.value.rcvd.code == 1008
+        errors, code = _errors_until_closed(ws)
+    assert code == 1008
     assert errors[-1]["status"] == 429 and "closed" in errors[-1]["detail"]
     # One error frame per message read: the server stopped reading after its allowance
     # (plus what refilled at 1/s while it read), not after the whole flood.

@@ -44,6 +44,7 @@ from telesar.api.routes import head as head_routes  # issue 9: robot head, eyes,
 from telesar.api.routes.experiment_jobs import Jobs
 from telesar.api.schemas import SessionCreate
 from telesar.api.security import CLIENT_HEADER, Guard, RateLimiter
+from telesar.api.warmup import warm_routes
 from telesar.config import Settings, get_settings
 from telesar.sim.eyes import close_shared as close_eye_renderer
 
@@ -95,6 +96,7 @@ def create_app(
         app.state.loop_lag = LoopLag()  # reported by GET /api/health
         app.state.loop_lag.start()
         try:
+            await asyncio.to_thread(warm_routes, app.router.routes)  # not on the first request's loop
             if settings.default_session:
                 await manager.create(SessionCreate(), session_id=DEFAULT_ID, default=True)
             yield

@@ -5,7 +5,9 @@ ticks) it is set at once, on the loop (microseconds); if a tick batch or a long 
 holds it, a thread of this module's own pool waits for it, so the loop never waits for a
 lock and the e-stop never queues behind the shared worker threads (telemetry bodies,
 viewers, steps). The state in the answer is taken in that pool too (a fresh snapshot
-takes the session lock and ~1-5 ms of Python). `snapshot` is the same for state reads.
+takes the session lock and ~1-5 ms of Python), by the pool's thread itself: a realtime
+session's reader otherwise waits up to `SessionRunner.publish_wait` (10 ms) for the runner
+to take it, which was most of an e-stop's time. `snapshot` is the same for state reads.
 """
 
 from __future__ import annotations
@@ -33,8 +35,7 @@ def _stop(entry: ManagedSession, source: str) -> None:
 
 def _stop_and_snapshot(entry: ManagedSession, source: str) -> Snapshot:
     _stop(entry, source)
-    snap: Snapshot = entry.handle.snapshot()  # the worker's, right after its next tick
-    return snap
+    return entry.snapshot()  # taken by this thread now, not waited for
 
 
 async def snapshot(entry: ManagedSession) -> Snapshot:
@@ -64,5 +65,5 @@ async def estop(entry: ManagedSession, source: str = "api") -> Snapshot:
     loop = asyncio.get_running_loop()
     if lock_is_free(entry):  # between ticks: latched now, on the loop
         _stop(entry, source)
-        return await loop.run_in_executor(_pool(), entry.handle.snapshot)
+        return await loop.run_in_executor(_pool(), entry.snapshot)  # taken there, not waited for
     return await loop.run_in_executor(_pool(), _stop_and_snapshot, entry, source)

@@ -68,20 +68,82 @@ class TimedH11Protocol(H11Protocol):
 
 
 class RefusingWebSocketsProtocol(WebSocketsSansIOProtocol):
-    """uvicorn's WebSocket protocol, except that a connection the app closes with 1008
-    (policy: a flood, `telesar.api.routes.stream`) is read no further: uvicorn would read and
-    discard everything the peer sends until its close reply (up to 10 s of a flood, the
-    event loop parsing each frame); here reading stops at once and the socket is closed
-    `REFUSED_LINGER` s later (the peer has had our close frame), aborted if still open
-    `REFUSED_ABORT` s later (a peer that does not read keeps the write buffer full)."""
+    """uvicorn's WebSocket protocol with two bounds on what a connection costs the loop.
+
+    - Its input is parsed a little per turn of the event loop: uvicorn parses a whole read
+      (up to 256 KiB) at once, which for a flood of small messages is ~16,000 frames and
+      ~60 ms of one callback that every other request (an e-stop) waits behind. Here a read
+      goes to a backlog, parsed `READ_SLICE` bytes at a time, at most `TURN_BYTES` per turn
+      and only while fewer than `MAX_QUEUED` messages wait for the app; reading from the
+      socket pauses while there is a backlog (TCP pushes back on the peer).
+    - A connection the app closes with 1008 (policy: a flood, `telesar.api.routes.stream`) is
+      read no further: uvicorn would read and discard everything the peer sends until its
+      close reply (up to 10 s of a flood); here reading stops at once, the backlog is
+      dropped and the socket is closed `REFUSED_LINGER` s later (the peer has had our close
+      frame), aborted if still open `REFUSED_ABORT` s later (a peer that does not read keeps
+      the write buffer full).
+    """
 
     refused = False  # closed for a flood: never read again
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._backlog = bytearray()  # read from the socket, not parsed yet
+        self._pump_due = False  # a `_pump` is scheduled for the next turn
+        # What parsing cost (the tests read it): messages parsed, and the most messages and
+        # bytes parsed in one turn of the loop.
+        self.messages = self.most_per_turn = self.most_bytes = 0
+
+    def data_received(self, data: bytes) -> None:
+        if self.refused:
+            return
+        self._backlog += data
+        if not self._pump_due:  # else the scheduled turn parses it
+            self._pump()
+
+    def _pump(self) -> None:
+        """Parse at most one turn's share of the backlog, then yield to the loop."""
+        self._pump_due = False
+        transport = self.transport
+        fed, before = 0, self.messages
+        while self._backlog and not self.refused and not transport.is_closing():
+            if fed >= TURN_BYTES or self.queue.qsize() >= MAX_QUEUED:
+                break
+            piece = bytes(self._backlog[:READ_SLICE])
+            del self._backlog[:READ_SLICE]
+            fed += len(piece)
+            super().data_received(piece)
+        self.most_bytes = max(self.most_bytes, fed)
+        self.most_per_turn = max(self.most_per_turn, self.messages - before)
+        if self.refused or transport.is_closing():
+            self._backlog.clear()
+            return
+        if self._backlog:
+            transport.pause_reading()  # the backlog first; `receive` and the next turn go on
+            if self.queue.qsize() < MAX_QUEUED:
+                self._schedule_pump()
+        elif not self.read_paused:
+            transport.resume_reading()
+
+    def _schedule_pump(self) -> None:
+        if not self._pump_due:
+            self._pump_due = True
+            self.loop.call_soon(self._pump)
+
+    def send_receive_event_to_app(self) -> None:
+        self.messages += 1
+        super().send_receive_event_to_app()
+
+    def connection_lost(self, exc: Exception | None) -> None:
+        self._backlog.clear()
+        super().connection_lost(exc)
 
     async def send(self, message: Any) -> None:
         closing = message.get("type") == "websocket.close" and not self.close_sent
         await super().send(message)
         if closing and message.get("code") == 1008 and self.close_sent and not self.transport.is_closing():
             self.refused = True
+            self._backlog.clear()
             self.transport.pause_reading()
             if self.close_timer is not None:
                 self.close_timer.cancel()
@@ -90,11 +152,19 @@ class RefusingWebSocketsProtocol(WebSocketsSansIOProtocol):
             self.loop.call_later(REFUSED_ABORT, transport.abort)
 
     async def receive(self) -> Any:
-        if not self.refused:
-            return await super().receive()
-        return await self.queue.get()  # the disconnect queued by the close; reading stays paused
+        if self.refused:
+            return await self.queue.get()  # the disconnect queued by the close; reading stays paused
+        message = await super().receive()
+        if self._backlog and not self.transport.is_closing():  # uvicorn resumed reading: the backlog first
+            self.transport.pause_reading()
+            self._schedule_pump()
+        return message
 
 
+#: Input parsing per connection and turn of the loop: slices [bytes], at most TURN_BYTES
+#: [bytes] a turn (a 64 KiB message takes four turns), and none while MAX_QUEUED messages
+#: wait for the app. A slice of 1 KiB holds at most 146 frames (7 bytes each: ~0.6 ms).
+READ_SLICE, TURN_BYTES, MAX_QUEUED = 1024, 16384, 8
 #: After a refusal close (1008): time until the socket is closed, and until it is aborted [s].
 REFUSED_LINGER, REFUSED_ABORT = 0.5, 5.0
 

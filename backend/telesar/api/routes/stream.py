@@ -219,6 +219,9 @@ class _Stream:
                 await self.error(429, detail)
                 await self.ws.close(1008, "too many refused messages")
                 return
+            # One message per turn of the loop: queued messages are taken without a wait,
+            # so a burst would otherwise be answered in one go while everyone else waits.
+            await asyncio.sleep(0)
 
     async def answer(self, message: Mapping[str, Any]) -> int | None:
         """Apply one client message; None, or the status of the error frame it got."""
