@@ -724,6 +724,16 @@ def test_sigterm_stops_within_5_s_with_clients_connected(tmp_path: Any) -> None:
         slow = socket.create_connection(("127.0.0.1", port))
         slow.sendall(b"POST /api/sessions HTTP/1.1\r\nHost: 127.0.0.1\r\nContent-Length: 100\r\n\r\n{")
         held.append(slow)
+        # Mid-flood: streams writing tiny and 60 KiB messages without pause, one never read.
+        from websockets.frames import Frame, Opcode
+
+        stream = f"ws://127.0.0.1:{port}/api/sessions/default/stream?token={token}&hz=60"
+        for payload in (b"{}", json.dumps({"pad": "x" * 60_000}).encode()):
+            frame = Frame(Opcode.TEXT, payload).serialize(mask=True)
+            flooder = connect(stream, open_timeout=10, max_size=None)
+            held.append(flooder)
+            _in_thread(lambda f=flooder, m=frame: [f.socket.sendall(m * 1000) for _ in range(50)])
+        held.append(connect(stream, open_timeout=10, max_queue=1))  # never read
         time.sleep(0.5)
         proc.send_signal(signal.SIGTERM)
         code = proc.wait(timeout=15)  # the requirement is 5 s; the margin is for a loaded machine
@@ -750,6 +760,54 @@ def _alive(url: str) -> bool:
         return httpx.get(url, timeout=5).status_code == 200
     except httpx.HTTPError:
         return False
+
+
+def test_a_stuck_stop_still_exits_with_the_stacks() -> None:
+    """If a stop never finishes (here a lifespan shutdown that blocks the loop for good),
+    `telesar serve`'s server exits anyway `hard_stop_s` after SIGTERM, with every thread's
+    stack and its own exit code, instead of needing a SIGKILL."""
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    from telesar.api.server import EXIT_STUCK
+
+    script = """
+import sys, threading
+import uvicorn
+from telesar.api.server import StoppingServer
+
+async def app(scope, receive, send):
+    while True:
+        message = await receive()
+        if message["type"] == "lifespan.startup":
+            await send({"type": "lifespan.startup.complete"})
+            print("up", flush=True)
+        elif message["type"] == "lifespan.shutdown":
+            threading.Event().wait()  # never done, and the loop is held
+
+server = StoppingServer(uvicorn.Config(app, host="127.0.0.1", port=0, log_level="warning"))
+server.hard_stop_s = 1.0
+server.run()
+"""
+    proc = subprocess.Popen(
+        [sys.executable, "-c", script],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        env=dict(os.environ),
+        text=True,
+    )
+    try:
+        assert proc.stdout is not None and proc.stdout.readline().strip() == "up"
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    assert proc.returncode == EXIT_STUCK, err[-2000:]
+    assert "shutdown not done" in err and "most recent call first" in err, err[-2000:]
 
 
 # -- 10. the contract -------------------------------------------------------------------------
