@@ -9,7 +9,8 @@ fails or `--max` is reached, then bisect. Sessions are added and deleted on the 
 server between trials; each trial waits `--warmup` s before measuring.
 
 Per trial and session: RTF = simulated time / wall time over the whole measurement (from
-the session's `t`); p99 lateness over the measurement = the smallest step of the
+the session's `t`, over the time between the arrivals of its first and last state
+replies); p99 lateness over the measurement = the smallest step of the
 runner's lateness ladder (0, 0.25, 0.5, 1, 1.5, 2, 3, 5, ... ms) that at most 1 % of its
 ticks exceeded (exact to the step, from the runner's cumulative `late_ticks`); a session
 holds when at most 1 % of its ticks were more than `--threshold` ms late. The trial's
@@ -19,7 +20,9 @@ worst 1 s window p99 (sampled once per second) beside them.
 Figures (`--json` prints one JSON object):
 - `sessions`: the most sessions that held (server without viewers);
 - `sessions_with_viewer`: the same, each session also with a connected viser viewer (a
-  WebSocket client of /viewer/{id}, frames counted; the server sends 40 fps);
+  WebSocket client of /viewer/{id}, frames counted; the server sends 30 fps);
+- a trial holds only if every stream client also got at least `--min-rate` (default 0.9)
+  of its rate and every viewer that share of 30 fps;
 - `rest_step_rtf`: simulated seconds per wall second of POST /step on a manual session,
   through a server whose default session runs in real time beside it.
 Sessions use the compiled engine when the server offers it (`engine` on POST
@@ -48,6 +51,9 @@ from viser_wire import SUBPROTOCOL, camera_message, encode
 
 from _server import HOST, Server, engine_options, free_port, late_share, p99_bound, telesar_env
 from telesar.sim.runner import LATE_LADDER_MS
+
+#: The frame rate a session's viewer sends (telesar.viz.viewer.ViewerOptions.fps) [Hz].
+VIEWER_FPS = 30.0
 
 
 class Counter:
@@ -102,11 +108,21 @@ class Fleet:
             self.clients[sid] = clients
 
     async def states(self) -> list[dict[str, Any]]:
-        rs = await asyncio.gather(*(self.client.get(f"/api/sessions/{i}/state") for i in self.ids))
-        return [r.json() for r in rs]
+        return [s for s, _ in await self.stamped()]
+
+    async def stamped(self) -> list[tuple[dict[str, Any], float]]:
+        """Each session's state with the time [s] its reply arrived (each its own: the
+        replies of many sessions arrive over some milliseconds)."""
+
+        async def one(sid: str) -> tuple[dict[str, Any], float]:
+            r = await self.client.get(f"/api/sessions/{sid}/state")
+            return r.json(), time.monotonic()
+
+        return list(await asyncio.gather(*(one(i) for i in self.ids)))
 
     async def measure(self, seconds: float) -> dict[str, Any]:
-        s0, w0 = await self.states(), time.monotonic()
+        first = await self.stamped()
+        s0, w0 = [s for s, _ in first], time.monotonic()
         self.engine = s0[0].get("engine", "python")
         f0 = {sid: [c.frames for c in cs] for sid, cs in self.clients.items()}
         p99: list[list[float]] = [[] for _ in self.ids]
@@ -115,9 +131,11 @@ class Fleet:
             for i, st in enumerate(await self.states()):
                 late = st["runner"]["lateness_ms"]
                 p99[i].append(late["p99"] if late else float("inf"))
-        s1, w1 = await self.states(), time.monotonic()
+        last = await self.stamped()
+        s1, w1 = [s for s, _ in last], time.monotonic()
         wall = w1 - w0
-        rtf = [(b["t"] - a["t"]) / wall for a, b in zip(s0, s1, strict=True)]
+        # Per session: sim time over the wall time between its own two replies.
+        rtf = [(b["t"] - a["t"]) / (wb - wa) for (a, wa), (b, wb) in zip(first, last, strict=True)]
         rates = [
             [(c.frames - f) / wall for c, f in zip(cs, f0[sid], strict=True)]
             for sid, cs in self.clients.items()
@@ -171,7 +189,10 @@ async def sweep(args: argparse.Namespace, viewer: bool) -> dict[str, Any]:
     )
     trials: list[dict[str, Any]] = []
     try:
-        async with httpx.AsyncClient(base_url=f"http://{HOST}:{port}", timeout=120) as client:
+        # Idle connections expire before the server's keep-alive (5 s) closes them: no
+        # request goes out on a connection the server is closing.
+        limits = httpx.Limits(keepalive_expiry=2.0)
+        async with httpx.AsyncClient(base_url=f"http://{HOST}:{port}", timeout=120, limits=limits) as client:
             await server.wait_up(client)
             fleet = Fleet(client, port, viewer, await engine_options(client), args.threshold)
             good, bad, n = 0, args.max + 1, 1
@@ -189,7 +210,12 @@ async def sweep(args: argparse.Namespace, viewer: bool) -> dict[str, Any]:
                         "min_rtf": 0.0,
                     }
                 late = trial[f"max_share_late_{args.threshold:g}ms"]
-                trial["held"] = late <= 0.01 and trial["min_rtf"] >= args.min_rtf
+                # A session holds only if its clients also get their frames: a stream (and
+                # a viewer) that falls below --min-rate of its rate is not a 30 Hz client.
+                rates_ok = trial.get("min_stream_hz", 0.0) >= args.min_rate * args.hz and (
+                    not viewer or trial.get("min_viewer_fps", 0.0) >= args.min_rate * VIEWER_FPS
+                )
+                trial["held"] = late <= 0.01 and trial["min_rtf"] >= args.min_rtf and rates_ok
                 trials.append(trial)
                 if not args.json:
                     print(f"  viewer={viewer} {json.dumps(trial)}", flush=True)
@@ -250,6 +276,12 @@ def main() -> int:
         "--threshold", type=float, default=2.0, help="p99 lateness limit [ms], a step of the runner's ladder"
     )
     p.add_argument("--min-rtf", type=float, default=0.99, help="real-time factor every session must hold")
+    p.add_argument(
+        "--min-rate",
+        type=float,
+        default=0.9,
+        help="share of the asked stream rate (and of the viewer's 30 fps) every client must get",
+    )
     p.add_argument("--max", type=int, default=64, help="most sessions to try")
     p.add_argument("--warmup", type=float, default=3.0, help="settling time per trial [s]")
     p.add_argument("--seconds", type=float, default=30.0, help="measurement per trial [s]")
@@ -283,6 +315,7 @@ def main() -> int:
         threshold_ms=args.threshold,
         server_priority=args.server_priority,
         min_rtf=args.min_rtf,
+        min_rate=args.min_rate,
         seconds=args.seconds,
         stream_hz=args.hz,
         quick=args.quick,

@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from telesar import engine
+from telesar.engine import batch
 from telesar.sim.clock import FakeClock
 from telesar.sim.config import SessionConfig
 from telesar.sim.session import Session
@@ -212,3 +213,66 @@ def test_the_c_loop_steps_on_the_wall_clock_without_the_gil() -> None:
     assert not r.alive()
     st = h.stats()
     assert st["core"] == "c" and st["ticks"] > 0
+
+
+def _flat(x: object, key: str = "") -> dict[str, object]:
+    """Every leaf of a snapshot by its path; arrays as (dtype, shape, bytes): bit for bit."""
+    import dataclasses
+
+    if dataclasses.is_dataclass(x):
+        x = {f.name: getattr(x, f.name) for f in dataclasses.fields(x)}
+    if isinstance(x, dict):
+        return {k: v for name, item in x.items() for k, v in _flat(item, f"{key}.{name}").items()}
+    if isinstance(x, tuple | list):
+        return {k: v for i, item in enumerate(x) for k, v in _flat(item, f"{key}[{i}]").items()}
+    if isinstance(x, np.ndarray):
+        return {key: (x.dtype.str, x.shape, x.tobytes())}
+    return {key: (type(x).__name__, repr(x))}
+
+
+@pytest.mark.parametrize(
+    "config",
+    [
+        SessionConfig(engine="compiled", seed=2),
+        SessionConfig(engine="compiled", seed=4, scenario="dual_master"),
+        SessionConfig(engine="compiled", seed=6, scenario="dual_master", axes="yaw", law="force_feedback"),
+    ],
+    ids=["telesar", "dual_master", "yaw"],
+)
+def test_a_snapshot_read_inside_a_window_is_the_closed_windows(
+    config: SessionConfig, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A snapshot taken while a window is open reads C's state in place (the window stays
+    open) and is, field for field and bit for bit, the snapshot `step` leaves at that tick:
+    with a goal, a head turn and a law switch arriving between the reads."""
+    clock = FakeClock()
+    r = _runner(clock)
+    s, ref = Session(config), Session(config)
+    h = r.add(s)
+    goal = np.array([0.25, -0.05, -0.2])
+    inputs: dict[int, Action] = {
+        40: lambda x: x.set_operator_goal(goal, np.array([1.0, 0.0, 0.0, 0.0])),
+        90: lambda x: x.set_head(0.3, -0.1, None, None, 7) if x.head is not None else None,
+        200: lambda x: x.set_control("symmetric"),
+    }
+    closed: list[int] = []
+    read = 0
+    for target in (23, 40, 57, 90, 131, 200, 260, 377):
+        while h.live_tick() < target:
+            r.cycle()
+        assert h._window, "the runner has a window open"
+        h.invalidate()
+        monkeypatch.setattr(batch, "close_window", lambda *a: closed.append(1))
+        live = h.snapshot(max_age=0, wait=0)
+        monkeypatch.undo()
+        assert not closed and h._window, "reading the snapshot left the window open"
+        ref.step(live.tick - ref.tick)
+        a, b = _flat(live), _flat(ref.snapshot())
+        assert a.keys() == b.keys()
+        assert [k for k in a if a[k] != b[k]] == [], live.tick
+        read += 1
+        if target in inputs:
+            for x in (s, ref):
+                inputs[target](x)
+    assert read == 8 and s.law.name == "symmetric"
+    r.remove(h)

@@ -42,6 +42,9 @@ class FakeControls:
         self.session.reset()
         self._done("reset")
 
+    def live_tick(self) -> int:
+        return self.session.tick
+
     def stats(self) -> dict[str, Any]:
         return {"rtf": 1.0, "overruns": 3, "lateness_ms": {"p50": 0.1, "p99": 0.4, "max": 0.9}}
 

@@ -2,56 +2,46 @@
 
 from __future__ import annotations
 
-import math
 from pathlib import PurePath
 from typing import Any
 
 import numpy as np
 
 from telesar.api.head_schemas import head_dict
-from telesar.api.jsonutil import array, sanitize
+from telesar.api.jsonutil import dumps
 from telesar.api.manager import ManagedSession
 from telesar.sim.explain import explain
 from telesar.sim.snapshot import ArmSnapshot, Snapshot
-
-
-def _num(x: float) -> float | None:
-    x = float(x)
-    return x if math.isfinite(x) else None
-
-
-def _list(v: Any) -> list[Any]:
-    return array(np.asarray(v, dtype=float))
-
 
 #: Quaternion components below this magnitude are reported as 0 (a rotation matrix's
 #: rounding leaves values like -2.7e-48 that mean nothing and read badly).
 TINY = 1e-12
 
 
-def quat(q: Any) -> list[Any]:
+def quat(q: Any) -> list[float]:
     """A quaternion (w, x, y, z) for JSON, with tiny components as 0."""
-    a = np.asarray(q, dtype=float)
-    return array(np.where(np.abs(a) < TINY, 0.0, a))
+    values = q.tolist() if isinstance(q, np.ndarray) else [float(x) for x in q]
+    return [0.0 if abs(x) < TINY else x for x in values]  # NaN stays (written as null)
 
 
 def _arm(a: ArmSnapshot) -> dict[str, Any]:
     return {
-        "q": array(a.q),
-        "qd": array(a.qd),
-        "tau": array(a.tau),
-        "wrist": {"position": array(a.position), "wxyz": quat(a.wxyz)},
+        "q": a.q.tolist(),
+        "qd": a.qd.tolist(),
+        "tau": a.tau.tolist(),
+        "wrist": {"position": a.position.tolist(), "wxyz": quat(a.wxyz)},
     }
 
 
 def state_dict(entry: ManagedSession, snap: Snapshot | None = None) -> dict[str, Any]:
-    """The state body of a session (NaN as null)."""
+    """The state body of a session. Numbers are plain floats, non-finite ones included:
+    `telesar.api.jsonutil.dumps` (msgspec) writes those as null, so the body is built
+    without a second walk (a stream sends ~1000 of them per second)."""
     s = snap if snap is not None else entry.snapshot()
     env = s.environment
-    # Arrays go through `array` (NaN -> None); scalars through `_num`: no second walk.
     return {
         "id": entry.id,
-        "t": _num(s.t),
+        "t": float(s.t),
         "tick": s.tick,
         "status": s.status,
         "fault": s.fault,
@@ -60,27 +50,27 @@ def state_dict(entry: ManagedSession, snap: Snapshot | None = None) -> dict[str,
         "scenario": entry.request.scenario,
         "axes": entry.request.axes,
         "law": s.law,
-        "params": {k: _list(v) for k, v in s.params.items()},
+        "params": s.params,  # lists of floats already (Session.build_snapshot)
         "master": _arm(s.master),
         "slave": _arm(s.slave),
-        "forces": {"operator": array(s.F_o), "environment": array(s.F_e)},
-        "tracking_error": array(s.tracking_error),
+        "forces": {"operator": s.F_o.tolist(), "environment": s.F_e.tolist()},
+        "tracking_error": s.tracking_error.tolist(),
         "operator": {
-            "position": array(s.target_position),
+            "position": s.target_position.tolist(),
             "wxyz": quat(s.target_wxyz),
-            "swivel": _num(s.swivel),
-            "theta3": None if s.theta3 is None else _num(s.theta3),
+            "swivel": float(s.swivel),
+            "theta3": None if s.theta3 is None else float(s.theta3),
             "goal": {
-                "position": array(s.goal_position),
+                "position": s.goal_position.tolist(),
                 "wxyz": quat(s.goal_wxyz),
-                "swivel": _num(s.goal_swivel),
+                "swivel": float(s.goal_swivel),
             },
-            "q": None if s.operator_q is None else array(s.operator_q),
+            "q": None if s.operator_q is None else s.operator_q.tolist(),
             "state": s.operator_state,
         },
         "environment": {
             "wall": bool(env.wall),
-            "wall_x": _num(env.wall_x),
+            "wall_x": float(env.wall_x),
             "forearm_weight": bool(env.forearm_weight),
             "partner": bool(env.partner),
         },
@@ -88,14 +78,26 @@ def state_dict(entry: ManagedSession, snap: Snapshot | None = None) -> dict[str,
         "driver": s.driver,
         "recording": None if s.recording is None else PurePath(s.recording).stem,
         "total_ticks": s.total_ticks,
-        "runner": sanitize(entry.handle.stats()),
-        "explanations": sanitize(explain(entry.session, s)),
+        "runner": entry.handle.stats(),
+        "explanations": explain(entry.session, s),
         # network and passivity (issue 10): settings, delay applied, packets lost; energy meters
-        "network": sanitize(s.network),
-        "passivity": sanitize(s.passivity),
+        "network": s.network,
+        "passivity": s.passivity,
         "engine": entry.session.config.engine,
         "head": head_dict(s.head),
     }
+
+
+def state_text(entry: ManagedSession, snap: Snapshot) -> str:
+    """`state_dict` as JSON text, shared by every reader of the session (its streams and
+    GET .../state) while the snapshot is the same one."""
+    paused = entry.handle.paused
+    cached = entry.frame
+    if cached is not None and cached[0] is snap and cached[1] == paused:
+        return cached[2]
+    text = dumps(state_dict(entry, snap))
+    entry.frame = (snap, paused, text)
+    return text
 
 
 def info_dict(entry: ManagedSession) -> dict[str, Any]:

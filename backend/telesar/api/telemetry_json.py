@@ -62,7 +62,10 @@ def cached_body(entry: ManagedSession, key: Any, build: Callable[[], bytes]) -> 
     """The body for `key` of `entry`: the kept one if still valid (see the module notes),
     else `build()` (then kept)."""
     session = entry.session
-    tick, total, now = session.tick, session.total_ticks, time.monotonic()
+    # The live tick (a C runner's window may be ahead of session.tick); total - tick only
+    # changes on a reset, so the Python values give it.
+    tick, now = entry.handle.live_tick(), time.monotonic()
+    total = tick + session.total_ticks - session.tick
     with _cache_lock:
         kept = _cache.get(entry.id)
     if kept is not None:

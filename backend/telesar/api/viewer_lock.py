@@ -41,6 +41,9 @@ class ViewerControls:
     def reset(self) -> None:
         self.entry.handle.reset()
 
+    def live_tick(self) -> int:
+        return self.entry.handle.live_tick()
+
     def stats(self) -> dict[str, Any]:
         return self.entry.handle.stats()
 

@@ -46,7 +46,12 @@ class Task:
     def state(self, arm: ArmModel, q: Array, qd: Array) -> TaskState:
         raise NotImplementedError
 
-    def error(self, a: TaskState, b: TaskPose) -> Array:
+    def pose_of(self, q: Array, wrist: tuple[Array, ...]) -> TaskPose:
+        """The task pose at q [rad], given `ArmModel.wrist_arrays` at q (for readers that
+        already computed the wrist: no second forward pass). Equal to `state`'s x and R."""
+        raise NotImplementedError
+
+    def error(self, a: TaskState | TaskPose, b: TaskPose) -> Array:
         """Task error of a from b: position difference, then rotation vector."""
         if a.R is None or b.R is None:
             return a.x - b.x
@@ -109,6 +114,10 @@ class WristTask(Task):
             J,
         )
 
+    def pose_of(self, q: Array, wrist: tuple[Array, ...]) -> TaskPose:
+        p, R = wrist[0], wrist[1]
+        return TaskPose(p + self.offset if self._offset else p, R)
+
     def force(self, s: TaskState, wrench: Array) -> Array:
         return np.asarray(wrench, dtype=float)
 
@@ -153,6 +162,9 @@ class ArcTask(Task):
             jdot_qdot=self._zero,
             J_full=arm.wrist_jacobian(q),  # the arc needs no pose or velocity from FK
         )
+
+    def pose_of(self, q: Array, wrist: tuple[Array, ...]) -> TaskPose:
+        return TaskPose(np.array([self.gain * float(q[self.joint])]), None)
 
     def force(self, s: TaskState, wrench: Array) -> Array:
         tau = s.J_full[:, self.joint].dot(wrench)

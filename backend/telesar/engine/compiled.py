@@ -40,6 +40,7 @@ from __future__ import annotations
 
 import ctypes
 from collections.abc import Callable
+from types import SimpleNamespace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -57,6 +58,7 @@ from telesar.kinematics import swivel as swivel_ik
 from telesar.sim import head as head_mod
 from telesar.sim import safety as safety_mod
 from telesar.sim.operator import MAX_TARGET_SPEED
+from telesar.sim.snapshot import Live
 
 if TYPE_CHECKING:
     from telesar.sim.rig import Side
@@ -609,3 +611,102 @@ _CONTROLLERS: dict[type, int] = {
     PositionServoSlave: layout.LAW_IDS["symmetric"],  # the servo slave of both classical laws
     ForceFeedbackMaster: layout.LAW_IDS["force_feedback"],
 }
+
+
+#: The plant data a snapshot reads, per world: copied into buffers kept for the next copy
+#: (read through indices), and `xpos`/`xquat` (the snapshot's bodies) into new arrays.
+_KEPT = ("qpos", "qvel", "act", "qfrc_actuator", "cam_xpos", "cam_xmat")
+_FRESH = ("xpos", "xquat")
+
+
+class LiveCopy:
+    """`Session.live()` of the state C left while a runner's window is open (the Python
+    objects lag behind it), without changing either side: the C struct and the plant
+    data it steps are copied in one call that holds the runner's slot only for the
+    `memcpy`s (`ts_runner_copy`, no Python runs meanwhile), then read here."""
+
+    def __init__(self, e: CompiledEngine) -> None:
+        self.e = e
+        rig = e.session.rig
+        self.shadow = type(e.state)()
+        self.sv = _views(self.shadow)
+        self.av = [_views(self.shadow.arm[0]), _views(self.shadow.arm[1])]
+        self._tau = [self.av[i]["tau"][: e.state.arm[i].nv] for i in range(2)]
+        self._op_R33 = self.sv["op_R"].reshape(3, 3)
+        src = [ctypes.addressof(e.state)]
+        dst = [ctypes.addressof(self.shadow)]
+        size = [ctypes.sizeof(e.state)]
+        self.kept: list[SimpleNamespace] = []
+        self._fresh: list[tuple[int, np.ndarray]] = []  # (region, array of the live data)
+        for w in rig.worlds:
+            copies = {}
+            for name in _KEPT + _FRESH:
+                a = getattr(w.data, name)
+                if name in _FRESH:
+                    self._fresh.append((len(src), a))
+                else:
+                    copies[name] = np.empty_like(a)
+                src.append(a.ctypes.data)
+                dst.append(copies[name].ctypes.data if name in copies else 0)
+                size.append(a.nbytes)
+            self.kept.append(SimpleNamespace(**copies))
+        n = len(src)
+        self.n = n
+        self.src = (ctypes.c_void_p * n)(*src)
+        self.dst = (ctypes.c_void_p * n)(*dst)
+        self.size = (ctypes.c_int64 * n)(*size)
+        s = e.session
+        qpos = [w.data.qpos.ctypes.data for w in rig.worlds]
+        # Which world's copy each arm's joints and the head are read from.
+        self._arm_world = [qpos.index(side.binding._qpos.ctypes.data) for side in (rig.master, rig.slave)]
+        self._head_world = (
+            None if s.head is None else next(k for k, w in enumerate(rig.worlds) if w is s.head.world)
+        )
+
+    def take(self, copy: Any) -> Live | None:
+        """Copy and read; `copy(n, src, dst, size)` is the runner's `ts_runner_copy` for
+        this session's slot. None if the copy is not what `Session.live()` would give (a
+        fault C has not reported yet, a scripted goal): the caller closes the window."""
+        fresh = []
+        for k, a in self._fresh:
+            b = np.empty_like(a)
+            self.dst[k] = b.ctypes.data
+            fresh.append(b)
+        copy(self.n, self.src, self.dst, self.size)
+        st, sv, av, s = self.shadow, self.sv, self.av, self.e.session
+        if st.trip or st.script:
+            return None
+        rig = s.rig
+        q, qd = [], []
+        for i, side in enumerate((rig.master, rig.slave)):
+            kept, binding = self.kept[self._arm_world[i]], side.binding
+            q.append(kept.qpos[binding._qpos_idx].copy())
+            qd.append(kept.qvel[binding._dof_idx].copy())
+        head = None
+        if s.head is not None and self._head_world is not None:
+            head = s.head.snapshot(
+                sv["head_target"].copy(), bool(st.head_holding), self.kept[self._head_world]
+            )
+        operator_q: np.ndarray | None
+        if st.has_operator_q:
+            operator_q = sv["operator_q"].copy()
+        else:
+            operator_q = None if s.operator_q is None else s.operator_q.copy()
+        return Live(
+            tick=int(st.tick),
+            total_ticks=int(st.total_ticks),
+            q=(q[0], q[1]),
+            qd=(qd[0], qd[1]),
+            tau=(self._tau[0].copy(), self._tau[1].copy()),
+            ft=(av[0]["ft_y"].copy(), av[1]["ft_y"].copy()),
+            op_p=sv["op_p"].copy(),
+            op_rot=self._op_R33.copy(),
+            op_v=sv["op_v"].copy(),
+            swivel=float(st.op_swivel),
+            theta3=float(st.theta3) if st.has_theta3 else None,
+            operator_q=operator_q,
+            saturated=bool(st.saturated),
+            aligning=bool(st.align_active),
+            bodies={w.scene: (fresh[2 * k], fresh[2 * k + 1]) for k, w in enumerate(rig.worlds)},
+            head=head,
+        )

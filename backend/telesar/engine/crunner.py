@@ -37,6 +37,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import logging
+import sys
 import threading
 import time
 from typing import Any
@@ -45,6 +46,7 @@ import numpy as np
 
 from telesar.control.base import DT
 from telesar.engine import batch
+from telesar.engine.compiled import LiveCopy
 from telesar.engine.library import load
 from telesar.sim.clock import WALL, Clock
 from telesar.sim.priority import Policy, raise_priority
@@ -64,8 +66,10 @@ from telesar.sim.steppable import Steppable, step_all
 log = logging.getLogger("telesar.runner")
 
 I64, P, D = ctypes.c_int64, ctypes.c_void_p, ctypes.c_double
-#: Longest window [ticks] (100 ms): bounds the noise drawn ahead and a fault's report delay.
-WINDOW_TICKS = 100
+#: Longest window [ticks] (250 ms): bounds the noise drawn ahead (rewound when an input
+#: closes a window early). Readers no longer close windows (`_take`), so a running session
+#: costs the service thread one close and open per WINDOW_TICKS - LOW ticks.
+WINDOW_TICKS = 250
 #: Ticks left in a window when C asks for the next one (the service thread's deadline).
 LOW = 50
 #: Age [s] up to which readers share a realtime session's snapshot (a stream and a viewer
@@ -76,7 +80,10 @@ SHARE_AGE = 0.012
 STATS_AGE = 0.1
 #: Longest wait [s] of the service thread between requests (it also re-checks `stop`).
 SERVICE_WAIT = 0.05
+#: The interpreter's GIL switch interval [s] while a wall-clock C runner runs (see `start`).
+SWITCH_INTERVAL = 0.001
 _NO_RELEASE = 2**63 - 1
+_DT_NS = round(DT * 1e9)
 _SLOTS = 256
 _RTF = 40
 
@@ -123,6 +130,7 @@ def _lib() -> ctypes.CDLL:
         "ts_runner_remove": (None, [P, I64]),
         "ts_runner_lock": (None, [P, I64]),
         "ts_runner_unlock": (None, [P, I64]),
+        "ts_runner_copy": (None, [P, I64, I64, P, P, P]),
         "ts_runner_pass": (I64, [P, I64]),
         "ts_runner_loop": (None, [P, I64, I64, I64]),
         "ts_runner_wake": (None, [P]),
@@ -204,6 +212,7 @@ class CSessionRunner(SessionRunner):
         self._late_v = np.ctypeslib.as_array(self.pace.late)
         self._cost_v = np.ctypeslib.as_array(self.pace.cost)
         self.stepping = 0.0  # [s] Python stepped for it (python mode)
+        self._copy: LiveCopy | None = None  # a reader's copy of the open window's state
         super().__init__(session, clock, runner.mode, runner.clock)
         self.wlock = WindowLock(self, session.lock)
 
@@ -263,7 +272,11 @@ class CSessionRunner(SessionRunner):
         if not hasattr(self, "pace"):
             return
         p = self.pace
-        p.t0_ns = self._runner.now_ns()
+        now = self._runner.now_ns()
+        # On the wall clock every session's ticks are released on one grid of whole
+        # milliseconds: the C loop wakes once per millisecond for all of them instead of
+        # once per session (each wake-up of a sleeping thread costs ~50 us of CPU in a VM).
+        p.t0_ns = now if self._runner.fake else now - now % _DT_NS
         p.d = 0
         p.rtf_n = 0
         self._stats = None
@@ -325,6 +338,26 @@ class CSessionRunner(SessionRunner):
         if young or cached[1] == tick:
             return cached[3]
         return None
+
+    def _take(self) -> Any:
+        """Take and cache a snapshot now (with `_snap_lock` held). While a window is open
+        C's state is copied (`LiveCopy`: the slot held only for the `memcpy`s) instead of
+        closing the window: the Python objects stay as they are, C goes on."""
+        e = getattr(self.session, "_engine", None)
+        if e is None or not self._window or self.slot < 0:
+            return super()._take()
+        now, gen = self.timebase.monotonic(), self._gen
+        if self._copy is None or self._copy.e is not e:
+            self._copy = LiveCopy(e)
+        lib, core, slot = self._runner.lib, self._runner.core, self.slot
+        live = self._copy.take(lambda n, src, dst, size: lib.ts_runner_copy(core, slot, n, src, dst, size))
+        if live is None or not self._window:  # a fault or script in it, or closed meanwhile
+            return super()._take()
+        snap = self.session.build_snapshot(live)  # type: ignore[attr-defined]
+        self._snap = (now, snap.tick, gen, snap)
+        self._wanted = False
+        self._published.notify_all()
+        return snap
 
     # -- service (the service thread, or the pass of a fake-clock test) ---------------------
     def _service(self) -> None:
@@ -484,6 +517,11 @@ class CRunner:
             targets = [(self._fake_loop, self.name)]
         else:
             targets = [(self._c_loop, self.name), (self._service_loop, f"{self.name}-service")]
+            # A thread that holds a session's slot (a window being closed and opened) and
+            # is made to wait for the GIL keeps C from that session until it gets it back:
+            # at most the switch interval. Python's 5 ms would make ticks late; 1 ms does not.
+            if sys.getswitchinterval() > SWITCH_INTERVAL:
+                sys.setswitchinterval(SWITCH_INTERVAL)
         self._threads = [threading.Thread(target=f, name=n, daemon=True) for f, n in targets]
         for t in self._threads:
             t.start()

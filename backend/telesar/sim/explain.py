@@ -54,6 +54,8 @@ def joint_limits(
     side: str, names: tuple[str, ...], q: np.ndarray, q_min: np.ndarray, q_max: np.ndarray
 ) -> list[dict[str, Any]]:
     """Joints inside the virtual wall before a hard stop."""
+    if not ((q <= q_min + LIMIT_MARGIN).any() or (q >= q_max - LIMIT_MARGIN).any()):
+        return []  # the usual case (array methods: np.any's dispatch costs more than the test)
     out = []
     for name, qi, lo, hi in zip(names, q.tolist(), q_min.tolist(), q_max.tolist(), strict=True):
         for end, limit, inside in (
@@ -81,6 +83,8 @@ def saturation(
     side: str, names: tuple[str, ...], tau: np.ndarray, tau_max: np.ndarray
 ) -> list[dict[str, Any]]:
     """Joints whose applied torque is at the motor limit."""
+    if not (np.abs(tau) >= SATURATION_FRACTION * tau_max).any():
+        return []
     out = []
     for name, t, tmax in zip(names, tau.tolist(), tau_max.tolist(), strict=True):
         if abs(t) >= SATURATION_FRACTION * tmax:
@@ -166,7 +170,7 @@ def explain(session: Session, snap: Snapshot) -> list[dict[str, Any]]:
                 "message": f"the slave presses on the wall at x = {env.wall_x:.2f} m with {fe:.1f} N",
             }
         )
-    v = float(np.linalg.norm(session.operator.v))
+    v = snap.target_speed
     if v >= MAX_TARGET_SPEED * 0.999:
         out.append(
             {

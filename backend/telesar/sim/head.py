@@ -204,24 +204,24 @@ class Head:
         self.hold = None if saved["hold"] is None else np.array(saved["hold"], float)
         self.set_baseline(float(saved["baseline"]))
 
-    # -- reads ------------------------------------------------------------------------------
-    def q(self) -> Array:
-        return self.world.data.qpos[self.qpos_adr].copy()
+    # -- reads (of the world's data, or of `d`: a copy of its arrays with the same names) ----
+    def q(self, d: Any = None) -> Array:
+        return (d or self.world.data).qpos[self.qpos_adr].copy()
 
-    def qd(self) -> Array:
-        return self.world.data.qvel[self.dof_adr].copy()
+    def qd(self, d: Any = None) -> Array:
+        return (d or self.world.data).qvel[self.dof_adr].copy()
 
-    def setpoint(self) -> Array:
+    def setpoint(self, d: Any = None) -> Array:
         """The servos' set-points [rad] (MuJoCo's actuator activations)."""
-        return self.world.data.act[self.act_adr].copy()
+        return (d or self.world.data).act[self.act_adr].copy()
 
-    def tau(self) -> Array:
+    def tau(self, d: Any = None) -> Array:
         """The motors' joint torques [N m], gravity feed-forward included."""
-        return self.world.data.qfrc_actuator[self.dof_adr].copy()
+        return (d or self.world.data).qfrc_actuator[self.dof_adr].copy()
 
-    def eyes(self) -> tuple[EyePose, EyePose]:
+    def eyes(self, d: Any = None) -> tuple[EyePose, EyePose]:
         """Both eyes' poses from the last kinematics of the world (shoulder frame)."""
-        d = self.world.data
+        d = d or self.world.data
         out = []
         for c in self.cam_ids:
             q = np.empty(4)
@@ -291,21 +291,26 @@ class Head:
             return runaway_reason(speed.index(top), top)
         return None
 
-    def snapshot(self) -> HeadSnapshot:
-        left, right = self.eyes()
+    def snapshot(
+        self, target: Array | None = None, holding: bool | None = None, d: Any = None
+    ) -> HeadSnapshot:
+        """A copy of the head's state; `target`, `holding` and a copy `d` of the world's
+        data given by a compiled engine whose window is open (its C state is ahead of this
+        object's)."""
+        left, right = self.eyes(d)
         return HeadSnapshot(
-            q=self.q(),
-            qd=self.qd(),
-            target=self.target.copy(),
-            setpoint=self.setpoint(),
-            tau=self.tau(),
+            q=self.q(d),
+            qd=self.qd(d),
+            target=self.target.copy() if target is None else target,
+            setpoint=self.setpoint(d),
+            tau=self.tau(d),
             clamped=self.clamped,
             baseline=self.baseline,
             fovy=self.fovy,
             left=left,
             right=right,
             seq=self.seq,
-            holding=self.hold is not None,
+            holding=self.hold is not None if holding is None else holding,
         )
 
 

@@ -58,7 +58,7 @@ class Side:
     home_q: Array
     wire: Array | None  # constant wire wrench on the arm [N, N m], world axes
 
-    def task_error(self, a: TaskState, b: TaskState) -> Array:
+    def task_error(self, a: TaskState | TaskPose, b: TaskState | TaskPose) -> Array:
         """The task error a - b (position [m], rotation vector [rad]) in this side's task."""
         return self.task.error(a, TaskPose(b.x, b.R))
 

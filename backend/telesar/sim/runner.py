@@ -274,6 +274,10 @@ class SessionRunner:
         self.ticks += k
         self._due -= k
 
+    def live_tick(self) -> int:
+        """The session's tick count now (a C runner's state may be ahead of `session.tick`)."""
+        return int(self.session.tick)
+
     # -- outputs ---------------------------------------------------------------------------
     def snapshot(self, max_age: float = 0.005, min_tick: int | None = None, wait: float | None = None) -> Any:
         """The session's snapshot, shared by all readers while the session has neither

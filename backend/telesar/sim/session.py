@@ -57,7 +57,7 @@ from telesar.sim.safety import (
     tip_speed_limits,
 )
 from telesar.sim.script import OperatorScript
-from telesar.sim.snapshot import ArmSnapshot, Snapshot
+from telesar.sim.snapshot import ArmSnapshot, Live, Snapshot
 from telesar.sim.telemetry import SessionRow, Telemetry, session_fields
 from telesar.sim.watchdog import OperatorWatchdog
 from telesar.validation import finite_array
@@ -732,46 +732,81 @@ class Session:
     def snapshot(self) -> Snapshot:
         """A consistent copy of the state (call from any thread)."""
         with self.lock:
-            rig = self.rig
-            arms = []
-            for side, tau in ((rig.master, self.tau_m), (rig.slave, self.tau_s)):
-                q, qd = side.binding.q(), side.binding.qd()
-                w = side.model.wrist(q, qd)
-                arms.append(ArmSnapshot(q, qd, tau.copy(), w.p, mat_to_quat(w.R)))
-            mstate = rig.master.task.state(rig.master.model, arms[0].q, arms[0].qd)
-            sstate = rig.slave.task.state(rig.slave.model, arms[1].q, arms[1].qd)
-            bodies = {w.scene: (w.data.xpos.copy(), w.data.xquat.copy()) for w in rig.worlds}
-            return Snapshot(
-                t=self.t,
-                tick=self.tick,
-                status=self.status,
-                fault=self.fault,
-                law=self.law.name,
-                params={k: v.tolist() for k, v in self.params.items()},
-                master=arms[0],
-                slave=arms[1],
-                F_o=rig.master.ft.filter.y.copy(),
-                F_e=-rig.slave.ft.filter.y.copy(),
-                tracking_error=rig.master.task_error(mstate, sstate),
-                target_position=self.operator.p.copy(),
-                target_wxyz=mat_to_quat(self.operator.R),
-                swivel=float(self.operator.swivel),
-                theta3=self.theta3,
-                operator_q=None if self.operator_q is None else self.operator_q.copy(),
-                environment=replace(self.env),
-                bodies=bodies,
-                saturated=self.saturated,
-                operator_state=self.watchdog.state,
-                driver=self.watchdog.driver,
-                recording=self.recording_path,
-                total_ticks=self.total_ticks,
-                goal_position=self.operator.goal_p.copy(),
-                goal_wxyz=mat_to_quat(self.operator.goal_R),
-                goal_swivel=float(self.operator.goal_swivel),
-                network=self.network_state(),
-                passivity=self.passivity_state(),
-                head=None if self.head is None else self.head.snapshot(),
-            )
+            return self.build_snapshot(self.live())
+
+    def live(self) -> Live:
+        """What the ticks changed, copied from the Python objects (with the lock held)."""
+        rig = self.rig
+        return Live(
+            tick=self.tick,
+            total_ticks=self.total_ticks,
+            q=(rig.master.binding.q(), rig.slave.binding.q()),
+            qd=(rig.master.binding.qd(), rig.slave.binding.qd()),
+            tau=(self.tau_m.copy(), self.tau_s.copy()),
+            ft=(rig.master.ft.filter.y.copy(), rig.slave.ft.filter.y.copy()),
+            op_p=self.operator.p.copy(),
+            op_rot=self.operator.R.copy(),
+            op_v=self.operator.v.copy(),
+            swivel=float(self.operator.swivel),
+            theta3=self.theta3,
+            operator_q=None if self.operator_q is None else self.operator_q.copy(),
+            saturated=self.saturated,
+            aligning=self.aligner.active,
+            bodies={w.scene: (w.data.xpos.copy(), w.data.xquat.copy()) for w in rig.worlds},
+            head=None if self.head is None else self.head.snapshot(),
+        )
+
+    def build_snapshot(self, v: Live) -> Snapshot:
+        """The snapshot of `v` and the settings in force. Takes no lock: a runner calls it
+        after copying `v` under its own (a setting changed in between shows one frame early)."""
+        rig = self.rig
+        arms, states = [], []
+        for i, side in enumerate((rig.master, rig.slave)):
+            q, qd = v.q[i], v.qd[i]
+            wrist = side.model.wrist_arrays(q, qd)  # one forward pass: the pose and the task state
+            states.append(side.task.pose_of(q, wrist))
+            arms.append(ArmSnapshot(q, qd, v.tau[i], wrist[0], mat_to_quat(wrist[1])))
+        if self.estopped:
+            status = "estopped"
+        elif self.fault is not None:
+            status = "faulted"
+        elif self.paused:
+            status = "paused"
+        else:
+            status = "aligning" if v.aligning else "running"
+        op = self.operator
+        return Snapshot(
+            t=v.tick * DT,
+            tick=v.tick,
+            status=status,
+            fault=self.fault,
+            law=self.law.name,
+            params={k: val.tolist() for k, val in self.params.items()},
+            master=arms[0],
+            slave=arms[1],
+            F_o=v.ft[0],
+            F_e=-v.ft[1],
+            tracking_error=rig.master.task_error(states[0], states[1]),
+            target_position=v.op_p,
+            target_wxyz=mat_to_quat(v.op_rot),
+            swivel=v.swivel,
+            theta3=v.theta3,
+            operator_q=v.operator_q,
+            environment=replace(self.env),
+            bodies=v.bodies,
+            saturated=v.saturated,
+            operator_state=self.watchdog.state,
+            driver=self.watchdog.driver,
+            recording=self.recording_path,
+            total_ticks=v.total_ticks,
+            goal_position=op.goal_p.copy(),
+            goal_wxyz=mat_to_quat(op.goal_R),
+            goal_swivel=float(op.goal_swivel),
+            network={"settings": self.channel.network.as_dict(), **self.channel.stats()},
+            passivity={**self.passivity.settings.as_dict(), **self.passivity.meter.as_dict()},
+            head=v.head,
+            target_speed=float(np.linalg.norm(v.op_v)),
+        )
 
     # -- network and passivity (inputs, state, telemetry) ------------------------------------------
     def set_network(self, data: Mapping[str, Any]) -> dict[str, Any]:

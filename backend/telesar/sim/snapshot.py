@@ -13,7 +13,7 @@ Frames and signs:
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -30,6 +30,29 @@ class ArmSnapshot:
     tau: Array  # applied joint torques [N m]
     position: Array  # wrist position [m], own shoulder frame
     wxyz: Array  # wrist orientation, unit quaternion
+
+
+class Live(NamedTuple):
+    """What the ticks change, copied at one tick (`Session.live()` from the Python objects,
+    `CompiledEngine.live()` from the C state while a runner's window is open): everything
+    of a `Snapshot` but the settings, which only inputs change."""
+
+    tick: int
+    total_ticks: int
+    q: tuple[Array, Array]  # master, slave joint angles [rad]
+    qd: tuple[Array, Array]  # [rad/s]
+    tau: tuple[Array, Array]  # applied joint torques [N m]
+    ft: tuple[Array, Array]  # filtered F/T readings (master grip, slave wrist) [N, N m]
+    op_p: Array  # the operator's smoothed hand target [m]
+    op_rot: Array  # its orientation (3 x 3 rotation matrix)
+    op_v: Array  # its velocity [m/s]
+    swivel: float  # [rad]
+    theta3: float | None
+    operator_q: Array | None
+    saturated: bool
+    aligning: bool
+    bodies: dict[str, tuple[Array, Array]]  # world scene -> (xpos, xquat)
+    head: HeadSnapshot | None
 
 
 @dataclass(frozen=True)
@@ -67,3 +90,4 @@ class Snapshot:
     network: dict[str, Any]
     passivity: dict[str, Any]
     head: HeadSnapshot | None = None  # the robot head (telesar.sim.head); None without one
+    target_speed: float = 0.0  # |velocity| of the operator's hand target [m/s]

@@ -335,7 +335,11 @@ class SessionViewer:
                 respond, self._respond_tick = self._respond_tick, None
             if respond is not None:
                 deadline = time.perf_counter() + RESPONSE_WAIT
-                while self.session.tick < respond and time.perf_counter() < deadline and not self._stopping:
+                while (
+                    self.controls.live_tick() < respond
+                    and time.perf_counter() < deadline
+                    and not self._stopping
+                ):
                     time.sleep(0.0002)
             start = time.perf_counter()
             try:

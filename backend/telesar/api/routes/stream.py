@@ -49,7 +49,7 @@ from telesar.api.jsonutil import dumps, loads_strict
 from telesar.api.manager import ManagedSession, SessionManager
 from telesar.api.schemas import NetworkUpdate, OperatorUpdate
 from telesar.api.security import SharedBucket, TokenBucket
-from telesar.api.state import state_dict
+from telesar.api.state import state_text
 from telesar.config import Settings
 from telesar.errors import StateError, TelesarError
 from telesar.sim.runner import PREFETCH
@@ -124,14 +124,7 @@ def _frame_now(entry: ManagedSession) -> str | None:
 
 def _frame(entry: ManagedSession) -> str:
     """The state frame, shared by every stream of the session while its snapshot is."""
-    snap = entry.snapshot()
-    paused = entry.handle.paused
-    cached = entry.frame
-    if cached is not None and cached[0] is snap and cached[1] == paused:
-        return cached[2]
-    text = dumps(state_dict(entry, snap))
-    entry.frame = (snap, paused, text)
-    return text
+    return state_text(entry, entry.snapshot())
 
 
 class _Stream:
@@ -165,7 +158,6 @@ class _Stream:
 
     async def sender(self) -> None:
         loop = asyncio.get_running_loop()
-        next_at = loop.time()
         while True:
             if self.manager.get(self.entry.id) is not self.entry:
                 await self.ws.close(4410, "session deleted")
@@ -181,20 +173,24 @@ class _Stream:
                         continue
                     text = await asyncio.to_thread(_frame, self.entry)  # waits for the lock, off the loop
                 self.deferred = 0
-                await asyncio.wait_for(self.send(text), SEND_DEADLINE)
+                async with asyncio.timeout(SEND_DEADLINE):  # no task per frame, unlike wait_for
+                    await self.send(text)
             if self.head_mode != "off":
                 text = head_frame(self.entry)
                 if text is not None:
-                    await asyncio.wait_for(self.send(text), SEND_DEADLINE)
-            next_at += 1.0 / self.hz
+                    async with asyncio.timeout(SEND_DEADLINE):
+                        await self.send(text)
             now = loop.time()
+            # The next frame on the grid of whole periods of the loop's clock: all streams
+            # of one rate send in the same loop iteration (one wake-up of the loop for all
+            # of them instead of one each; after a fall-behind, no burst).
+            next_at = (math.floor(now * self.hz) + 1) / self.hz
             if now < self.head_burst_until:
                 next_at = min(next_at, now + HEAD_BURST_PERIOD)
-            if next_at < now:  # fell behind: no burst, restart the schedule
-                next_at = now
             self.rate_changed.clear()
             with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(self.rate_changed.wait(), next_at - now)
+                async with asyncio.timeout_at(next_at):
+                    await self.rate_changed.wait()
                 next_at = loop.time()
 
     async def receiver(self) -> None:

@@ -108,6 +108,12 @@ void ts_runner_remove(ts_runner *r, int64_t slot) {
 void ts_runner_lock(ts_runner *r, int64_t slot) { pthread_mutex_lock(&r->mu[slot]); }
 void ts_runner_unlock(ts_runner *r, int64_t slot) { pthread_mutex_unlock(&r->mu[slot]); }
 
+void ts_runner_copy(ts_runner *r, int64_t slot, int64_t n, void *const *src, void *const *dst, const int64_t *bytes) {
+  pthread_mutex_lock(&r->mu[slot]);
+  for (int64_t i = 0; i < n; i++) memcpy(dst[i], src[i], (size_t)bytes[i]);
+  pthread_mutex_unlock(&r->mu[slot]);
+}
+
 void ts_runner_post_service(ts_runner *r) {
   pthread_mutex_lock(&r->svc_mu);
   r->svc++;

@@ -41,6 +41,10 @@ void ts_runner_remove(ts_runner *r, int64_t slot);
 /* Python's hold on a slot: C does not step it meanwhile (blocking, call without the GIL). */
 void ts_runner_lock(ts_runner *r, int64_t slot);
 void ts_runner_unlock(ts_runner *r, int64_t slot);
+/* A reader's copy of a session between two of its ticks: n regions src[i] -> dst[i] of
+ * bytes[i] each, with the slot held only for the copies (call without the GIL: no Python
+ * runs while C is kept from the session). */
+void ts_runner_copy(ts_runner *r, int64_t slot, int64_t n, void *const *src, void *const *dst, const int64_t *bytes);
 /* One pass at `now_ns`: step every released tick (at most `batch` per session); returns
  * the next release [ns] of any live session (INT64_MAX: none). */
 int64_t ts_runner_pass(ts_runner *r, int64_t now_ns);
