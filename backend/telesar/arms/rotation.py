@@ -62,7 +62,7 @@ def mat_to_quat(R: Array) -> Array:
         s = 2.0 * math.sqrt(1.0 + m22 - m00 - m11)
         v = [(m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s]
     q = np.array(v)
-    q /= np.linalg.norm(q)
+    q /= math.sqrt(q.dot(q))  # np.linalg.norm's own arithmetic, without its dispatch
     return q if q[0] >= 0 else -q
 
 

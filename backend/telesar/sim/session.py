@@ -120,6 +120,7 @@ class Session:
         )
         self.guard = StateGuard(self.rig)
         self.aligner = Aligner()
+        self._goal_quat: tuple[Array, Array] | None = None  # (goal_R, its quaternion)
         self.listeners: list[Callable[[str, dict[str, Any]], None]] = []
         self.total_ticks = 0
         self.journal = InputJournal()
@@ -756,6 +757,14 @@ class Session:
             head=None if self.head is None else self.head.snapshot(),
         )
 
+    def _goal_wxyz(self, goal_R: Array) -> Array:
+        """mat_to_quat of the operator's goal orientation, kept while it is the same array
+        (an input replaces it; readers take ~30 snapshots a second)."""
+        kept = self._goal_quat
+        if kept is None or kept[0] is not goal_R:
+            kept = self._goal_quat = (goal_R, mat_to_quat(goal_R))
+        return kept[1].copy()
+
     def build_snapshot(self, v: Live) -> Snapshot:
         """The snapshot of `v` and the settings in force. Takes no lock: a runner calls it
         after copying `v` under its own (a setting changed in between shows one frame early)."""
@@ -800,12 +809,12 @@ class Session:
             recording=self.recording_path,
             total_ticks=v.total_ticks,
             goal_position=op.goal_p.copy(),
-            goal_wxyz=mat_to_quat(op.goal_R),
+            goal_wxyz=self._goal_wxyz(op.goal_R),
             goal_swivel=float(op.goal_swivel),
             network={"settings": self.channel.network.as_dict(), **self.channel.stats()},
             passivity={**self.passivity.settings.as_dict(), **self.passivity.meter.as_dict()},
             head=v.head,
-            target_speed=float(np.linalg.norm(v.op_v)),
+            target_speed=math.hypot(*v.op_v.tolist()),
         )
 
     # -- network and passivity (inputs, state, telemetry) ------------------------------------------

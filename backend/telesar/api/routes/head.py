@@ -85,8 +85,10 @@ async def get_eyes(
         raise StateError(f"scenario {entry.request.scenario!r} has no robot head")
     renderer = eyes.shared_renderer()
     await asyncio.to_thread(eyes.gl_backend)  # the first call probes in a child process
-    tick = session.total_ticks
     state = session.eye_state()
+    # Read after the copy (taken under the session lock): a C runner's open window leaves
+    # session.total_ticks behind until a lock closes it, and the lock just did.
+    tick = session.total_ticks
     which = ("left", "right") if eye == "both" else (eye,)
     try:
         future = renderer.submit(state, which, width, height)
