@@ -276,3 +276,37 @@ def test_a_snapshot_read_inside_a_window_is_the_closed_windows(
                 inputs[target](x)
     assert read == 8 and s.law.name == "symmetric"
     r.remove(h)
+
+
+def test_a_worker_whose_loop_ends_faults_its_sessions_and_the_others_go_on() -> None:
+    """One of two wall-clock workers loses its 1 kHz loop (it returns as on a stop, but
+    nobody stopped the worker): its sessions are reported faulted with the reason and stop
+    stepping; the other worker's session keeps stepping. (Waits on progress, not on time.)"""
+    from telesar.engine.crunner import CRunner
+
+    a, b = CRunner("worker-a", priority="normal"), CRunner("worker-b", priority="normal")
+    sa = [Session(SessionConfig(engine="compiled", seed=i)) for i in range(2)]
+    sb = Session(SessionConfig(engine="compiled", seed=9))
+    ha, hb = [a.add(s) for s in sa], b.add(sb)
+    a.start()
+    b.start()
+    try:
+        deadline = time.monotonic() + 60
+        while min(h.live_tick() for h in (*ha, hb)) < 50 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        a.lib.ts_runner_stop(a.core)  # the loop returns without a stop request
+        while (a.died is None or any(s.fault is None for s in sa)) and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert a.died is not None and "worker-a" in a.died and "loop returned" in a.died
+        for s, h in zip(sa, ha, strict=True):
+            assert s.status == "faulted" and s.fault == a.died
+            assert "worker stopped" in (h.stats()["error"] or "")
+        frozen = [h.live_tick() for h in ha]
+        start = hb.live_tick()
+        while hb.live_tick() < start + 200 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert hb.live_tick() >= start + 200, "the other worker's session goes on"
+        assert [h.live_tick() for h in ha] == frozen and sb.fault is None and b.died is None
+    finally:
+        a.stop()
+        b.stop()

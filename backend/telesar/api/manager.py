@@ -189,6 +189,10 @@ class SessionManager:
             return list(self.shared.workers)
         return [e.runner for e in self.sessions.values() if e.runner is not None]
 
+    def runner_errors(self) -> list[str]:
+        """Why a stepping worker stopped, for each that did (its sessions are faulted)."""
+        return [str(d) for r in self.runners() if (d := getattr(r, "died", None)) is not None]
+
     def load(self) -> float:
         """Fraction of wall time spent stepping (summed over runner threads)."""
         return round(sum(r.load() for r in self.runners()), 4)

@@ -447,6 +447,10 @@ class Health(_Response):
     uptime_s: float = Field(description="time since start-up [s]")
     viewer: bool = Field(description="3D viewers are available")
     runner_load: float = Field(description="fraction of wall time the runner thread(s) step")
+    runner_errors: list[str] = Field(
+        default_factory=list,
+        description="why a stepping worker stopped, for each that did (its sessions are faulted)",
+    )
     loop_lag_ms: float = Field(
         description="worst lateness of the server's event loop over the last second [ms] (telesar.api.looplag)"
     )

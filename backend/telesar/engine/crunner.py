@@ -415,6 +415,7 @@ class CRunner:
         self.index = index
         self.priority: str | None = None
         self.fake = clock is not WALL
+        self.died: str | None = None  # why a thread of the worker ended unexpectedly (`_died`)
         ladder = (ctypes.c_double * len(_LADDER_S))(*_LADDER_S)
         self.core = ctypes.c_void_p(self.lib.ts_runner_new(ladder, int(self.fake)))
         if not self.core.value:
@@ -540,22 +541,58 @@ class CRunner:
             h.priority = self.priority
 
     def _c_loop(self) -> None:
-        self._granted()
-        log.info("runner %s (C loop): priority %s", self.name, self.priority)
-        ns = 1_000_000_000
-        self.lib.ts_runner_loop(self.core, round(IDLE_WAIT * ns), round(SATURATED * ns), round(YIELD * ns))
+        why = "its 1 kHz loop returned"
+        try:
+            self._granted()
+            log.info("runner %s (C loop): priority %s", self.name, self.priority)
+            ns = 1_000_000_000
+            self.lib.ts_runner_loop(
+                self.core, round(IDLE_WAIT * ns), round(SATURATED * ns), round(YIELD * ns)
+            )
+        except BaseException as exc:
+            why = f"its 1 kHz loop failed: {exc!r}"
+            raise
+        finally:
+            if not self._stop.is_set():
+                self._died(why)
 
     def _service_loop(self) -> None:
-        raise_priority(self.policy)
-        wait = round(SERVICE_WAIT * 1e9)
-        while not self._stop.is_set():
-            self.lib.ts_runner_wait_service(self.core, wait)  # without the GIL
-            if self._stop.is_set():
-                break
+        why = "its service thread returned"
+        try:
+            raise_priority(self.policy)
+            wait = round(SERVICE_WAIT * 1e9)
+            while not self._stop.is_set():
+                self.lib.ts_runner_wait_service(self.core, wait)  # without the GIL
+                if self._stop.is_set():
+                    break
+                try:
+                    self.service()
+                except Exception:  # a bug here must not stop the worker's other sessions
+                    log.exception("runner %s: service failed", self.name)
+        except BaseException as exc:
+            why = f"its service thread failed: {exc!r}"
+            raise
+        finally:
+            if not self._stop.is_set():
+                self._died(why)
+
+    def _died(self, why: str) -> None:
+        """A thread of this worker ended while the worker runs: none of its sessions steps
+        any more. Each is faulted with the reason (status "faulted", `stats()["error"]`);
+        the sessions of the other workers go on. Called by the thread that ended."""
+        if self.died is not None:
+            return
+        self.died = f"runner {self.name} stopped: {why}"
+        log.error("%s; faulting its %d sessions", self.died, len(self._handles))
+        self._stop.set()
+        self.lib.ts_runner_stop(self.core)  # the worker's other thread ends too
+        for h in self._handles:
             try:
-                self.service()
-            except Exception:  # a bug here must not stop the worker's other sessions
-                log.exception("runner %s: service failed", self.name)
+                with h.lock, h.session.lock:  # the C loop is gone: the slots are free
+                    h.session._trip(self.died)  # type: ignore[attr-defined]
+                    h._fail(RuntimeError(self.died), "worker stopped")
+            except Exception:
+                log.exception("could not fault session of %s", self.name)
 
     def _fake_loop(self) -> None:
         self._granted()

@@ -37,7 +37,9 @@ threads; with the C core they run in parallel and never wait for the GIL between
 session's events (the Python engine holds it for ~95 % of a tick, so with it more workers
 add no throughput). What threads lose against processes: no isolation, a crash in native
 code takes every session down (a Python exception only pauses its own session); no
-separate address space or allocator per worker. The server only uses `add` / `remove` /
+separate address space or allocator per worker. A C worker whose thread ends while it runs
+faults its sessions with the reason (`CRunner._died`, `/api/health` `runner_errors`); the
+other workers' sessions go on. The server only uses `add` / `remove` /
 `start` / `stop` / `load` / `alive` of a worker or pool and the `SessionRunner` handle
 (controls, stats, snapshot), which a process worker could provide by proxy.
 

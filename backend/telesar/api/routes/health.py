@@ -25,5 +25,6 @@ async def health(request: Request, manager: Manager) -> dict[str, Any]:
         "uptime_s": round(time.time() - request.app.state.started, 3),
         "viewer": manager.hub is not None,
         "runner_load": manager.load(),
+        "runner_errors": manager.runner_errors(),
         "loop_lag_ms": round(request.app.state.loop_lag.worst() * 1e3, 2),
     }
