@@ -81,9 +81,16 @@ class Fleet:
     """Realtime sessions on one server, each with its clients."""
 
     def __init__(
-        self, client: httpx.AsyncClient, port: int, viewer: bool, extra: dict[str, Any], threshold: float
+        self,
+        client: httpx.AsyncClient,
+        port: int,
+        viewer: bool,
+        extra: dict[str, Any],
+        threshold: float,
+        pid: int | None = None,
     ) -> None:
         self.client, self.port, self.viewer, self.extra = client, port, viewer, extra
+        self.pid = pid  # the server's process (its CPU time is read from /proc), if known
         self.threshold = threshold  # [ms], a step of the runner's lateness ladder
         self.ids: list[str] = []
         self.clients: dict[str, list[Counter]] = {}
@@ -120,7 +127,23 @@ class Fleet:
 
         return list(await asyncio.gather(*(one(i) for i in self.ids)))
 
+    def cpu_s(self) -> tuple[float, float] | None:
+        """CPU time [s] of the server's main thread (its event loop) and of the whole
+        process, or None where /proc does not tell."""
+        if self.pid is None:
+            return None
+        try:
+
+            def read(path: str) -> float:
+                f = Path(path).read_text().rsplit(")", 1)[1].split()
+                return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
+
+            return read(f"/proc/{self.pid}/task/{self.pid}/stat"), read(f"/proc/{self.pid}/stat")
+        except (OSError, ValueError, IndexError):
+            return None
+
     async def measure(self, seconds: float) -> dict[str, Any]:
+        cpu0 = self.cpu_s()
         first = await self.stamped()
         s0, w0 = [s for s, _ in first], time.monotonic()
         self.engine = s0[0].get("engine", "python")
@@ -170,6 +193,15 @@ class Fleet:
         }
         if self.viewer:
             out["min_viewer_fps"] = round(min(r[1] for r in rates), 2)
+        cpu1 = self.cpu_s()
+        if cpu0 is not None and cpu1 is not None:
+            frames = sum(
+                c.frames - f for sid, cs in self.clients.items() for c, f in zip(cs, f0[sid], strict=True)
+            )
+            # The loop's CPU per frame sent (stream and viewer frames; the loop also answers
+            # the state reads of this benchmark), and the server's share of the machine.
+            out["loop_cpu_ms_per_frame"] = round((cpu1[0] - cpu0[0]) * 1e3 / max(frames, 1), 3)
+            out["server_cpu_cores"] = round((cpu1[1] - cpu0[1]) / wall, 3)
         return out
 
 
@@ -194,7 +226,7 @@ async def sweep(args: argparse.Namespace, viewer: bool) -> dict[str, Any]:
         limits = httpx.Limits(keepalive_expiry=2.0)
         async with httpx.AsyncClient(base_url=f"http://{HOST}:{port}", timeout=120, limits=limits) as client:
             await server.wait_up(client)
-            fleet = Fleet(client, port, viewer, await engine_options(client), args.threshold)
+            fleet = Fleet(client, port, viewer, await engine_options(client), args.threshold, server.pid)
             good, bad, n = 0, args.max + 1, 1
             started = time.monotonic()
             while bad - good > 1 and time.monotonic() - started < args.timeout:

@@ -76,8 +76,10 @@ LOW = 50
 #: at 30 Hz take one snapshot between them; an input invalidates it at once).
 SHARE_AGE = 0.012
 #: Age [s] up to which `stats()` returns its last result (they summarise ~1 s of ticks;
-#: every stream frame and viewer status line reads them).
-STATS_AGE = 0.1
+#: every stream frame and viewer status line reads them): on a fake clock (tests), and on
+#: the wall clock, where recomputing them (two sorts of 1000 values) for every third
+#: frame of every stream cost ~10 % of the event loop.
+STATS_AGE, WALL_STATS_AGE = 0.1, 0.5
 #: Longest wait [s] of the service thread between requests (it also re-checks `stop`).
 SERVICE_WAIT = 0.05
 #: The interpreter's GIL switch interval [s] while a wall-clock C runner runs (see `start`).
@@ -117,6 +119,22 @@ class Pace(ctypes.Structure):
 
 
 _READY: list[ctypes.CDLL] = []  # libraries whose runner functions have their signatures
+_SIGNAL: dict[int, ctypes.PyDLL] = {}  # the same library, called with the GIL held (below)
+
+
+def _signal_lib(lib: ctypes.CDLL) -> ctypes.PyDLL:
+    """`lib` for `ts_runner_wake` and `ts_runner_post_service` called without releasing the
+    GIL: each only signals a condition variable (no wait), and a thread that drops the GIL
+    for it has to queue for it again behind the other Python threads (a stream frame's
+    prefetch did, ~30 times a second per session). The C loop never takes the GIL."""
+    got = _SIGNAL.get(id(lib))
+    if got is None:
+        got = ctypes.PyDLL(lib._name)
+        for name in ("ts_runner_wake", "ts_runner_post_service"):
+            fn = getattr(got, name)
+            fn.restype, fn.argtypes = None, [P]
+        _SIGNAL[id(lib)] = got
+    return got
 
 
 def _lib() -> ctypes.CDLL:
@@ -215,6 +233,8 @@ class CSessionRunner(SessionRunner):
         self._copy: LiveCopy | None = None  # a reader's copy of the open window's state
         super().__init__(session, clock, runner.mode, runner.clock)
         self.wlock = WindowLock(self, session.lock)
+        if not runner.fake:
+            self.stats_age = WALL_STATS_AGE
 
     # -- the window (with the session's inner lock held, depth 1) ---------------------------
     def _hold(self) -> None:
@@ -234,7 +254,7 @@ class CSessionRunner(SessionRunner):
         finally:
             if self.slot >= 0:
                 self._runner.lib.ts_runner_unlock(self._runner.core, self.slot)
-                self._runner.lib.ts_runner_wake(self._runner.core)
+                self._runner.signal.ts_runner_wake(self._runner.core)
 
     def _close(self) -> None:
         if not self._window:
@@ -260,7 +280,7 @@ class CSessionRunner(SessionRunner):
             self._pending = exc
             p.live = 0
             p.need = 1
-            self._runner.lib.ts_runner_post_service(self._runner.core)
+            self._runner.signal.ts_runner_post_service(self._runner.core)
             return
         p.python, p.s = 0, e.ptr.value
         p.low = LOW if k > LOW else 0
@@ -309,7 +329,7 @@ class CSessionRunner(SessionRunner):
 
     def _notify(self) -> None:
         if self.slot >= 0:
-            self._runner.lib.ts_runner_wake(self._runner.core)
+            self._runner.signal.ts_runner_wake(self._runner.core)
 
     def live_tick(self) -> int:
         """The session's tick count now (the C state's while a window is open)."""
@@ -325,7 +345,7 @@ class CSessionRunner(SessionRunner):
 
     def prefetch(self) -> None:
         self._wanted = True
-        self._runner.lib.ts_runner_post_service(self._runner.core)
+        self._runner.signal.ts_runner_post_service(self._runner.core)
 
     def _fresh(self, max_age: float, min_tick: int | None) -> Any:
         cached = self._snap
@@ -409,6 +429,7 @@ class CRunner:
         if batch < 1:
             raise ValueError(f"batch must be >= 1 tick, got {batch}")
         self.lib = _lib()
+        self.signal = _signal_lib(self.lib)
         self.name, self.batch, self.max_lag, self.mode = name, batch, max_lag, mode
         self.clock = clock
         self.policy: Policy = priority
@@ -502,8 +523,8 @@ class CRunner:
         return self._yields + int(self.lib.ts_runner_yields(self.core))
 
     def _kick(self) -> None:
-        self.lib.ts_runner_wake(self.core)
-        self.lib.ts_runner_post_service(self.core)
+        self.signal.ts_runner_wake(self.core)
+        self.signal.ts_runner_post_service(self.core)
         self._wake.set()
 
     # -- threads ----------------------------------------------------------------------------
