@@ -65,6 +65,7 @@ class ManagedSession:
     driving: ControlLock = field(init=False)  # the control lock (telesar.api.driving)
     lease_timeout: float = 10.0  # [s] a REST control lease lasts without a write
     frame: tuple[Snapshot, bool, str] | None = None  # last stream frame: (snapshot, paused, JSON)
+    explained: tuple[Any, float, list[dict[str, Any]]] | None = None  # (key, time, explanations)
 
     def __post_init__(self) -> None:
         self.driving = ControlLock(self.id, self.lease_timeout, self._driver_changed)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import PurePath
 from typing import Any
 
@@ -79,13 +80,30 @@ def state_dict(entry: ManagedSession, snap: Snapshot | None = None) -> dict[str,
         "recording": None if s.recording is None else PurePath(s.recording).stem,
         "total_ticks": s.total_ticks,
         "runner": entry.handle.stats(),
-        "explanations": explain(entry.session, s),
+        "explanations": _explanations(entry, s),
         # network and passivity (issue 10): settings, delay applied, packets lost; energy meters
         "network": s.network,
         "passivity": s.passivity,
         "engine": entry.session.config.engine,
         "head": head_dict(s.head),
     }
+
+
+#: Age [s] up to which a realtime session's explanations are reused: they say what holds an
+#: arm back, for people; a change of status, operator state, law or environment (or, on a
+#: manual clock, of the tick) recomputes them at once.
+EXPLAIN_AGE = 0.1
+
+
+def _explanations(entry: ManagedSession, s: Snapshot) -> list[dict[str, Any]]:
+    key = (s.status, s.operator_state, s.law, s.environment, None if entry.clock == "realtime" else s.tick)
+    now = time.monotonic()
+    kept = entry.explained
+    if kept is not None and kept[0] == key and now - kept[1] <= EXPLAIN_AGE:
+        return kept[2]
+    out = explain(entry.session, s)
+    entry.explained = (key, now, out)
+    return out
 
 
 def state_text(entry: ManagedSession, snap: Snapshot) -> str:
