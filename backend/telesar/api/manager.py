@@ -65,6 +65,7 @@ class ManagedSession:
     driving: ControlLock = field(init=False)  # the control lock (telesar.api.driving)
     lease_timeout: float = 10.0  # [s] a REST control lease lasts without a write
     frame: tuple[Snapshot, bool, str] | None = None  # last stream frame: (snapshot, paused, JSON)
+    explained: tuple[Any, float, list[dict[str, Any]]] | None = None  # (key, time, explanations)
 
     def __post_init__(self) -> None:
         self.driving = ControlLock(self.id, self.lease_timeout, self._driver_changed)
@@ -188,6 +189,10 @@ class SessionManager:
         if self.settings.runner == "shared":
             return list(self.shared.workers)
         return [e.runner for e in self.sessions.values() if e.runner is not None]
+
+    def runner_errors(self) -> list[str]:
+        """Why a stepping worker stopped, for each that did (its sessions are faulted)."""
+        return [str(d) for r in self.runners() if (d := getattr(r, "died", None)) is not None]
 
     def load(self) -> float:
         """Fraction of wall time spent stepping (summed over runner threads)."""
