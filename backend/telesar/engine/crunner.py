@@ -123,16 +123,21 @@ _SIGNAL: dict[int, ctypes.PyDLL] = {}  # the same library, called with the GIL h
 
 
 def _signal_lib(lib: ctypes.CDLL) -> ctypes.PyDLL:
-    """`lib` for `ts_runner_wake` and `ts_runner_post_service` called without releasing the
-    GIL: each only signals a condition variable (no wait), and a thread that drops the GIL
-    for it has to queue for it again behind the other Python threads (a stream frame's
-    prefetch did, ~30 times a second per session). The C loop never takes the GIL."""
+    """`lib` for the calls made without releasing the GIL: `ts_runner_wake` and
+    `ts_runner_post_service` only signal a condition variable (no wait), and a thread that
+    drops the GIL for them has to queue for it again behind the other Python threads (a
+    stream frame's prefetch did, ~30 times a second per session); the window lock's
+    `ts_runner_lock` / `ts_runner_unlock` (`CSessionRunner._hold`). The C loop never takes
+    the GIL."""
     got = _SIGNAL.get(id(lib))
     if got is None:
         got = ctypes.PyDLL(lib._name)
         for name in ("ts_runner_wake", "ts_runner_post_service"):
             fn = getattr(got, name)
             fn.restype, fn.argtypes = None, [P]
+        for name in ("ts_runner_lock", "ts_runner_unlock"):  # `CSessionRunner._hold`
+            fn = getattr(got, name)
+            fn.restype, fn.argtypes = None, [P, I64]
         _SIGNAL[id(lib)] = got
     return got
 
@@ -238,9 +243,13 @@ class CSessionRunner(SessionRunner):
 
     # -- the window (with the session's inner lock held, depth 1) ---------------------------
     def _hold(self) -> None:
-        lib = self._runner.lib
+        # With the GIL held (PyDLL): a thread that dropped it to wait for the slot would,
+        # once it had the slot, wait for the GIL again while C is kept from the session.
+        # Safe: the slot's other holders are C (the tick, `ts_runner_copy`), never a thread
+        # that needs the GIL (those queue on the session's inner lock first).
+        lib = self._runner.signal
         if self.slot >= 0:
-            lib.ts_runner_lock(self._runner.core, self.slot)  # ctypes: without the GIL
+            lib.ts_runner_lock(self._runner.core, self.slot)
         try:
             self._close()
         except BaseException:
@@ -253,7 +262,7 @@ class CSessionRunner(SessionRunner):
             self._open()
         finally:
             if self.slot >= 0:
-                self._runner.lib.ts_runner_unlock(self._runner.core, self.slot)
+                self._runner.signal.ts_runner_unlock(self._runner.core, self.slot)
                 self._runner.signal.ts_runner_wake(self._runner.core)
 
     def _close(self) -> None:
