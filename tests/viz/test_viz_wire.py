@@ -94,3 +94,85 @@ def test_each_thread_compresses_with_its_own_compressor() -> None:
     for t in threads:
         t.join(60)
     assert len({id(c) for c in got.values()}) == 4 and not bad
+
+
+def test_hot_messages_serialize_as_viser_does() -> None:
+    """The direct builds of the per-frame message types equal viser's reflective
+    serialization (so the client decodes the same frames); others go through viser's."""
+    import viser._messages as vm
+
+    position = vm.SetPositionMessage("/a/b", (np.float64(1.0), 2.0, 3))
+    position.owner = "7"
+    gui_arrays = vm.GuiUpdateMessage("u2", {"data": (np.arange(3.0), np.ones(3))})
+    messages = [
+        position,
+        vm.SetOrientationMessage("/a/b", (1.0, 0.0, np.float32(0.5), 0.0)),
+        vm.SetSceneNodeVisibilityMessage("/a", np.bool_(True)),
+        vm.GuiUpdateMessage("u1", {"_markdown": "t = 1.000 s", "disabled": False, "value": 3}),
+        gui_arrays,
+    ]
+    for m in messages:
+        ours: list[memoryview] = []
+        theirs: list[memoryview] = []
+        got, want = wire.serializable(m, ours), m.as_serializable_dict(theirs)
+        assert got == want and list(got) == list(want)
+        assert [bytes(b) for b in ours] == [bytes(b) for b in theirs]
+    assert len(theirs) == 2  # the arrays of the last one went out as binary buffers
+
+
+def test_a_frames_poses_pushed_at_once_leave_the_buffer_as_one_by_one() -> None:
+    """`push_scene_updates` leaves viser's persistent buffer as queueing each message
+    does: one message per node and type, the newest, owner-stamped, in push order."""
+    import viser
+    import viser._messages as vm
+
+    wire.install()
+
+    def state(server: viser.ViserServer) -> list[tuple[str, str, str, object]]:
+        buf = server._websock_server._broadcast_buffer
+        assert set(buf.id_from_redundancy_key.values()) <= set(buf.message_from_id)
+        for (kind, name), ids in buf.ids_from_entity_state_key.items():
+            assert all(i in buf.message_from_id for i in ids)
+            if kind == "scene":
+                assert all(buf.message_from_id[i].name == name for i in ids)
+        return [
+            (type(m).__name__, m.name, m.owner, getattr(m, "position", getattr(m, "wxyz", None)))
+            for m in buf.message_from_id.values()
+            if isinstance(m, vm.SetPositionMessage | vm.SetOrientationMessage) and m.name.startswith("/w/")
+        ]
+
+    def frames(k: int) -> list[vm.Message]:
+        out: list[vm.Message] = []
+        for node in ("/w/a", "/w/b"):
+            out.append(vm.SetPositionMessage(node, (float(k), 0.0, 0.0)))
+            out.append(vm.SetOrientationMessage(node, (1.0, 0.0, 0.0, float(k))))
+        return out
+
+    servers = [viser.ViserServer(host="127.0.0.1", port=0, verbose=False) for _ in range(2)]
+    try:
+        for srv in servers:
+            srv.scene.add_frame("/w/a")
+            srv.scene.add_frame("/w/b")
+        for k in range(3):
+            wire.push_scene_updates(servers[0].scene, frames(k))
+            for m in frames(k):
+                servers[1].scene._queue_scene_message(m)
+        assert state(servers[0]) == state(servers[1])
+        assert len(state(servers[0])) == 4 and state(servers[0])[0][3] == (2.0, 0.0, 0.0)
+    finally:
+        for srv in servers:
+            srv.stop()
+
+
+def test_telemetry_columns_are_the_windows_columns() -> None:
+    from telesar.sim.telemetry import Telemetry
+
+    tl = Telemetry({"t": 1, "a": 3, "b": 2}, 10)
+    for i in range(23):  # wrapped around twice
+        tl.set("t", i)
+        tl.set("a", [i, 2 * i, 3 * i])
+        tl.set("b", [-i, i])
+        tl.commit()
+        for rows in (1, 5, 10, 12):
+            w = tl.window(rows)
+            assert np.array_equal(tl.columns(rows, ("t", "b")), np.concatenate([w["t"], w["b"]], axis=1))

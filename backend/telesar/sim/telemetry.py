@@ -30,6 +30,7 @@ class Telemetry:
         self._buf = np.full((capacity, col), np.nan)
         self._row = np.zeros(col)
         self.count = 0  # total rows ever written
+        self._columns: dict[tuple[str, ...], Array] = {}  # `columns`' column indices
 
     def set(self, name: str, value: Array | float) -> None:
         """Set a signal of the row being built."""
@@ -61,6 +62,21 @@ class Telemetry:
         idx = (np.arange(self.count - n, self.count)[::-1][:: max(1, int(stride))][::-1]) % self.capacity
         block = self._buf[idx]
         return {name: block[:, s].copy() for name, s in self._slices.items()}
+
+    def columns(self, rows: int, names: tuple[str, ...]) -> Array:
+        """The newest `rows` rows (at most the stored ones), oldest first, of the signals
+        `names` side by side (rows x their widths): a copy of those columns only, from
+        at most two contiguous runs of the ring (cheap under a session lock)."""
+        n = min(rows, self.count, self.capacity)
+        cols = self._columns.get(names)
+        if cols is None:
+            cols = np.concatenate([np.arange(self._slices[k].start, self._slices[k].stop) for k in names])
+            self._columns[names] = cols
+        start = (self.count - n) % self.capacity
+        end = start + n
+        if end <= self.capacity:
+            return self._buf[start:end, cols]
+        return np.concatenate([self._buf[start:, cols], self._buf[: end - self.capacity, cols]])
 
 
 def session_fields(rig: Rig) -> dict[str, int]:

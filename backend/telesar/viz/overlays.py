@@ -10,6 +10,7 @@ smoothed hand target.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 import trimesh
@@ -63,12 +64,16 @@ class ForceArrow:
             visible=False,
         )
 
-    def update(self, point: Array, force: Array) -> None:
-        f = np.asarray(force[:3], dtype=float)
-        if not np.all(np.isfinite(f)) or math.hypot(*f.tolist()) < MIN_FORCE:
+    def update(self, point: Array | Callable[[], Array], force: Array) -> None:
+        """`point` may be a function giving it: called only when the arrow is drawn."""
+        fx, fy, fz = (float(v) for v in force[:3])
+        norm = math.hypot(fx, fy, fz)
+        if not math.isfinite(norm) or norm < MIN_FORCE:
             self._show(False)
             return
-        pts = np.stack([point, point + FORCE_SCALE * f]).astype(np.float32)[None]
+        f = np.array([fx, fy, fz])
+        p = point() if callable(point) else point
+        pts = np.stack([p, p + FORCE_SCALE * f]).astype(np.float32)[None]
         if self._last is None or np.abs(pts - self._last).max() > ARROW_TOLERANCE:
             self.handle.points = pts
             self._last = pts
@@ -83,7 +88,7 @@ class Ghost:
     """The operator's arm (shoulder at the parent's origin) from the swivel IK."""
 
     def __init__(self, server: viser.ViserServer, root: str) -> None:
-        self.poses = PoseSender(server)
+        self.poses = PoseSender.of(server)
         self._q: Array | None = None
         g = swivel_ik.ArmGeometry.from_mjcf()
         r = 0.04

@@ -45,14 +45,12 @@ class TelemetryTail:
 
     def pull(self) -> bool:
         """Read new telemetry rows; True if the window changed."""
-        count, rows = self.session.telemetry_since(self._count, self.capacity * self.block)
+        count, block = self._read()
         if count < self._count:  # the session was reset
             self.clear()
         self._count = count
-        if rows is None:
+        if block is None:
             return False
-        new = len(rows["t"])
-        block = np.concatenate([rows[name].reshape(new, -1) for name in _FIELDS], axis=1)
         t = self.slices["t"].start
         last = self._partial if len(self._partial) else self.data
         if len(last) and block[0, t] < last[-1, t]:  # reset, then ticked past the old count
@@ -65,6 +63,18 @@ class TelemetryTail:
         means = raw[:n].reshape(-1, self.block, raw.shape[1]).mean(axis=1)
         self.data = np.concatenate([self.data, means])[-self.capacity :]
         return True
+
+    def _read(self) -> tuple[int, Array | None]:
+        """(rows written so far, the rows added since the last read as one block of the
+        charted signals or None), as `Session.telemetry_since` counts them (a count
+        below the last means a reset: the rows since it), copying only those columns
+        while the session is locked (the lock holds the session's tick)."""
+        session, seen = self.session, self._count
+        with session.lock:
+            tl = session.telemetry
+            count = tl.count
+            new = min(count - (seen if count >= seen else 0), tl.capacity, self.capacity * self.block)
+            return count, tl.columns(new, _FIELDS) if new > 0 else None
 
     def clear(self) -> None:
         self.data, self._partial = self.data[:0], self._partial[:0]

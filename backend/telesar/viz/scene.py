@@ -11,7 +11,8 @@ grids. A geom whose rgba alpha is 0 (the removed wall, weight or partner) is hid
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import contextlib
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 
 import mujoco
@@ -19,6 +20,8 @@ import numpy as np
 import trimesh
 import viser
 import viser._messages as vm
+
+from telesar.viz import wire
 
 Array = np.ndarray
 
@@ -111,10 +114,46 @@ class PoseSender:
     `SetPositionMessage` / `SetOrientationMessage` the setters would (owner-stamped, so the
     persistent buffer and late joiners see the same state) and keeps the handle's pose in
     step; without it, it falls back to the public setters. Callers filter unchanged poses.
+
+    One sender per server (`of`); inside `batch()` (the frame thread's frame) the messages
+    are collected and queued together at its end (`telesar.viz.wire.push_scene_updates`).
     """
 
     def __init__(self, server: viser.ViserServer) -> None:
+        self._scene = server.scene
         self._queue = getattr(server.scene, "_queue_scene_message", None)
+        self._pending: list[vm.Message] | None = None
+
+    @classmethod
+    def of(cls, server: viser.ViserServer) -> PoseSender:
+        """The server's sender (made on first use)."""
+        sender = getattr(server, "_telesar_poses", None)
+        if sender is None:
+            sender = cls(server)
+            server._telesar_poses = sender
+        return sender
+
+    @contextlib.contextmanager
+    def batch(self) -> Iterator[None]:
+        """Collect the poses sent inside and queue them at once at the end (one thread:
+        the frame thread; a nested batch joins the outer one)."""
+        if self._pending is not None or self._queue is None:
+            yield
+            return
+        self._pending = []
+        try:
+            yield
+        finally:
+            pending, self._pending = self._pending, None
+            if pending:
+                wire.push_scene_updates(self._scene, pending)
+
+    def _put(self, message: vm.Message) -> None:
+        if self._pending is not None:
+            self._pending.append(message)
+        else:
+            assert self._queue is not None
+            self._queue(message)
 
     def send(
         self,
@@ -133,11 +172,11 @@ class PoseSender:
         if position is not None:
             p = (float(position[0]), float(position[1]), float(position[2]))
             impl.position[:] = p
-            self._queue(vm.SetPositionMessage(impl.name, p))
+            self._put(vm.SetPositionMessage(impl.name, p))
         if wxyz is not None:
             q = (float(wxyz[0]), float(wxyz[1]), float(wxyz[2]), float(wxyz[3]))
             impl.wxyz[:] = q
-            self._queue(vm.SetOrientationMessage(impl.name, q))
+            self._put(vm.SetOrientationMessage(impl.name, q))
 
 
 @dataclass
@@ -180,10 +219,9 @@ class WorldView:
             node = self._add_geom(g)
             if node is not None:
                 self.geoms.append(node)
-        self.poses = PoseSender(server)
-        self._xpos = np.full((model.nbody, 3), np.nan)
+        self.poses = PoseSender.of(server)
+        self._pose = np.full((model.nbody, 7), np.nan)  # (xpos, xquat) of each body as sent
         self._shown = np.ones(model.nbody, dtype=bool)  # bodies with a visible geom
-        self._xquat = np.full((model.nbody, 4), np.nan)
 
     def node_name(self, body: int) -> str:
         """Scene name of body `body`'s frame (the root for the world body)."""
@@ -230,18 +268,20 @@ class WorldView:
     def set_poses(self, xpos: Array, xquat: Array) -> int:
         """Move the body frames to the world poses (nbody x 3 [m], nbody x 4 wxyz) of a
         snapshot; only bodies that moved are sent. Returns how many were sent."""
-        moved = (np.abs(xpos - self._xpos).max(axis=1) > POSE_TOLERANCE) | (
-            np.abs(xquat - self._xquat).max(axis=1) > POSE_TOLERANCE
-        )
-        moved |= ~np.isfinite(self._xpos).all(axis=1)
+        pose = np.concatenate((xpos, xquat), axis=1)
+        # A body moved if any component changed by more than the tolerance; a NaN (never
+        # sent, or to be re-sent) compares False, so it counts as moved.
+        moved = ~(np.abs(pose - self._pose) <= POSE_TOLERANCE).all(axis=1)
         moved &= self._shown
         moved[0] = False
         idx = np.flatnonzero(moved)
-        positions, quats = xpos[idx].tolist(), xquat[idx].tolist()
-        for b, p, q in zip(idx.tolist(), positions, quats, strict=True):
-            self.poses.send(self.frames[b], p, q)
-        self._xpos[idx] = xpos[idx]
-        self._xquat[idx] = xquat[idx]
+        if not len(idx):
+            return 0
+        sent = pose[idx]
+        self._pose[idx] = sent
+        send, frames = self.poses.send, self.frames
+        for b, row in zip(idx.tolist(), sent.tolist(), strict=True):
+            send(frames[b], row[:3], row[3:])
         return len(idx)
 
     def refresh_alpha(self, alpha: Array) -> None:
@@ -252,7 +292,7 @@ class WorldView:
         for node in self.geoms:
             if float(alpha[node.geom]) > HIDDEN_ALPHA:
                 shown[int(self.model.geom_bodyid[node.geom])] = True
-        self._xpos[shown & ~self._shown] = np.nan  # re-send their poses
+        self._pose[shown & ~self._shown] = np.nan  # re-send their poses
         self._shown = shown
         for node in self.geoms:
             a = float(alpha[node.geom])

@@ -45,7 +45,7 @@ from telesar.viz.head import HeadView
 from telesar.viz.insight import Insight
 from telesar.viz.overlays import F_E_COLOR, F_O_COLOR, ForceArrow, Ghost
 from telesar.viz.plots import Plots
-from telesar.viz.scene import POSE_TOLERANCE, WorldView
+from telesar.viz.scene import POSE_TOLERANCE, PoseSender, WorldView
 from telesar.viz.state import Synced, require_undriven
 from telesar.viz.target import HandTarget
 
@@ -177,6 +177,7 @@ class SessionViewer:
             else:
                 root, offset, label = "/remote", self.options.remote_offset, "remote site: slave arm"
             self.views.append(WorldView(server, w.model, root, offset, label, key=w.scene))
+        self.poses = PoseSender.of(server)
         self.op_view = next(v for v, w in zip(self.views, rig.worlds, strict=True) if w is op_world)
         self.remote_view = next(v for v, w in zip(self.views, rig.worlds, strict=True) if w is rig.remote)
         self._master_site = rig.master.binding.wrist_site
@@ -383,7 +384,7 @@ class SessionViewer:
             self.target.sync_to(snap)
             self.plots.tail.clear()
         status = format_status(snap, stats, paused, self.panel.estop_latched, rejection)
-        with self.server.atomic():
+        with self.server.atomic(), self.poses.batch():  # the frame's poses queued at once
             # The status (with the sim time) first: a client that reads a frame in order
             # knows the tick of the poses that follow.
             send_markdown(self.panel.status, status)  # every frame: the sim time changes
@@ -425,13 +426,13 @@ class SessionViewer:
 
     def _overlays(self, snap: Snapshot) -> None:
         op, rem = self.op_view, self.remote_view
-        xpos, xquat = snap.bodies[op.key]
-        self.f_o.update(op.site_pose(self._master_site, xpos, xquat)[0], snap.F_o)
-        xpos, xquat = snap.bodies[rem.key]
-        self.f_e.update(rem.site_pose(self._slave_site, xpos, xquat)[0], snap.F_e)
+        op_bodies, rem_bodies = snap.bodies[op.key], snap.bodies[rem.key]
+        # The grip and wrist points are computed only for an arrow that is drawn.
+        self.f_o.update(lambda: op.site_pose(self._master_site, *op_bodies)[0], snap.F_o)
+        self.f_e.update(lambda: rem.site_pose(self._slave_site, *rem_bodies)[0], snap.F_e)
         p = snap.target_position
         if np.abs(p - self.smoothed.position).max() > POSE_TOLERANCE:
-            self.op_view.poses.send(self.smoothed, p)
+            self.poses.send(self.smoothed, p)
         if self.ghost is not None:
             self.ghost.update(snap.operator_q)
         self.insight.update(snap)  # explanations, joint highlights, recordings

@@ -10,6 +10,12 @@ same message objects in the same order, the common case: every viewer of a sessi
 the same frames) is sent as the same bytes. A window that differs (a late joiner's
 backlog, a slow client's merged frames) is encoded as before.
 
+Two more savings per frame, both in viser 1.1.1's own formats: the messages of a frame's
+hot types (poses, visibility, text-only GUI updates) are serialized by a direct dict build
+(`serializable`) instead of viser's reflective `as_serializable_dict` (~6 us a message),
+and a frame's pose messages are put into the broadcast buffer under one lock with one
+event-loop wake-up (`push_scene_updates`) instead of one of each per message.
+
 Everything runs on the viser server's event loop thread, so the cache needs no lock (the
 compressor is per thread: one process runs a viser server per session).
 `timestampSec` in a shared frame is the time of its first encoding.
@@ -17,6 +23,7 @@ compressor is per thread: one process runs a viser server per session).
 
 from __future__ import annotations
 
+import contextlib
 import threading
 import time
 from collections import OrderedDict
@@ -35,7 +42,7 @@ def encode_window(outgoing: Any) -> bytes:
     from viser.infra._infra import _append_aligned_buffers
 
     binary_buffers: list[memoryview] = []
-    serialized = tuple(m.as_serializable_dict(binary_buffers) for m in outgoing)
+    serialized = tuple(serializable(m, binary_buffers) for m in outgoing)
     inner = msgspec.msgpack.encode(
         {
             "messages": serialized,
@@ -51,6 +58,112 @@ def encode_window(outgoing: Any) -> bytes:
     ]
     _append_aligned_buffers(parts, binary_buffers, 16 + len(compressed))
     return b"".join(parts)
+
+
+#: The wire types of plain GUI update values (serialized as they are).
+_PLAIN = (str, bool, int, float, type(None))
+_fast: dict[type, Any] = {}
+
+
+def _fast_serializers() -> dict[type, Any]:
+    """Direct dict builders of the hot message types, equal to `as_serializable_dict`
+    (field order included; tests/viz/test_viz_wire.py compares them), or None to fall
+    back for one message (a GUI update carrying arrays)."""
+    if _fast:
+        return _fast
+    import viser._messages as vm
+
+    def floats(v: Any) -> tuple[float, ...]:
+        return tuple(map(float, v))
+
+    def gui_update(m: Any) -> dict[str, Any] | None:
+        updates = m.updates
+        for v in updates.values():
+            if type(v) not in _PLAIN:
+                return None
+        return {"uuid": m.uuid, "updates": dict(updates), "type": "GuiUpdateMessage"}
+
+    _fast.update(
+        {
+            vm.SetPositionMessage: lambda m: {
+                "name": m.name,
+                "position": floats(m.position),
+                "owner": m.owner,
+                "type": "SetPositionMessage",
+            },
+            vm.SetOrientationMessage: lambda m: {
+                "name": m.name,
+                "wxyz": floats(m.wxyz),
+                "owner": m.owner,
+                "type": "SetOrientationMessage",
+            },
+            vm.SetSceneNodeVisibilityMessage: lambda m: {
+                "name": m.name,
+                "visible": bool(m.visible),
+                "owner": m.owner,
+                "type": "SetSceneNodeVisibilityMessage",
+            },
+            vm.GuiUpdateMessage: gui_update,
+        }
+    )
+    return _fast
+
+
+def serializable(message: Any, binary_buffers: list[memoryview]) -> dict[str, Any]:
+    """`message.as_serializable_dict(binary_buffers)`, built directly for the hot types."""
+    fast = _fast_serializers().get(type(message))
+    if fast is not None:
+        out = fast(message)
+        if out is not None:
+            return out
+    return message.as_serializable_dict(binary_buffers)
+
+
+def push_scene_updates(scene: Any, messages: list[Any]) -> None:
+    """Queue name-keyed scene update messages (`SetPositionMessage`, `SetOrientationMessage`:
+    viser's "update_simple" kind) of `scene` (a `SceneApi`), as `_queue_scene_message`
+    would one by one: stamped with the scene's owner, replacing the node's previous
+    message of the same type in the persistent buffer (late joiners get the newest pose),
+    and consumers woken once. Falls back to one by one for another viser, a recording
+    serializer (it must see each message) or a closed buffer (viser warns there)."""
+    queue = scene._queue_scene_message
+    iface: Any = getattr(scene, "_websock_interface", None)
+    buffer = iface.get_message_buffer() if _installed and iface is not None else None
+    if iface is None or buffer is None or buffer.done or not hasattr(buffer, "ids_from_entity_state_key"):
+        for m in messages:
+            queue(m)
+        return
+    owner = scene._owner_id
+    with iface._record_lock:  # viser's order: the record lock before the buffer's
+        if iface._record_handles:
+            for m in messages:
+                queue(m)
+            return
+        by_id, key_ids, entity_ids = (
+            buffer.message_from_id,
+            buffer.id_from_redundancy_key,
+            buffer.ids_from_entity_state_key,
+        )
+        with buffer.buffer_lock:
+            for m in messages:
+                m.owner = owner
+                key = m.redundancy_key()
+                mid = buffer.message_counter
+                by_id[mid] = m
+                buffer.message_counter = mid + 1
+                entity = ("scene", m.name)  # `entity_state_key()` of an update_simple scene message
+                ids = entity_ids.get(entity)
+                if ids is None:
+                    ids = entity_ids[entity] = set()
+                ids.add(mid)
+                old = key_ids.get(key)
+                if old is not None:
+                    buffer.pop_message_locked(old)
+                key_ids[key] = mid
+            buffer.message_event.set()
+            if buffer.atomic_counter == 0:
+                with contextlib.suppress(RuntimeError):  # a closed loop has nobody to wake
+                    buffer.event_loop.call_soon_threadsafe(buffer.message_event.set)
 
 
 _local = threading.local()
