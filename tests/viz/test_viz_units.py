@@ -119,3 +119,25 @@ def test_opencv_camera_orientation_is_the_half_turn_about_x() -> None:
         mujoco.mju_mulQuat(expected, q, _MJ_TO_CV)
         np.testing.assert_allclose(opencv_wxyz(q), expected, atol=1e-15)
         np.testing.assert_allclose(opencv_wxyz(q), quat_mul(q, _MJ_TO_CV), atol=1e-15)
+
+
+def test_chart_tail_is_the_block_mean_of_the_telemetry_and_restarts_on_reset() -> None:
+    """The charts' tail (read without the session lock) holds the 50 Hz block means of
+    the 1 kHz telemetry of its signals, up to the newest full block; a reset clears it."""
+    from telesar.viz.plots import TelemetryTail
+
+    s = Session()
+    tail = TelemetryTail(s, seconds=1.0, rate_hz=50.0)
+    s.step(75)
+    assert tail.pull()
+    s.step(130)  # 205 ticks: 10 full blocks of 20, the last 5 wait for the next read
+    assert tail.pull()
+    w = s.telemetry_window(205)
+    for name in ("t", "F_o", "error"):
+        means = w[name][:200].reshape(10, 20, -1).mean(axis=1)
+        assert np.allclose(tail.column(name), means, rtol=0, atol=1e-12)
+    s.reset()
+    assert not tail.pull() and len(tail.data) == 0
+    s.step(40)
+    assert tail.pull() and len(tail.data) == 2
+    assert np.allclose(tail.column("t")[:, 0], s.telemetry_window(40)["t"].reshape(2, 20).mean(axis=1))

@@ -63,20 +63,21 @@ class Telemetry:
         block = self._buf[idx]
         return {name: block[:, s].copy() for name, s in self._slices.items()}
 
-    def columns(self, rows: int, names: tuple[str, ...]) -> Array:
-        """The newest `rows` rows (at most the stored ones), oldest first, of the signals
-        `names` side by side (rows x their widths): a copy of those columns only, from
-        at most two contiguous runs of the ring (cheap under a session lock)."""
-        n = min(rows, self.count, self.capacity)
+    def columns(self, rows: int, names: tuple[str, ...], end: int | None = None) -> Array:
+        """The `rows` rows (at most the stored ones) before row `end` (default: the newest),
+        oldest first, of the signals `names` side by side (rows x their widths): a copy of
+        those columns only, from at most two contiguous runs of the ring."""
+        end = self.count if end is None else end
+        n = min(rows, end, self.capacity)
         cols = self._columns.get(names)
         if cols is None:
             cols = np.concatenate([np.arange(self._slices[k].start, self._slices[k].stop) for k in names])
             self._columns[names] = cols
-        start = (self.count - n) % self.capacity
-        end = start + n
-        if end <= self.capacity:
-            return self._buf[start:end, cols]
-        return np.concatenate([self._buf[start:, cols], self._buf[: end - self.capacity, cols]])
+        start = (end - n) % self.capacity
+        stop = start + n
+        if stop <= self.capacity:
+            return self._buf[start:stop, cols]
+        return np.concatenate([self._buf[start:, cols], self._buf[: stop - self.capacity, cols]])
 
 
 def session_fields(rig: Rig) -> dict[str, int]:

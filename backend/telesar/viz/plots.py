@@ -66,15 +66,25 @@ class TelemetryTail:
 
     def _read(self) -> tuple[int, Array | None]:
         """(rows written so far, the rows added since the last read as one block of the
-        charted signals or None), as `Session.telemetry_since` counts them (a count
-        below the last means a reset: the rows since it), copying only those columns
-        while the session is locked (the lock holds the session's tick)."""
-        session, seen = self.session, self._count
-        with session.lock:
-            tl = session.telemetry
-            count = tl.count
-            new = min(count - (seen if count >= seen else 0), tl.capacity, self.capacity * self.block)
-            return count, tl.columns(new, _FIELDS) if new > 0 else None
+        charted signals or None), counted as `Session.telemetry_since` does (a count below
+        the last means a reset: the rows since it).
+
+        Read without the session lock: every lock taken from outside pauses the session's
+        compiled ticks (`telesar.engine.crunner.WindowLock`), and the ring is only appended
+        to: the rows below `count` are complete (the count is published after its rows:
+        by the Python tick under the GIL, by the C runner when a window closes, at least
+        at every snapshot) and stay so until the ring wraps, so at most half the ring
+        (>= 5 s of ticks at 10 s of telemetry) behind the count is read. A reset during the
+        read (the count falls) drops it."""
+        tl, seen = self.session.telemetry, self._count
+        count = tl.count
+        new = min(count - (seen if count >= seen else 0), tl.capacity // 2, self.capacity * self.block)
+        if new <= 0:
+            return count, None
+        block = tl.columns(new, _FIELDS, end=count)
+        if tl.count < count:  # reset meanwhile: what was read may be cleared rows
+            return tl.count, None
+        return count, block
 
     def clear(self) -> None:
         self.data, self._partial = self.data[:0], self._partial[:0]
