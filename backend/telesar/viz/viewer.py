@@ -154,6 +154,7 @@ class SessionViewer:
         self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="telesar-viewer-cmd")
         self._thread: threading.Thread | None = None
         self.frames = 0  # frames sent
+        self._ticks = (0, 0)  # snapshot ticks of the last two frames
         #: (perf_counter [s] at snapshot, at flush, snapshot tick) of recent frames.
         self.frame_log: deque[tuple[float, float, int]] = deque(maxlen=4096)
         self._build()
@@ -353,7 +354,14 @@ class SessionViewer:
         """Send one frame of the shared snapshot, taken at tick `min_tick` or later (the
         frame thread calls this at `fps`)."""
         t0 = time.perf_counter()
-        snap = self.controls.snapshot(min_tick=min_tick)
+        fresh, ticks = min_tick, self._ticks
+        if fresh is None and ticks[1] > ticks[0]:
+            fresh = ticks[1] + 1  # ticking: never show a state twice (motion at fps)
+        # A snapshot up to a frame old is shown: the one the state stream took (each one
+        # taken pauses the session's ticks and costs ~0.3 ms of the GIL), unless the last
+        # frame showed it; a drag's response frame asks for its tick (`min_tick`).
+        snap = self.controls.snapshot(max_age=1.0 / self.options.fps, min_tick=fresh)
+        self._ticks = (ticks[1], snap.tick)
         with self._lock:
             reset, self._reset_seen = self._reset_seen, False
         now = time.monotonic()
