@@ -37,6 +37,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import logging
+import sys
 import threading
 import time
 from typing import Any
@@ -45,6 +46,7 @@ import numpy as np
 
 from telesar.control.base import DT
 from telesar.engine import batch
+from telesar.engine.compiled import LiveCopy
 from telesar.engine.library import load
 from telesar.sim.clock import WALL, Clock
 from telesar.sim.priority import Policy, raise_priority
@@ -64,19 +66,26 @@ from telesar.sim.steppable import Steppable, step_all
 log = logging.getLogger("telesar.runner")
 
 I64, P, D = ctypes.c_int64, ctypes.c_void_p, ctypes.c_double
-#: Longest window [ticks] (100 ms): bounds the noise drawn ahead and a fault's report delay.
-WINDOW_TICKS = 100
+#: Longest window [ticks] (250 ms): bounds the noise drawn ahead (rewound when an input
+#: closes a window early). Readers no longer close windows (`_take`), so a running session
+#: costs the service thread one close and open per WINDOW_TICKS - LOW ticks.
+WINDOW_TICKS = 250
 #: Ticks left in a window when C asks for the next one (the service thread's deadline).
 LOW = 50
 #: Age [s] up to which readers share a realtime session's snapshot (a stream and a viewer
 #: at 30 Hz take one snapshot between them; an input invalidates it at once).
 SHARE_AGE = 0.012
 #: Age [s] up to which `stats()` returns its last result (they summarise ~1 s of ticks;
-#: every stream frame and viewer status line reads them).
-STATS_AGE = 0.1
+#: every stream frame and viewer status line reads them): on a fake clock (tests), and on
+#: the wall clock, where recomputing them (two sorts of 1000 values) for every third
+#: frame of every stream cost ~10 % of the event loop.
+STATS_AGE, WALL_STATS_AGE = 0.1, 0.5
 #: Longest wait [s] of the service thread between requests (it also re-checks `stop`).
 SERVICE_WAIT = 0.05
+#: The interpreter's GIL switch interval [s] while a wall-clock C runner runs (see `start`).
+SWITCH_INTERVAL = 0.001
 _NO_RELEASE = 2**63 - 1
+_DT_NS = round(DT * 1e9)
 _SLOTS = 256
 _RTF = 40
 
@@ -110,6 +119,22 @@ class Pace(ctypes.Structure):
 
 
 _READY: list[ctypes.CDLL] = []  # libraries whose runner functions have their signatures
+_SIGNAL: dict[int, ctypes.PyDLL] = {}  # the same library, called with the GIL held (below)
+
+
+def _signal_lib(lib: ctypes.CDLL) -> ctypes.PyDLL:
+    """`lib` for `ts_runner_wake` and `ts_runner_post_service` called without releasing the
+    GIL: each only signals a condition variable (no wait), and a thread that drops the GIL
+    for it has to queue for it again behind the other Python threads (a stream frame's
+    prefetch did, ~30 times a second per session). The C loop never takes the GIL."""
+    got = _SIGNAL.get(id(lib))
+    if got is None:
+        got = ctypes.PyDLL(lib._name)
+        for name in ("ts_runner_wake", "ts_runner_post_service"):
+            fn = getattr(got, name)
+            fn.restype, fn.argtypes = None, [P]
+        _SIGNAL[id(lib)] = got
+    return got
 
 
 def _lib() -> ctypes.CDLL:
@@ -123,6 +148,7 @@ def _lib() -> ctypes.CDLL:
         "ts_runner_remove": (None, [P, I64]),
         "ts_runner_lock": (None, [P, I64]),
         "ts_runner_unlock": (None, [P, I64]),
+        "ts_runner_copy": (None, [P, I64, I64, P, P, P]),
         "ts_runner_pass": (I64, [P, I64]),
         "ts_runner_loop": (None, [P, I64, I64, I64]),
         "ts_runner_wake": (None, [P]),
@@ -204,8 +230,11 @@ class CSessionRunner(SessionRunner):
         self._late_v = np.ctypeslib.as_array(self.pace.late)
         self._cost_v = np.ctypeslib.as_array(self.pace.cost)
         self.stepping = 0.0  # [s] Python stepped for it (python mode)
+        self._copy: LiveCopy | None = None  # a reader's copy of the open window's state
         super().__init__(session, clock, runner.mode, runner.clock)
         self.wlock = WindowLock(self, session.lock)
+        if not runner.fake:
+            self.stats_age = WALL_STATS_AGE
 
     # -- the window (with the session's inner lock held, depth 1) ---------------------------
     def _hold(self) -> None:
@@ -225,7 +254,7 @@ class CSessionRunner(SessionRunner):
         finally:
             if self.slot >= 0:
                 self._runner.lib.ts_runner_unlock(self._runner.core, self.slot)
-                self._runner.lib.ts_runner_wake(self._runner.core)
+                self._runner.signal.ts_runner_wake(self._runner.core)
 
     def _close(self) -> None:
         if not self._window:
@@ -251,7 +280,7 @@ class CSessionRunner(SessionRunner):
             self._pending = exc
             p.live = 0
             p.need = 1
-            self._runner.lib.ts_runner_post_service(self._runner.core)
+            self._runner.signal.ts_runner_post_service(self._runner.core)
             return
         p.python, p.s = 0, e.ptr.value
         p.low = LOW if k > LOW else 0
@@ -263,7 +292,11 @@ class CSessionRunner(SessionRunner):
         if not hasattr(self, "pace"):
             return
         p = self.pace
-        p.t0_ns = self._runner.now_ns()
+        now = self._runner.now_ns()
+        # On the wall clock every session's ticks are released on one grid of whole
+        # milliseconds: the C loop wakes once per millisecond for all of them instead of
+        # once per session (each wake-up of a sleeping thread costs ~50 us of CPU in a VM).
+        p.t0_ns = now if self._runner.fake else now - now % _DT_NS
         p.d = 0
         p.rtf_n = 0
         self._stats = None
@@ -296,7 +329,7 @@ class CSessionRunner(SessionRunner):
 
     def _notify(self) -> None:
         if self.slot >= 0:
-            self._runner.lib.ts_runner_wake(self._runner.core)
+            self._runner.signal.ts_runner_wake(self._runner.core)
 
     def live_tick(self) -> int:
         """The session's tick count now (the C state's while a window is open)."""
@@ -312,7 +345,7 @@ class CSessionRunner(SessionRunner):
 
     def prefetch(self) -> None:
         self._wanted = True
-        self._runner.lib.ts_runner_post_service(self._runner.core)
+        self._runner.signal.ts_runner_post_service(self._runner.core)
 
     def _fresh(self, max_age: float, min_tick: int | None) -> Any:
         cached = self._snap
@@ -325,6 +358,26 @@ class CSessionRunner(SessionRunner):
         if young or cached[1] == tick:
             return cached[3]
         return None
+
+    def _take(self) -> Any:
+        """Take and cache a snapshot now (with `_snap_lock` held). While a window is open
+        C's state is copied (`LiveCopy`: the slot held only for the `memcpy`s) instead of
+        closing the window: the Python objects stay as they are, C goes on."""
+        e = getattr(self.session, "_engine", None)
+        if e is None or not self._window or self.slot < 0:
+            return super()._take()
+        now, gen = self.timebase.monotonic(), self._gen
+        if self._copy is None or self._copy.e is not e:
+            self._copy = LiveCopy(e)
+        lib, core, slot = self._runner.lib, self._runner.core, self.slot
+        live = self._copy.take(lambda n, src, dst, size: lib.ts_runner_copy(core, slot, n, src, dst, size))
+        if live is None or not self._window:  # a fault or script in it, or closed meanwhile
+            return super()._take()
+        snap = self.session.build_snapshot(live)  # type: ignore[attr-defined]
+        self._snap = (now, snap.tick, gen, snap)
+        self._wanted = False
+        self._published.notify_all()
+        return snap
 
     # -- service (the service thread, or the pass of a fake-clock test) ---------------------
     def _service(self) -> None:
@@ -376,12 +429,14 @@ class CRunner:
         if batch < 1:
             raise ValueError(f"batch must be >= 1 tick, got {batch}")
         self.lib = _lib()
+        self.signal = _signal_lib(self.lib)
         self.name, self.batch, self.max_lag, self.mode = name, batch, max_lag, mode
         self.clock = clock
         self.policy: Policy = priority
         self.index = index
         self.priority: str | None = None
         self.fake = clock is not WALL
+        self.died: str | None = None  # why a thread of the worker ended unexpectedly (`_died`)
         ladder = (ctypes.c_double * len(_LADDER_S))(*_LADDER_S)
         self.core = ctypes.c_void_p(self.lib.ts_runner_new(ladder, int(self.fake)))
         if not self.core.value:
@@ -468,8 +523,8 @@ class CRunner:
         return self._yields + int(self.lib.ts_runner_yields(self.core))
 
     def _kick(self) -> None:
-        self.lib.ts_runner_wake(self.core)
-        self.lib.ts_runner_post_service(self.core)
+        self.signal.ts_runner_wake(self.core)
+        self.signal.ts_runner_post_service(self.core)
         self._wake.set()
 
     # -- threads ----------------------------------------------------------------------------
@@ -484,6 +539,11 @@ class CRunner:
             targets = [(self._fake_loop, self.name)]
         else:
             targets = [(self._c_loop, self.name), (self._service_loop, f"{self.name}-service")]
+            # A thread that holds a session's slot (a window being closed and opened) and
+            # is made to wait for the GIL keeps C from that session until it gets it back:
+            # at most the switch interval. Python's 5 ms would make ticks late; 1 ms does not.
+            if sys.getswitchinterval() > SWITCH_INTERVAL:
+                sys.setswitchinterval(SWITCH_INTERVAL)
         self._threads = [threading.Thread(target=f, name=n, daemon=True) for f, n in targets]
         for t in self._threads:
             t.start()
@@ -502,22 +562,58 @@ class CRunner:
             h.priority = self.priority
 
     def _c_loop(self) -> None:
-        self._granted()
-        log.info("runner %s (C loop): priority %s", self.name, self.priority)
-        ns = 1_000_000_000
-        self.lib.ts_runner_loop(self.core, round(IDLE_WAIT * ns), round(SATURATED * ns), round(YIELD * ns))
+        why = "its 1 kHz loop returned"
+        try:
+            self._granted()
+            log.info("runner %s (C loop): priority %s", self.name, self.priority)
+            ns = 1_000_000_000
+            self.lib.ts_runner_loop(
+                self.core, round(IDLE_WAIT * ns), round(SATURATED * ns), round(YIELD * ns)
+            )
+        except BaseException as exc:
+            why = f"its 1 kHz loop failed: {exc!r}"
+            raise
+        finally:
+            if not self._stop.is_set():
+                self._died(why)
 
     def _service_loop(self) -> None:
-        raise_priority(self.policy)
-        wait = round(SERVICE_WAIT * 1e9)
-        while not self._stop.is_set():
-            self.lib.ts_runner_wait_service(self.core, wait)  # without the GIL
-            if self._stop.is_set():
-                break
+        why = "its service thread returned"
+        try:
+            raise_priority(self.policy)
+            wait = round(SERVICE_WAIT * 1e9)
+            while not self._stop.is_set():
+                self.lib.ts_runner_wait_service(self.core, wait)  # without the GIL
+                if self._stop.is_set():
+                    break
+                try:
+                    self.service()
+                except Exception:  # a bug here must not stop the worker's other sessions
+                    log.exception("runner %s: service failed", self.name)
+        except BaseException as exc:
+            why = f"its service thread failed: {exc!r}"
+            raise
+        finally:
+            if not self._stop.is_set():
+                self._died(why)
+
+    def _died(self, why: str) -> None:
+        """A thread of this worker ended while the worker runs: none of its sessions steps
+        any more. Each is faulted with the reason (status "faulted", `stats()["error"]`);
+        the sessions of the other workers go on. Called by the thread that ended."""
+        if self.died is not None:
+            return
+        self.died = f"runner {self.name} stopped: {why}"
+        log.error("%s; faulting its %d sessions", self.died, len(self._handles))
+        self._stop.set()
+        self.lib.ts_runner_stop(self.core)  # the worker's other thread ends too
+        for h in self._handles:
             try:
-                self.service()
-            except Exception:  # a bug here must not stop the worker's other sessions
-                log.exception("runner %s: service failed", self.name)
+                with h.lock, h.session.lock:  # the C loop is gone: the slots are free
+                    h.session._trip(self.died)  # type: ignore[attr-defined]
+                    h._fail(RuntimeError(self.died), "worker stopped")
+            except Exception:
+                log.exception("could not fault session of %s", self.name)
 
     def _fake_loop(self) -> None:
         self._granted()
