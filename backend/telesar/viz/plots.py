@@ -69,13 +69,15 @@ class TelemetryTail:
         charted signals or None), counted as `Session.telemetry_since` does (a count below
         the last means a reset: the rows since it).
 
-        Read without the session lock: every lock taken from outside pauses the session's
-        compiled ticks (`telesar.engine.crunner.WindowLock`), and the ring is only appended
-        to: the rows below `count` are complete (the count is published after its rows:
-        by the Python tick under the GIL, by the C runner when a window closes, at least
-        at every snapshot) and stay so until the ring wraps, so at most half the ring
-        (>= 5 s of ticks at 10 s of telemetry) behind the count is read. A reset during the
-        read (the count falls) drops it."""
+        Read without the session lock: a lock taken from outside closes and reopens the
+        C runner's window of ticks (`telesar.engine.crunner.WindowLock`), and the ring is
+        only appended to: the rows below `count` are complete (the count is published
+        after its rows: by the Python tick, by the C runner when a window closes, at
+        least every ~0.25 s of ticks and at every input) and stay so until the ring
+        wraps, so at most half the ring (>= 5 s of ticks at 10 s of telemetry) behind the
+        count is read. The charts may so trail the status line's sim time by up to a
+        window. A reset during the read (the count falls) drops it.
+        """
         tl, seen = self.session.telemetry, self._count
         count = tl.count
         new = min(count - (seen if count >= seen else 0), tl.capacity // 2, self.capacity * self.block)
