@@ -25,7 +25,10 @@ Figures (`--json` prints one JSON object):
   of its rate and every viewer that share of 30 fps;
 - `rest_step_rtf`: simulated seconds per wall second of POST /step on a manual session,
   through a server whose default session runs in real time beside it.
-Sessions use the compiled engine when the server offers it (`engine` on POST
+Each trial also prints `loop_cpu_ms_per_frame` (CPU of the server's event-loop thread per
+frame its clients got), `server_cpu_cores` (the server's CPU time over wall time) and
+`client_errors` (connections that failed or ended). Sessions use the compiled engine when
+the server offers it (`engine` on POST
 /api/sessions), else the server's default; `engine` in the output says which.
 
     python benchmarks/sessions.py [--json] [--quick] [--only sessions|viewer|rest]
@@ -62,15 +65,20 @@ class Counter:
     def __init__(self, url: str, viser: bool = False) -> None:
         self.url, self.viser = url, viser
         self.frames = 0
+        self.error: str | None = None  # why the connection ended, if it did
         self.task = asyncio.create_task(self.run())
 
     async def run(self) -> None:
         protocols = [SUBPROTOCOL] if self.viser else None
-        async with connect(self.url, max_size=None, compression=None, subprotocols=protocols) as ws:  # type: ignore[arg-type]
-            if self.viser:  # a connection becomes a viser client once it sends its camera
-                await ws.send(encode(camera_message((2.0, 0.0, 0.5))))
-            async for _ in ws:
-                self.frames += 1
+        try:
+            async with connect(self.url, max_size=None, compression=None, subprotocols=protocols) as ws:  # type: ignore[arg-type]
+                if self.viser:  # a connection becomes a viser client once it sends its camera
+                    await ws.send(encode(camera_message((2.0, 0.0, 0.5))))
+                async for _ in ws:
+                    self.frames += 1
+            self.error = "closed by the server"
+        except Exception as exc:  # counted in the trial (`client_errors`), not lost in a task
+            self.error = repr(exc)[:200]
 
     async def close(self) -> None:
         self.task.cancel()
@@ -193,6 +201,10 @@ class Fleet:
         }
         if self.viewer:
             out["min_viewer_fps"] = round(min(r[1] for r in rates), 2)
+        errors = [c.error for cs in self.clients.values() for c in cs if c.error is not None]
+        out["client_errors"] = len(errors)
+        if errors:
+            out["client_error"] = errors[0]
         cpu1 = self.cpu_s()
         if cpu0 is not None and cpu1 is not None:
             frames = sum(
