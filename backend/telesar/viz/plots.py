@@ -45,14 +45,12 @@ class TelemetryTail:
 
     def pull(self) -> bool:
         """Read new telemetry rows; True if the window changed."""
-        count, rows = self.session.telemetry_since(self._count, self.capacity * self.block)
+        count, block = self._read()
         if count < self._count:  # the session was reset
             self.clear()
         self._count = count
-        if rows is None:
+        if block is None:
             return False
-        new = len(rows["t"])
-        block = np.concatenate([rows[name].reshape(new, -1) for name in _FIELDS], axis=1)
         t = self.slices["t"].start
         last = self._partial if len(self._partial) else self.data
         if len(last) and block[0, t] < last[-1, t]:  # reset, then ticked past the old count
@@ -65,6 +63,30 @@ class TelemetryTail:
         means = raw[:n].reshape(-1, self.block, raw.shape[1]).mean(axis=1)
         self.data = np.concatenate([self.data, means])[-self.capacity :]
         return True
+
+    def _read(self) -> tuple[int, Array | None]:
+        """(rows written so far, the rows added since the last read as one block of the
+        charted signals or None), counted as `Session.telemetry_since` does (a count below
+        the last means a reset: the rows since it).
+
+        Read without the session lock: a lock taken from outside closes and reopens the
+        C runner's window of ticks (`telesar.engine.crunner.WindowLock`), and the ring is
+        only appended to: the rows below `count` are complete (the count is published
+        after its rows: by the Python tick, by the C runner when a window closes, at
+        least every ~0.25 s of ticks and at every input) and stay so until the ring
+        wraps, so at most half the ring (>= 5 s of ticks at 10 s of telemetry) behind the
+        count is read. The charts may so trail the status line's sim time by up to a
+        window. A reset during the read (the count falls) drops it.
+        """
+        tl, seen = self.session.telemetry, self._count
+        count = tl.count
+        new = min(count - (seen if count >= seen else 0), tl.capacity // 2, self.capacity * self.block)
+        if new <= 0:
+            return count, None
+        block = tl.columns(new, _FIELDS, end=count)
+        if tl.count < count:  # reset meanwhile: what was read may be cleared rows
+            return tl.count, None
+        return count, block
 
     def clear(self) -> None:
         self.data, self._partial = self.data[:0], self._partial[:0]

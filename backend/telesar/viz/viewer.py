@@ -45,7 +45,7 @@ from telesar.viz.head import HeadView
 from telesar.viz.insight import Insight
 from telesar.viz.overlays import F_E_COLOR, F_O_COLOR, ForceArrow, Ghost
 from telesar.viz.plots import Plots
-from telesar.viz.scene import POSE_TOLERANCE, WorldView
+from telesar.viz.scene import POSE_TOLERANCE, PoseSender, WorldView
 from telesar.viz.state import Synced, require_undriven
 from telesar.viz.target import HandTarget
 
@@ -62,6 +62,11 @@ MIN_FRAME_INTERVAL = 0.002
 ALPHA_REFRESH = 1.0
 #: Interval [s] at which the runner's stats are re-read for the status line.
 STATS_INTERVAL = 0.25
+#: A frame queued sooner than this [s] after the previous one is flushed: viser holds back
+#: the window after one it sent for up to 1/60 s (`AsyncMessageBuffer.window_duration_sec`)
+#: unless flushed; a frame a period later goes out at once without (one event-loop
+#: wake-up per frame instead of two).
+FLUSH_WITHIN = 0.025
 #: How long [s] a rejected input stays in the status line.
 REJECTION_SHOWN = 10.0
 
@@ -154,6 +159,8 @@ class SessionViewer:
         self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="telesar-viewer-cmd")
         self._thread: threading.Thread | None = None
         self.frames = 0  # frames sent
+        self._ticks = (0, 0)  # snapshot ticks of the last two frames
+        self._sent = -math.inf  # perf_counter [s] when the last frame was queued
         #: (perf_counter [s] at snapshot, at flush, snapshot tick) of recent frames.
         self.frame_log: deque[tuple[float, float, int]] = deque(maxlen=4096)
         self._build()
@@ -177,6 +184,7 @@ class SessionViewer:
             else:
                 root, offset, label = "/remote", self.options.remote_offset, "remote site: slave arm"
             self.views.append(WorldView(server, w.model, root, offset, label, key=w.scene))
+        self.poses = PoseSender.of(server)
         self.op_view = next(v for v, w in zip(self.views, rig.worlds, strict=True) if w is op_world)
         self.remote_view = next(v for v, w in zip(self.views, rig.worlds, strict=True) if w is rig.remote)
         self._master_site = rig.master.binding.wrist_site
@@ -356,7 +364,14 @@ class SessionViewer:
         """Send one frame of the shared snapshot, taken at tick `min_tick` or later (the
         frame thread calls this at `fps`)."""
         t0 = time.perf_counter()
-        snap = self.controls.snapshot(min_tick=min_tick)
+        fresh, ticks = min_tick, self._ticks
+        if fresh is None and ticks[1] > ticks[0]:
+            fresh = ticks[1] + 1  # ticking: never show a state twice (motion at fps)
+        # A snapshot up to a frame old is shown: the one the state stream took (each one
+        # taken pauses the session's ticks and costs ~0.3 ms of the GIL), unless the last
+        # frame showed it; a drag's response frame asks for its tick (`min_tick`).
+        snap = self.controls.snapshot(max_age=1.0 / self.options.fps, min_tick=fresh)
+        self._ticks = (ticks[1], snap.tick)
         with self._lock:
             reset, self._reset_seen = self._reset_seen, False
         now = time.monotonic()
@@ -368,7 +383,10 @@ class SessionViewer:
             self._next_plot = now + 1.0 / self.options.plot_hz
             plots = self.plots.pull() or plots
         self._apply(snap, alpha, plots, reset)
-        self.server.flush()
+        sent = time.perf_counter()
+        if sent - self._sent < FLUSH_WITHIN:
+            self.server.flush()
+        self._sent = sent
         self.frames += 1
         self.frame_log.append((t0, time.perf_counter(), snap.tick))
 
@@ -387,7 +405,7 @@ class SessionViewer:
             self.target.sync_to(snap)
             self.plots.tail.clear()
         status = format_status(snap, stats, paused, self.panel.estop_latched, rejection)
-        with self.server.atomic():
+        with self.server.atomic(), self.poses.batch():  # the frame's poses queued at once
             # The status (with the sim time) first: a client that reads a frame in order
             # knows the tick of the poses that follow.
             send_markdown(self.panel.status, status)  # every frame: the sim time changes
@@ -429,13 +447,13 @@ class SessionViewer:
 
     def _overlays(self, snap: Snapshot) -> None:
         op, rem = self.op_view, self.remote_view
-        xpos, xquat = snap.bodies[op.key]
-        self.f_o.update(op.site_pose(self._master_site, xpos, xquat)[0], snap.F_o)
-        xpos, xquat = snap.bodies[rem.key]
-        self.f_e.update(rem.site_pose(self._slave_site, xpos, xquat)[0], snap.F_e)
+        op_bodies, rem_bodies = snap.bodies[op.key], snap.bodies[rem.key]
+        # The grip and wrist points are computed only for an arrow that is drawn.
+        self.f_o.update(lambda: op.site_pose(self._master_site, *op_bodies)[0], snap.F_o)
+        self.f_e.update(lambda: rem.site_pose(self._slave_site, *rem_bodies)[0], snap.F_e)
         p = snap.target_position
         if np.abs(p - self.smoothed.position).max() > POSE_TOLERANCE:
-            self.op_view.poses.send(self.smoothed, p)
+            self.poses.send(self.smoothed, p)
         if self.ghost is not None:
             self.ghost.update(snap.operator_q)
         self.insight.update(snap)  # explanations, joint highlights, recordings
