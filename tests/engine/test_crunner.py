@@ -310,3 +310,22 @@ def test_a_worker_whose_loop_ends_faults_its_sessions_and_the_others_go_on() -> 
     finally:
         a.stop()
         b.stop()
+
+
+def test_a_slot_held_by_python_is_looked_at_again_soon() -> None:
+    """A pass that finds a session's slot held (a reader copying its state, a window lock)
+    comes back to it within TS_RETRY_NS instead of sleeping until the next release of
+    the others or the idle wait: a reader's copy does not wake the loop, and with one
+    session per worker the loop slept 200 ms and dropped the ticks (slipped)."""
+    clock = FakeClock()
+    r = _runner(clock)
+    h = r.add(Session(SessionConfig(engine="compiled", seed=1)))
+    r.cycle()
+    now = clock.monotonic()
+    r.lib.ts_runner_lock(r.core, h.slot)
+    try:
+        nxt = r.run_pass()
+    finally:
+        r.lib.ts_runner_unlock(r.core, h.slot)
+    assert 0 < nxt - now <= 1e-4 + 1e-9
+    r.remove(h)

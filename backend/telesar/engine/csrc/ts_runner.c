@@ -179,7 +179,13 @@ int64_t ts_runner_pass(ts_runner *r, int64_t now) {
   int64_t start = r->fake ? now : ts_monotonic_ns(), next = INT64_MAX, ask = 0;
   int64_t n = r->nslots;
   for (int64_t i = 0; i < n; i++) {
-    if (pthread_mutex_trylock(&r->mu[i]) != 0) continue; /* Python holds it: next pass */
+    if (pthread_mutex_trylock(&r->mu[i]) != 0) {
+      /* Python holds it (a window lock, a reader's copy): look again soon. Not all of
+       * its holders wake the loop when they let go, and this session's release may be
+       * the only one: without this the loop would sleep the idle wait (200 ms). */
+      if (next > now + TS_RETRY_NS) next = now + TS_RETRY_NS;
+      continue;
+    }
     ts_pace *p = r->slot[i];
     if (!p || !p->live) {
       pthread_mutex_unlock(&r->mu[i]);
