@@ -62,11 +62,6 @@ MIN_FRAME_INTERVAL = 0.002
 ALPHA_REFRESH = 1.0
 #: Interval [s] at which the runner's stats are re-read for the status line.
 STATS_INTERVAL = 0.25
-#: A frame queued sooner than this [s] after the previous one is flushed: viser holds back
-#: the window after one it sent for up to 1/60 s (`AsyncMessageBuffer.window_duration_sec`)
-#: unless flushed; a frame a period later goes out at once without (one event-loop
-#: wake-up per frame instead of two).
-FLUSH_WITHIN = 0.025
 #: How long [s] a rejected input stays in the status line.
 REJECTION_SHOWN = 10.0
 
@@ -160,7 +155,6 @@ class SessionViewer:
         self._thread: threading.Thread | None = None
         self.frames = 0  # frames sent
         self._ticks = (0, 0)  # snapshot ticks of the last two frames
-        self._sent = -math.inf  # perf_counter [s] when the last frame was queued
         #: (perf_counter [s] at snapshot, at flush, snapshot tick) of recent frames.
         self.frame_log: deque[tuple[float, float, int]] = deque(maxlen=4096)
         self._build()
@@ -383,10 +377,7 @@ class SessionViewer:
             self._next_plot = now + 1.0 / self.options.plot_hz
             plots = self.plots.pull() or plots
         self._apply(snap, alpha, plots, reset)
-        sent = time.perf_counter()
-        if sent - self._sent < FLUSH_WITHIN:
-            self.server.flush()
-        self._sent = sent
+        self.server.flush()
         self.frames += 1
         self.frame_log.append((t0, time.perf_counter(), snap.tick))
 
