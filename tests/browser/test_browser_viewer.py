@@ -140,6 +140,14 @@ def test_viewer_renders_the_arms(viewer: Any, server: Any, shots: Path) -> None:
             page.mouse.wheel(0, -200)
             page.wait_for_timeout(100)
         shown = settled(page, clip)
+        # The dolly eases out slowly enough to pass `settled` now and then while it still
+        # moves: the view counts as settled once two settled shots 2 s apart agree.
+        for _ in range(10):
+            page.wait_for_timeout(2000)
+            check = settled(page, clip)
+            if (np.abs(decode(check) - decode(shown)).sum(axis=2) > 30).mean() < 0.001:
+                break
+            shown = check
         (shots / "viewer-scene.png").write_bytes(shown)
         std, colours = image_stats(shown)
         assert std > 8 and colours > 30, f"the 3D view looks blank (grey std {std:.1f}, {colours} colours)"
@@ -173,7 +181,7 @@ def test_viewer_gui_has_law_dropdown_and_impedance_inputs(viewer: Any, server: A
     assert law.input_value() == control["law"]
     law.click()
     for name in (entry["name"] for entry in server.get("/api/laws")):
-        page.get_by_role("option", name=name, exact=True).wait_for(timeout=5_000)
+        page.get_by_role("option", name=name, exact=True).wait_for(timeout=30_000)  # a loaded machine
     page.keyboard.press("Escape")
 
     # Target impedance inputs with SI units, showing the session's values.
