@@ -15,12 +15,15 @@ boundary (`telesar.engine.batch.open_window`), at most `WINDOW` ticks, with thei
 channel delivery drawn. Python looks at a session only when
 - the window runs low (`LOW` ticks left: the next one is prepared before C runs out), ends,
   or a tick trips a fault (C asks; the service thread answers);
-- any Python code takes `session.lock` (an input, an e-stop, a snapshot, a telemetry read):
-  the session's lock is a `WindowLock`, which holds the slot's C mutex (C skips the session
+- any Python code takes `session.lock` (an input, an e-stop, a telemetry read): the
+  session's lock is a `WindowLock`, which holds the slot's C mutex (C skips the session
   meanwhile), closes the open window (`sync_out`, the rng rewound to the ticks used, a
   fault reported, a state recorded) so the Python objects are current, and on release opens
   the next window. So every reader and input path of a Session works unchanged, and a run
   is tick for tick the one `Session.step` gives (the tests compare them bit for bit).
+  A snapshot does not take it: while a window is open it copies the C state in one
+  GIL-free `ts_runner_copy` (`CSessionRunner._take`, `compiled.LiveCopy`) and the window
+  stays open.
 - the session is one the C tick does not run (the Python engine, or a batch the compiled
   engine hands to the Python tick, `CompiledEngine.supported()`): C paces it and asks the
   service thread to step its released ticks (as `Runner` does).
