@@ -182,9 +182,17 @@ def test_webxr_immersive_session_draws_both_eyes_from_the_headset(server: Any, b
         # The eyes are the headset's IPD apart, at the robot head (remote frame: y left, z up).
         assert np.linalg.norm(left - right) == pytest.approx(0.063, abs=1e-6)
         assert left[1] > right[1]
-        head = _head(server, sid)
-        centre = (np.asarray(head["left"]["position"]) + np.asarray(head["right"]["position"])) / 2
-        assert np.linalg.norm((left + right) / 2 - centre) < 0.01
+
+        def eyes_at_head() -> bool:
+            # The page's last head frame and a later state read agree once the head stops
+            # (it may still be settling from its start pose; on a busy machine frames lag).
+            now = page.evaluate("() => window.__hmd.xrViews()")
+            a, b = (np.asarray(v["position"]) for v in now)
+            head = _head(server, sid)
+            centre = (np.asarray(head["left"]["position"]) + np.asarray(head["right"]["position"])) / 2
+            return bool(np.linalg.norm((a + b) / 2 - centre) < 0.01)
+
+        wait_until(eyes_at_head, 30, "the XR eyes at the robot head's eyes")
         # Level and straight ahead: both eyes look along the remote +x; the robot head follows.
         for v in views:
             assert v["forward"] == pytest.approx([1.0, 0.0, 0.0], abs=1e-6)
