@@ -43,6 +43,7 @@ import logging
 import sys
 import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -550,7 +551,10 @@ class CRunner:
         if self.fake:
             targets = [(self._fake_loop, self.name)]
         else:
-            targets = [(self._c_loop, self.name), (self._service_loop, f"{self.name}-service")]
+            targets = [
+                (lambda: self._watched("1 kHz loop", self._c_loop), self.name),
+                (lambda: self._watched("service thread", self._service_loop), f"{self.name}-service"),
+            ]
             # A thread that holds a session's slot (a window being closed and opened) and
             # is made to wait for the GIL keeps C from that session until it gets it back:
             # at most the switch interval. Python's 5 ms would make ticks late; 1 ms does not.
@@ -573,41 +577,36 @@ class CRunner:
         for h in self._handles:
             h.priority = self.priority
 
-    def _c_loop(self) -> None:
-        why = "its 1 kHz loop returned"
+    def _watched(self, what: str, body: Callable[[], None]) -> None:
+        """Run `body`, the body of one of this worker's threads (`what`); if it ends while
+        the worker runs (returns or raises), the worker's sessions are faulted (`_died`)."""
+        why = f"its {what} returned"
         try:
-            self._granted()
-            log.info("runner %s (C loop): priority %s", self.name, self.priority)
-            ns = 1_000_000_000
-            self.lib.ts_runner_loop(
-                self.core, round(IDLE_WAIT * ns), round(SATURATED * ns), round(YIELD * ns)
-            )
+            body()
         except BaseException as exc:
-            why = f"its 1 kHz loop failed: {exc!r}"
+            why = f"its {what} failed: {exc!r}"
             raise
         finally:
             if not self._stop.is_set():
                 self._died(why)
 
+    def _c_loop(self) -> None:
+        self._granted()
+        log.info("runner %s (C loop): priority %s", self.name, self.priority)
+        ns = 1_000_000_000
+        self.lib.ts_runner_loop(self.core, round(IDLE_WAIT * ns), round(SATURATED * ns), round(YIELD * ns))
+
     def _service_loop(self) -> None:
-        why = "its service thread returned"
-        try:
-            raise_priority(self.policy)
-            wait = round(SERVICE_WAIT * 1e9)
-            while not self._stop.is_set():
-                self.lib.ts_runner_wait_service(self.core, wait)  # without the GIL
-                if self._stop.is_set():
-                    break
-                try:
-                    self.service()
-                except Exception:  # a bug here must not stop the worker's other sessions
-                    log.exception("runner %s: service failed", self.name)
-        except BaseException as exc:
-            why = f"its service thread failed: {exc!r}"
-            raise
-        finally:
-            if not self._stop.is_set():
-                self._died(why)
+        raise_priority(self.policy)
+        wait = round(SERVICE_WAIT * 1e9)
+        while not self._stop.is_set():
+            self.lib.ts_runner_wait_service(self.core, wait)  # without the GIL
+            if self._stop.is_set():
+                break
+            try:
+                self.service()
+            except Exception:  # a bug here must not stop the worker's other sessions
+                log.exception("runner %s: service failed", self.name)
 
     def _died(self, why: str) -> None:
         """A thread of this worker ended while the worker runs: none of its sessions steps
