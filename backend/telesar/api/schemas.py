@@ -440,6 +440,17 @@ class Telemetry(_Response):
     data: dict[str, list[Any]] = Field(description="signal name -> rows")
 
 
+class ViewerStall(_Response):
+    """A connected 3D viewer that has got no frame for a while (logged by the server)."""
+
+    session: str = Field(description="session id")
+    client: int | None = Field(
+        description="viser client id, or null: the viewer's frame thread sends no frames at all"
+    )
+    silent_s: float = Field(description="time since the client's last frame, or since it connected [s]")
+    pending_messages: int = Field(description="scene messages queued since the last one it was sent")
+
+
 class Health(_Response):
     status: Literal["ok"] = Field(description="ok while the server runs")
     version: str = Field(description="telesar version")
@@ -453,6 +464,10 @@ class Health(_Response):
     )
     loop_lag_ms: float = Field(
         description="worst lateness of the server's event loop over the last second [ms] (telesar.api.looplag)"
+    )
+    viewer_stalls: list[ViewerStall] = Field(
+        default_factory=list,
+        description="connected 3D viewers that get no frames (telesar.viz.liveness); empty when all do",
     )
 
 

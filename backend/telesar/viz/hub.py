@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import threading
 from dataclasses import dataclass
+from typing import Any
 
 import viser
 
@@ -50,7 +51,9 @@ class ViewerHub:
             guard.register(server.get_port())
             guard.harden(server)
             try:
-                viewer = SessionViewer(server, session, controls, self.options).start()
+                viewer = SessionViewer(server, session, controls, self.options)
+                viewer.liveness.label = session_id
+                viewer.start()
                 viewer.head_view.link(session_id)  # the HMD page of this session
             except BaseException:
                 guard.unregister(server.get_port())
@@ -83,6 +86,13 @@ class ViewerHub:
         with self._lock:
             entry = self._entries.get(session_id)
             return None if entry is None else entry.viewer
+
+    def stalls(self) -> list[dict[str, Any]]:
+        """Viewers that get no frames while connected (`telesar.viz.liveness`), each with
+        its `session`; logged when a stall starts and ends."""
+        with self._lock:
+            entries = list(self._entries.items())
+        return [{"session": sid, **s.as_dict()} for sid, e in entries for s in e.viewer.liveness.check()]
 
     def session_ids(self) -> list[str]:
         with self._lock:

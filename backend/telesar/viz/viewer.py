@@ -43,6 +43,7 @@ from telesar.sim.snapshot import Snapshot
 from telesar.viz.gui import ControlPanel, send_markdown
 from telesar.viz.head import HeadView
 from telesar.viz.insight import Insight
+from telesar.viz.liveness import Liveness
 from telesar.viz.overlays import F_E_COLOR, F_O_COLOR, ForceArrow, Ghost
 from telesar.viz.plots import Plots
 from telesar.viz.scene import POSE_TOLERANCE, PoseSender, WorldView
@@ -64,6 +65,8 @@ ALPHA_REFRESH = 1.0
 STATS_INTERVAL = 0.25
 #: How long [s] a rejected input stays in the status line.
 REJECTION_SHOWN = 10.0
+#: Interval [s] at which the frame thread checks that its clients get frames.
+LIVENESS_INTERVAL = 1.0
 
 
 @dataclass(frozen=True)
@@ -157,6 +160,8 @@ class SessionViewer:
         self._ticks = (0, 0)  # snapshot ticks of the last two frames
         #: (perf_counter [s] at snapshot, at flush, snapshot tick) of recent frames.
         self.frame_log: deque[tuple[float, float, int]] = deque(maxlen=4096)
+        #: Stalls of this viewer's clients and frame thread (`telesar.viz.liveness`).
+        self.liveness = Liveness(server, controls.live_tick)
         self._build()
         session.listeners.append(self._on_session_event)
         server.on_client_disconnect(self._on_disconnect)
@@ -320,11 +325,18 @@ class SessionViewer:
         period = 1.0 / self.options.fps
         next_frame = time.perf_counter() + period
         last = 0.0
+        next_check = time.monotonic() + LIVENESS_INTERVAL
         while not self._stopping:
             self._wake.wait(max(0.0, next_frame - time.perf_counter()))
             if self._stopping:
                 break
             self._wake.clear()
+            if time.monotonic() >= next_check:  # logs a client that gets no frames
+                next_check = time.monotonic() + LIVENESS_INTERVAL
+                try:
+                    self.liveness.check()
+                except Exception:
+                    log.exception("viewer liveness check failed")
             gap = MIN_FRAME_INTERVAL - (time.perf_counter() - last)
             if gap > 0:
                 time.sleep(gap)
@@ -379,6 +391,7 @@ class SessionViewer:
         self._apply(snap, alpha, plots, reset)
         self.server.flush()
         self.frames += 1
+        self.liveness.frame_sent(snap.tick)
         self.frame_log.append((t0, time.perf_counter(), snap.tick))
 
     def _apply(

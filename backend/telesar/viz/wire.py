@@ -29,6 +29,8 @@ import time
 from collections import OrderedDict
 from typing import Any
 
+from telesar.viz import liveness, wake
+
 #: Encoded windows kept per buffer (a client more frames behind encodes its own).
 CACHE_WINDOWS = 8
 
@@ -219,9 +221,15 @@ def cache_of(buffer: Any) -> WindowCache:
 async def _shared_producer(
     websocket: Any, buffer: Any, client_id: int, backlog_done_message: Any = None
 ) -> None:
-    """viser's `_message_producer` with the encoding shared through `cache_of(buffer)`."""
+    """viser's `_message_producer` with the encoding shared through `cache_of(buffer)`,
+    a wake-up no other thread can lose (`telesar.viz.wake`) and, for the broadcast
+    buffer, the client's deliveries recorded (`telesar.viz.liveness`)."""
+    wake.harden(buffer)  # on the loop, before the generator first waits
     windows = buffer.window_generator(client_id, backlog_done_message=backlog_done_message)
     cache = cache_of(buffer)
+    record = liveness.Delivery(time.monotonic()) if buffer.persistent_messages else None
+    if record is not None:
+        liveness.deliveries(buffer)[client_id] = record
     try:
         while not buffer.done:
             try:
@@ -229,7 +237,12 @@ async def _shared_producer(
             except StopAsyncIteration:
                 break
             await websocket.send(cache.frame(outgoing))
+            if record is not None:
+                record.last = time.monotonic()
+                record.windows += 1
     finally:
+        if record is not None:
+            liveness.deliveries(buffer).pop(client_id, None)
         # As viser's producer: close the generator now so its cursor and flush waiter go.
         await windows.aclose()
 

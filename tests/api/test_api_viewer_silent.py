@@ -1,0 +1,147 @@
+"""The silent viewer: a viewer connected through the relay keeps getting frames after its
+session's frame thread pushes a frame in the middle of viser's wait for new messages, and
+a viewer whose frames stop reaching a connected client is reported.
+
+The failing interleaving is forced, not waited for: viser's window generator of the
+broadcast buffer checks `message_event` (unset), then registers its waiter; a push from
+another thread between the two used to set the flag without waking anybody, and every
+later wake-up saw the flag already set and did nothing, so that client got no frame again
+while its connection stayed open. The test runs a push at exactly that point.
+"""
+
+from __future__ import annotations
+
+import collections
+import threading
+import time
+from collections.abc import Callable, Iterator
+from typing import Any
+
+import httpx
+import msgpack
+import pytest
+import viser
+from viser_wire import camera_message
+from websockets.sync.client import ClientConnection, connect
+from websockets.typing import Subprotocol
+
+from telesar.api.app import create_app
+from telesar.config import Settings
+
+pytest.importorskip("telesar.viz.hub")
+
+#: Liveness timeouts [s] of this test (generous: a busy machine delays frames, never
+#: for this long; nothing here asserts how fast a frame comes).
+PATIENCE = 20.0
+
+
+@pytest.fixture(scope="module")
+def real(start_server: Callable[[Any], Any]) -> tuple[Any, Any]:
+    """A real server with the real hub and the default (realtime) session."""
+    app = create_app(Settings(viewer=True, default_session=True))
+    server = start_server(app)
+    return server, server.server.config.app.state.manager.hub
+
+
+@pytest.fixture()
+def viewer_ws(real: tuple[Any, Any]) -> Iterator[ClientConnection]:
+    server, _ = real
+    with connect(
+        f"{server.ws_url}/viewer/default",
+        subprotocols=[Subprotocol(f"viser-v{viser.__version__}")],
+        open_timeout=10,
+        max_size=None,
+    ) as ws:
+        ws.send(msgpack.packb(camera_message((2.0, 0.0, 1.0)).as_serializable_dict()))
+        yield ws
+
+
+def _frames(ws: ClientConnection, n: int) -> int:
+    """Receive `n` frames (TimeoutError if one takes longer than PATIENCE)."""
+    for _ in range(n):
+        assert isinstance(ws.recv(timeout=PATIENCE), bytes)
+    return n
+
+
+def _broadcast_buffer(hub: Any) -> Any:
+    return hub.viewer("default").server._websock_server._broadcast_buffer
+
+
+class _PushBeforeWait(collections.deque):  # type: ignore[type-arg]
+    """`asyncio.Event._waiters` that, the first time a waiter registers (on the event
+    loop, after `wait()` found the flag unset), first lets `push` run on another thread
+    and finish: the race of a frame thread's push with viser's wait, made certain."""
+
+    def __init__(self, items: Any, push: Callable[[], None]) -> None:
+        super().__init__(items)
+        self.push: Callable[[], None] | None = push
+        self.fired = threading.Event()
+
+    def append(self, item: Any) -> None:
+        push, self.push = self.push, None
+        if push is not None:
+            t = threading.Thread(target=push)
+            t.start()
+            t.join()
+            self.fired.set()
+        super().append(item)
+
+
+def test_a_push_racing_the_wait_does_not_silence_the_viewer(
+    real: tuple[Any, Any], viewer_ws: ClientConnection
+) -> None:
+    _, hub = real
+    _frames(viewer_ws, 5)  # the client's producer runs and waits between frames
+    buffer = _broadcast_buffer(hub)
+    server = hub.viewer("default").server
+    event = buffer.message_event
+    race = _PushBeforeWait(event._waiters, lambda: server.scene.add_frame("/race_probe", show_axes=False))
+    event._waiters = race
+    # The generator waits whenever it has sent all there was (between two frames).
+    assert race.fired.wait(PATIENCE), "the window generator never waited"
+    # A frame or two sent before the race may be queued in the client: 30 are not.
+    assert _frames(viewer_ws, 30) == 30  # the session's frames still arrive
+
+
+def test_health_reports_a_connected_viewer_that_gets_no_frames(
+    real: tuple[Any, Any], viewer_ws: ClientConnection
+) -> None:
+    """A client whose frames stop (here: viser's send to it never completes) while the
+    session ticks is listed in /api/health, and leaves the list once frames flow again."""
+    server, hub = real
+    _frames(viewer_ws, 3)
+    vserver = hub.viewer("default").server
+    ws_server = vserver._websock_server
+    (cid,) = ws_server._live_connections
+    conn = ws_server._live_connections[cid]
+    loop = ws_server._background_event_loop
+    release = threading.Event()
+    real_send = conn.send
+
+    async def stuck_send(message: Any, *args: Any, **kwargs: Any) -> None:
+        while not release.is_set():  # a send that does not complete (a stalled socket)
+            await __import__("asyncio").sleep(0.05)
+        await real_send(message, *args, **kwargs)
+
+    hub.viewer("default").liveness.stall_after = 1.0  # [s] of silence that count as a stall
+    loop.call_soon_threadsafe(setattr, conn, "send", stuck_send)
+
+    def stalls() -> list[dict[str, Any]]:
+        body = httpx.get(f"{server.url}/api/health", timeout=30).json()
+        return [s for s in body["viewer_stalls"] if s["session"] == "default"]
+
+    try:
+        deadline = time.monotonic() + PATIENCE
+        while not (found := stalls()):
+            assert time.monotonic() < deadline, "the stalled viewer was never reported"
+            time.sleep(0.2)
+        assert found[0]["client"] == cid
+        assert found[0]["silent_s"] >= 1.0
+        assert found[0]["pending_messages"] > 0
+    finally:
+        release.set()
+    _frames(viewer_ws, 5)
+    deadline = time.monotonic() + PATIENCE
+    while stalls():
+        assert time.monotonic() < deadline, "a viewer that gets frames again is still reported"
+        time.sleep(0.2)
