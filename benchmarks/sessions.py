@@ -22,7 +22,8 @@ Figures (`--json` prints one JSON object):
 - `sessions_with_viewer`: the same, each session also with a connected viser viewer (a
   WebSocket client of /viewer/{id}, frames counted; the server sends 30 fps);
 - a trial holds only if every stream client also got at least `--min-rate` (default 0.9)
-  of its rate and every viewer that share of 30 fps;
+  of its rate and every viewer that share of 30 fps; `viewer_stalls` counts the connected
+  viewers the server reports getting no frames (/api/health);
 - `rest_step_rtf`: simulated seconds per wall second of POST /step on a manual session,
   through a server whose default session runs in real time beside it.
 Each trial also prints `loop_cpu_ms_per_frame` (CPU of the server's event-loop thread per
@@ -201,6 +202,8 @@ class Fleet:
         }
         if self.viewer:
             out["min_viewer_fps"] = round(min(r[1] for r in rates), 2)
+            # Connected viewers the server sees getting no frames (telesar.viz.liveness).
+            out["viewer_stalls"] = len(health.get("viewer_stalls", []))
         errors = [c.error for cs in self.clients.values() for c in cs if c.error is not None]
         out["client_errors"] = len(errors)
         if errors:

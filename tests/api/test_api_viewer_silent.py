@@ -145,3 +145,40 @@ def test_health_reports_a_connected_viewer_that_gets_no_frames(
     while stalls():
         assert time.monotonic() < deadline, "a viewer that gets frames again is still reported"
         time.sleep(0.2)
+
+
+def test_health_reports_a_frame_thread_that_sends_no_frames(
+    real: tuple[Any, Any], viewer_ws: ClientConnection
+) -> None:
+    """The viewer's frame thread blocked (here: in its frame call) while a client is
+    connected and the session ticks: listed with `client` null until frames resume."""
+    server, hub = real
+    _frames(viewer_ws, 3)
+    viewer = hub.viewer("default")
+    viewer.liveness.stall_after = 1.0
+    release = threading.Event()
+    frame = viewer.frame
+
+    def blocked(*args: Any, **kwargs: Any) -> None:
+        release.wait(PATIENCE)
+        frame(*args, **kwargs)
+
+    viewer.frame = blocked
+
+    def stalls() -> list[dict[str, Any]]:
+        body = httpx.get(f"{server.url}/api/health", timeout=30).json()
+        return [s for s in body["viewer_stalls"] if s["session"] == "default" and s["client"] is None]
+
+    try:
+        deadline = time.monotonic() + PATIENCE
+        while not stalls():
+            assert time.monotonic() < deadline, "the stopped frame thread was never reported"
+            time.sleep(0.2)
+    finally:
+        viewer.frame = frame
+        release.set()
+    _frames(viewer_ws, 5)
+    deadline = time.monotonic() + PATIENCE
+    while stalls():
+        assert time.monotonic() < deadline, "a frame thread that sends again is still reported"
+        time.sleep(0.2)

@@ -64,24 +64,11 @@ class Stall:
         }
 
 
-def delivery_stalls(buffer: Any, now: float, stall_after: float) -> list[Stall]:
-    """Clients of `buffer` (a viser broadcast buffer) with messages waiting for them and
-    no window sent for `stall_after` [s] or more (`now`: time.monotonic [s])."""
-    counter = buffer.message_counter
-    cursors = dict(buffer.generator_cursors)  # one copy: the loop thread writes it
-    out = []
-    for cid, d in list(deliveries(buffer).items()):
-        silent = now - (d.since if d.last is None else d.last)
-        pending = counter - 1 - cursors.get(cid, -1)
-        if silent >= stall_after and pending > 0:
-            out.append(Stall(cid, silent, pending))
-    return out
-
-
 class Liveness:
     """The stalls of one viewer: its viser server's clients and its frame thread.
 
-    `frame_sent(tick)` is called by the frame thread after each frame; `check()` by the
+    `frame_sent(tick)` is called by the frame thread after each frame (`idle()` for a
+    frame skipped without clients); `check()` by the
     frame thread about once a second and by whoever asks (thread-safe). `clock` is
     time.monotonic [s] unless a test injects one."""
 
@@ -98,18 +85,46 @@ class Liveness:
         self._lock = threading.Lock()
         self._last_frame = (clock(), live_tick())  # (time [s], session tick) of the last frame
         self._reported: set[int | None] = set()
+        #: client id -> (its cursor, clock [s]) when it was first seen with messages waiting.
+        self._waiting: dict[int, tuple[int, float]] = {}
 
     def frame_sent(self, tick: int) -> None:
         with self._lock:
             self._last_frame = (self.clock(), tick)
+
+    def idle(self) -> None:
+        """No client to send to (the frame thread skips the frame): nothing is late."""
+        self.frame_sent(self.live_tick())
+
+    def _delivery_stalls(self, buffer: Any, now: float) -> list[Stall]:
+        """Clients of `buffer` (viser's broadcast buffer) that have had messages waiting,
+        with no window sent, for `stall_after` or more (seen by this and earlier checks,
+        so that a client idle for long, then sent a frame, is not a stall)."""
+        counter = buffer.message_counter
+        cursors = dict(buffer.generator_cursors)  # one copy: the loop thread writes it
+        records = dict(deliveries(buffer))
+        waiting, out = {}, []
+        for cid, d in records.items():
+            cursor = cursors.get(cid, -1)
+            pending = counter - 1 - cursor
+            if pending <= 0:
+                continue
+            seen = self._waiting.get(cid)
+            since = seen[1] if seen is not None and seen[0] == cursor else now
+            waiting[cid] = (cursor, since)
+            silent = now - (d.since if d.last is None else d.last)
+            if min(silent, now - since) >= self.stall_after:
+                out.append(Stall(cid, silent, pending))
+        self._waiting = waiting
+        return out
 
     def check(self) -> list[Stall]:
         """The current stalls; a stall is logged (warning) when it starts and when it ends."""
         now = self.clock()
         clients = self.server.get_clients()
         buffer = getattr(self.server._websock_server, "_broadcast_buffer", None)
-        stalls = [] if buffer is None else delivery_stalls(buffer, now, self.stall_after)
         with self._lock:
+            stalls = [] if buffer is None else self._delivery_stalls(buffer, now)
             at, tick = self._last_frame
         if clients and now - at >= self.stall_after and self.live_tick() > tick:
             stalls.append(Stall(None, now - at, 0))

@@ -344,6 +344,7 @@ class SessionViewer:
                 # Nobody is watching: skip the frame (a connecting client gets the scene
                 # state viser keeps, then fresh frames).
                 next_frame = time.perf_counter() + period
+                self.liveness.idle()
                 continue
             with self._lock:
                 respond, self._respond_tick = self._respond_tick, None
