@@ -4,7 +4,7 @@
 Two places can stop: a client's delivery (viser's producer of the broadcast buffer for
 that client no longer sends, while messages for it pile up: see `telesar.viz.wake` for the
 one cause found) and the viewer's frame thread (no frame while a client is connected and
-the session ticks). `Deliveries` records, per client, when the producer
+the session ticks). `Delivery` records, per client, when the producer
 (`telesar.viz.wire`) last sent a window; `Liveness.check` compares that and the frame
 thread's last frame with `stall_after`, logs each stall when it starts and ends, and
 returns the current ones (`/api/health` lists them as `viewer_stalls`).
