@@ -215,6 +215,17 @@ def test_the_c_loop_steps_on_the_wall_clock_without_the_gil() -> None:
     assert st["core"] == "c" and st["ticks"] > 0
 
 
+#: Snapshot values a C reader derives itself (`ts_snapshot_derive`): held to rounding.
+_DERIVED = (
+    ".master.position",
+    ".master.wxyz",
+    ".slave.position",
+    ".slave.wxyz",
+    ".tracking_error",
+    ".target_wxyz",
+)
+
+
 def _flat(x: object, key: str = "") -> dict[str, object]:
     """Every leaf of a snapshot by its path; arrays as (dtype, shape, bytes): bit for bit."""
     import dataclasses
@@ -243,8 +254,9 @@ def test_a_snapshot_read_inside_a_window_is_the_closed_windows(
     config: SessionConfig, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """A snapshot taken while a window is open reads C's state in place (the window stays
-    open) and is, field for field and bit for bit, the snapshot `step` leaves at that tick:
-    with a goal, a head turn and a law switch arriving between the reads."""
+    open) and is, field for field and bit for bit, the snapshot `step` leaves at that tick
+    (the values C derives from the copy, `_DERIVED`, to 1e-12): with a goal, a head turn
+    and a law switch arriving between the reads."""
     clock = FakeClock()
     r = _runner(clock)
     s, ref = Session(config), Session(config)
@@ -256,6 +268,7 @@ def test_a_snapshot_read_inside_a_window_is_the_closed_windows(
         200: lambda x: x.set_control("symmetric"),
     }
     closed: list[int] = []
+    worst: dict[str, float] = {}
     read = 0
     for target in (23, 40, 57, 90, 131, 200, 260, 377):
         while h.live_tick() < target:
@@ -269,12 +282,20 @@ def test_a_snapshot_read_inside_a_window_is_the_closed_windows(
         ref.step(live.tick - ref.tick)
         a, b = _flat(live), _flat(ref.snapshot())
         assert a.keys() == b.keys()
-        assert [k for k in a if a[k] != b[k]] == [], live.tick
+        assert [k for k in a if a[k] != b[k] and k not in _DERIVED] == [], live.tick
+        # C's forward kinematics (MuJoCo) and rotation helpers against Pinocchio and numpy:
+        # the same values to rounding.
+        for k in _DERIVED:
+            got, want = (np.frombuffer(x[k][2]) for x in (a, b))
+            np.testing.assert_allclose(got, want, rtol=0, atol=1e-12, err_msg=f"{k} at {live.tick}")
+            worst[k] = max(worst.get(k, 0.0), float(np.max(np.abs(got - want))))
         read += 1
         if target in inputs:
             for x in (s, ref):
                 inputs[target](x)
     assert read == 8 and s.law.name == "symmetric"
+    assert h._copy is not None, "the reads went through C's copy"
+    print(config.scenario, "largest difference of C's derived values:", worst)
     r.remove(h)
 
 

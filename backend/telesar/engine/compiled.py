@@ -43,6 +43,7 @@ from collections.abc import Callable
 from types import SimpleNamespace
 from typing import TYPE_CHECKING, Any
 
+import mujoco
 import numpy as np
 
 from telesar.control.base import DT, ChannelFrame
@@ -58,7 +59,7 @@ from telesar.kinematics import swivel as swivel_ik
 from telesar.sim import head as head_mod
 from telesar.sim import safety as safety_mod
 from telesar.sim.operator import MAX_TARGET_SPEED
-from telesar.sim.snapshot import Live
+from telesar.sim.snapshot import ArmSnapshot, Derived, Live
 
 if TYPE_CHECKING:
     from telesar.sim.rig import Side
@@ -621,18 +622,17 @@ _FRESH = ("xpos", "xquat")
 
 class LiveCopy:
     """`Session.live()` of the state C left while a runner's window is open (the Python
-    objects lag behind it), without changing either side: the C struct and the plant
-    data it steps are copied in one call that holds the runner's slot only for the
-    `memcpy`s (`ts_runner_copy`, no Python runs meanwhile), then read here."""
+    objects lag behind it), and what `Session.derive` computes of it, without changing
+    either side: the C struct and the plant data it steps are copied, and the wrists'
+    forward kinematics, the quaternions, the tracking error and the head's readings derived
+    from the copy, in one GIL-free call that holds the runner's slot only for the `memcpy`s
+    (`ts_snapshot_take`, csrc/ts_snapshot.c); here only views of its output are made."""
 
     def __init__(self, e: CompiledEngine) -> None:
         self.e = e
-        rig = e.session.rig
+        s = e.session
+        rig = s.rig
         self.shadow = type(e.state)()
-        self.sv = _views(self.shadow)
-        self.av = [_views(self.shadow.arm[0]), _views(self.shadow.arm[1])]
-        self._tau = [self.av[i]["tau"][: e.state.arm[i].nv] for i in range(2)]
-        self._op_R33 = self.sv["op_R"].reshape(3, 3)
         src = [ctypes.addressof(e.state)]
         dst = [ctypes.addressof(self.shadow)]
         size = [ctypes.sizeof(e.state)]
@@ -655,58 +655,106 @@ class LiveCopy:
         self.src = (ctypes.c_void_p * n)(*src)
         self.dst = (ctypes.c_void_p * n)(*dst)
         self.size = (ctypes.c_int64 * n)(*size)
-        s = e.session
         qpos = [w.data.qpos.ctypes.data for w in rig.worlds]
-        # Which world's copy each arm's joints and the head are read from.
-        self._arm_world = [qpos.index(side.binding._qpos.ctypes.data) for side in (rig.master, rig.slave)]
-        self._head_world = (
-            None if s.head is None else next(k for k, w in enumerate(rig.worlds) if w is s.head.world)
-        )
+        spec = self.spec = layout.SnapSpec()
+        spec.shadow = ctypes.addressof(self.shadow)
+        # Forward kinematics on scratch data of each arm's nominal model (locked joints at
+        # their angles): the tick's own nominal data is never touched by a reader.
+        self._fk = []
+        for i, (side, nominal) in enumerate(zip((rig.master, rig.slave), e.nominal, strict=True)):
+            fk = mujoco.MjData(nominal.model)
+            fk.qpos[:] = nominal.data.qpos
+            self._fk.append(fk)
+            spec.fk[i] = fk._address
+            spec.arm_world[i] = qpos.index(side.binding._qpos.ctypes.data)
+        for k, kept in enumerate(self.kept):
+            for name in _KEPT:
+                getattr(spec, name)[k] = getattr(kept, name).ctypes.data
+        self.head = s.head
+        if s.head is not None:
+            h = s.head
+            spec.has_head = 1
+            spec.head_world = next(k for k, w in enumerate(rig.worlds) if w is h.world)
+            spec.head_qpos[:], spec.head_dof[:] = h.qpos_adr, h.dof_adr
+            spec.head_act[:], spec.head_cam[:] = h.act_adr, h.cam_ids
+        self._spec_ref = ctypes.byref(spec)
+        self._nv = (int(e.state.arm[0].nv), int(e.state.arm[1].nv))
 
-    def take(self, copy: Any) -> Live | None:
-        """Copy and read; `copy(n, src, dst, size)` is the runner's `ts_runner_copy` for
-        this session's slot. None if the copy is not what `Session.live()` would give (a
-        fault C has not reported yet, a scripted goal): the caller closes the window."""
+    def take(self, copy: Any) -> tuple[Live, Derived] | None:
+        """Copy and derive; `copy(n, src, dst, size, spec, out)` is the runner's
+        `ts_snapshot_take` for this session's slot. None if the copy is not what
+        `Session.live()` would give (a fault C has not reported yet, a scripted goal): the
+        caller closes the window."""
         fresh = []
         for k, a in self._fresh:
-            b = np.empty_like(a)
-            self.dst[k] = b.ctypes.data
-            fresh.append(b)
-        copy(self.n, self.src, self.dst, self.size)
-        st, sv, av, s = self.shadow, self.sv, self.av, self.e.session
-        if st.trip or st.script:
+            buf = np.empty_like(a)
+            self.dst[k] = buf.ctypes.data
+            fresh.append(buf)
+        out = np.empty(layout.SN_SIZE)
+        copy(self.n, self.src, self.dst, self.size, self._spec_ref, out.ctypes.data)
+        if out[layout.SN_TRIP] or out[layout.SN_SCRIPT]:
             return None
-        rig = s.rig
-        q, qd = [], []
-        for i, side in enumerate((rig.master, rig.slave)):
-            kept, binding = self.kept[self._arm_world[i]], side.binding
-            q.append(kept.qpos[binding._qpos_idx].copy())
-            qd.append(kept.qvel[binding._dof_idx].copy())
-        head = None
-        if s.head is not None and self._head_world is not None:
-            head = s.head.snapshot(
-                sv["head_target"].copy(), bool(st.head_holding), self.kept[self._head_world]
+        s = self.e.session
+        arms = []
+        for i, nv in enumerate(self._nv):
+            b = layout.SN_ARM_STRIDE * i
+            arms.append(
+                ArmSnapshot(
+                    out[b + layout.SN_Q : b + layout.SN_Q + nv],
+                    out[b + layout.SN_QD : b + layout.SN_QD + nv],
+                    out[b + layout.SN_TAU : b + layout.SN_TAU + nv],
+                    out[b + layout.SN_P : b + layout.SN_P + 3],
+                    out[b + layout.SN_WXYZ : b + layout.SN_WXYZ + 4],
+                )
             )
+        b = layout.SN_ARM_STRIDE
         operator_q: np.ndarray | None
-        if st.has_operator_q:
-            operator_q = sv["operator_q"].copy()
+        if out[layout.SN_HAS_OPERATOR_Q]:
+            operator_q = out[layout.SN_OPERATOR_Q : layout.SN_OPERATOR_Q + 7]
         else:
             operator_q = None if s.operator_q is None else s.operator_q.copy()
-        return Live(
-            tick=int(st.tick),
-            total_ticks=int(st.total_ticks),
-            q=(q[0], q[1]),
-            qd=(qd[0], qd[1]),
-            tau=(self._tau[0].copy(), self._tau[1].copy()),
-            ft=(av[0]["ft_y"].copy(), av[1]["ft_y"].copy()),
-            op_p=sv["op_p"].copy(),
-            op_rot=self._op_R33.copy(),
-            op_v=sv["op_v"].copy(),
-            swivel=float(st.op_swivel),
-            theta3=float(st.theta3) if st.has_theta3 else None,
+        live = Live(
+            tick=int(out[layout.SN_TICK]),
+            total_ticks=int(out[layout.SN_TOTAL_TICKS]),
+            q=(arms[0].q, arms[1].q),
+            qd=(arms[0].qd, arms[1].qd),
+            tau=(arms[0].tau, arms[1].tau),
+            ft=(out[layout.SN_FT : layout.SN_FT + 6], out[b + layout.SN_FT : b + layout.SN_FT + 6]),
+            op_p=out[layout.SN_OP_P : layout.SN_OP_P + 3],
+            op_rot=out[layout.SN_OP_R : layout.SN_OP_R + 9].reshape(3, 3),
+            op_v=out[layout.SN_OP_V : layout.SN_OP_V + 3],
+            swivel=float(out[layout.SN_SWIVEL]),
+            theta3=float(out[layout.SN_THETA3]) if out[layout.SN_HAS_THETA3] else None,
             operator_q=operator_q,
-            saturated=bool(st.saturated),
-            aligning=bool(st.align_active),
-            bodies={w.scene: (fresh[2 * k], fresh[2 * k + 1]) for k, w in enumerate(rig.worlds)},
-            head=head,
+            saturated=bool(out[layout.SN_SATURATED]),
+            aligning=bool(out[layout.SN_ALIGNING]),
+            bodies={w.scene: (fresh[2 * k], fresh[2 * k + 1]) for k, w in enumerate(s.rig.worlds)},
+            head=None if self.head is None else self._head(out),
+        )
+        dim = int(out[layout.SN_ERROR_DIM])
+        derived = Derived(
+            arms[0],
+            arms[1],
+            out[layout.SN_ERROR : layout.SN_ERROR + dim],
+            out[layout.SN_OP_WXYZ : layout.SN_OP_WXYZ + 4],
+        )
+        return live, derived
+
+    def _head(self, out: np.ndarray) -> head_mod.HeadSnapshot:
+        h = self.head
+        assert h is not None
+        el, er = layout.SN_EYE_L, layout.SN_EYE_R
+        return head_mod.HeadSnapshot(
+            q=out[layout.SN_HEAD_Q : layout.SN_HEAD_Q + 2],
+            qd=out[layout.SN_HEAD_QD : layout.SN_HEAD_QD + 2],
+            target=out[layout.SN_HEAD_TARGET : layout.SN_HEAD_TARGET + 2],
+            setpoint=out[layout.SN_HEAD_SP : layout.SN_HEAD_SP + 2],
+            tau=out[layout.SN_HEAD_TAU : layout.SN_HEAD_TAU + 2],
+            clamped=h.clamped,
+            baseline=h.baseline,
+            fovy=h.fovy,
+            left=head_mod.EyePose(out[el : el + 3], out[el + 3 : el + 7]),
+            right=head_mod.EyePose(out[er : er + 3], out[er + 3 : er + 7]),
+            seq=h.seq,
+            holding=bool(out[layout.SN_HEAD_HOLDING]),
         )

@@ -158,6 +158,7 @@ def _lib() -> ctypes.CDLL:
         "ts_runner_lock": (None, [P, I64]),
         "ts_runner_unlock": (None, [P, I64]),
         "ts_runner_copy": (None, [P, I64, I64, P, P, P]),
+        "ts_snapshot_take": (None, [P, I64, I64, P, P, P, P, P]),
         "ts_runner_pass": (I64, [P, I64]),
         "ts_runner_loop": (None, [P, I64, I64, I64]),
         "ts_runner_wake": (None, [P]),
@@ -383,10 +384,14 @@ class CSessionRunner(SessionRunner):
         if self._copy is None or self._copy.e is not e:
             self._copy = LiveCopy(e)
         lib, core, slot = self._runner.lib, self._runner.core, self.slot
-        live = self._copy.take(lambda n, src, dst, size: lib.ts_runner_copy(core, slot, n, src, dst, size))
-        if live is None or not self._window:  # a fault or script in it, or closed meanwhile
+        got = self._copy.take(
+            lambda n, src, dst, size, spec, out: lib.ts_snapshot_take(
+                core, slot, n, src, dst, size, spec, out
+            )
+        )
+        if got is None or not self._window:  # a fault or script in it, or closed meanwhile
             return super()._take()
-        snap = self.session.build_snapshot(live)  # type: ignore[attr-defined]
+        snap = self.session.build_snapshot(*got)  # type: ignore[attr-defined]
         self._snap = (now, snap.tick, gen, snap)
         self._wanted = False
         self._published.notify_all()

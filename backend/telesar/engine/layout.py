@@ -208,6 +208,39 @@ class SessionState(ctypes.Structure):
     ]
 
 
+#: Where `ts_snapshot_derive` (csrc/ts_snapshot.h SN_*) writes a reader's snapshot values
+#: (doubles). Per arm, at SN_ARM + i * SN_ARM_STRIDE (0 master, 1 slave): q, qd, tau [nv of
+#: 8], ft [6], wrist p [3] and R [9] (row-major), wxyz [4].
+SN_Q, SN_QD, SN_TAU, SN_FT, SN_P, SN_R, SN_WXYZ, SN_ARM_STRIDE = 0, 8, 16, 24, 30, 33, 42, 46
+SN_OP_P, SN_OP_R, SN_OP_V, SN_OP_WXYZ, SN_SWIVEL, SN_THETA3, SN_HAS_THETA3 = 92, 95, 104, 107, 111, 112, 113
+SN_OPERATOR_Q, SN_HAS_OPERATOR_Q, SN_SATURATED, SN_ALIGNING = 114, 121, 122, 123
+SN_TICK, SN_TOTAL_TICKS, SN_TRIP, SN_SCRIPT, SN_ERROR, SN_ERROR_DIM = 124, 125, 126, 127, 128, 134
+SN_HEAD_Q, SN_HEAD_QD, SN_HEAD_SP, SN_HEAD_TAU, SN_HEAD_TARGET, SN_HEAD_HOLDING = 135, 137, 139, 141, 143, 145
+SN_EYE_L, SN_EYE_R, SN_SIZE = 146, 153, 160
+
+
+class SnapSpec(ctypes.Structure):
+    """ts_snapspec: what a reader's copy holds and how `ts_snapshot_derive` reads it."""
+
+    _fields_ = [
+        ("shadow", P),
+        ("fk", P * 2),
+        ("arm_world", I * 2),
+        ("qpos", P * 2),
+        ("qvel", P * 2),
+        ("act", P * 2),
+        ("qfrc_actuator", P * 2),
+        ("cam_xpos", P * 2),
+        ("cam_xmat", P * 2),
+        ("has_head", I),
+        ("head_world", I),
+        ("head_qpos", I * 2),
+        ("head_dof", I * 2),
+        ("head_act", I * 2),
+        ("head_cam", I * 2),
+    ]
+
+
 def check(lib: ctypes.CDLL) -> None:
     """Raise ImportError if the compiled library's struct layout differs from these."""
     expected = {
@@ -222,6 +255,9 @@ def check(lib: ctypes.CDLL) -> None:
         8: Arm.s_lo.offset,
         9: SessionState.op_omega.offset,
         10: SessionState.head_target.offset,
+        11: ctypes.sizeof(SnapSpec),
+        12: SnapSpec.has_head.offset,
+        13: SN_SIZE,
     }
     for which, value in expected.items():
         got = lib.ts_layout_check(which)

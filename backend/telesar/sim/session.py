@@ -57,7 +57,7 @@ from telesar.sim.safety import (
     tip_speed_limits,
 )
 from telesar.sim.script import OperatorScript
-from telesar.sim.snapshot import ArmSnapshot, Live, Snapshot
+from telesar.sim.snapshot import ArmSnapshot, Derived, Live, Snapshot
 from telesar.sim.telemetry import SessionRow, Telemetry, session_fields
 from telesar.sim.watchdog import OperatorWatchdog
 from telesar.validation import finite_array
@@ -765,9 +765,8 @@ class Session:
             kept = self._goal_quat = (goal_R, mat_to_quat(goal_R))
         return kept[1].copy()
 
-    def build_snapshot(self, v: Live) -> Snapshot:
-        """The snapshot of `v` and the settings in force. Takes no lock: a runner calls it
-        after copying `v` under its own (a setting changed in between shows one frame early)."""
+    def derive(self, v: Live) -> Derived:
+        """The arms' wrist poses, the tracking error and the target quaternion of `v`."""
         rig = self.rig
         arms, states = [], []
         for i, side in enumerate((rig.master, rig.slave)):
@@ -775,6 +774,14 @@ class Session:
             wrist = side.model.wrist_arrays(q, qd)  # one forward pass: the pose and the task state
             states.append(side.task.pose_of(q, wrist))
             arms.append(ArmSnapshot(q, qd, v.tau[i], wrist[0], mat_to_quat(wrist[1])))
+        error = rig.master.task_error(states[0], states[1])
+        return Derived(arms[0], arms[1], error, mat_to_quat(v.op_rot))
+
+    def build_snapshot(self, v: Live, derived: Derived | None = None) -> Snapshot:
+        """The snapshot of `v` (and `derived`, `derive(v)` unless given) and the settings in
+        force. Takes no lock: a runner calls it after copying `v` under its own (a setting
+        changed in between shows one frame early)."""
+        d = self.derive(v) if derived is None else derived
         if self.estopped:
             status = "estopped"
         elif self.fault is not None:
@@ -791,13 +798,13 @@ class Session:
             fault=self.fault,
             law=self.law.name,
             params={k: val.tolist() for k, val in self.params.items()},
-            master=arms[0],
-            slave=arms[1],
+            master=d.master,
+            slave=d.slave,
             F_o=v.ft[0],
             F_e=-v.ft[1],
-            tracking_error=rig.master.task_error(states[0], states[1]),
+            tracking_error=d.tracking_error,
             target_position=v.op_p,
-            target_wxyz=mat_to_quat(v.op_rot),
+            target_wxyz=d.target_wxyz,
             swivel=v.swivel,
             theta3=v.theta3,
             operator_q=v.operator_q,

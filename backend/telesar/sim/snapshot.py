@@ -55,6 +55,18 @@ class Live(NamedTuple):
     head: HeadSnapshot | None
 
 
+class Derived(NamedTuple):
+    """What a snapshot computes of a `Live` copy: both arms with their wrist poses (forward
+    kinematics of the controllers' arm models at the plant's angles), the tracking error
+    and the operator target's quaternion. `Session.derive` computes it with Pinocchio; a
+    compiled engine's reader with the same values in C (`telesar.engine.compiled.LiveCopy`)."""
+
+    master: ArmSnapshot
+    slave: ArmSnapshot
+    tracking_error: Array  # X_m - X_s (position [m], rotation vector [rad]), master's task
+    target_wxyz: Array
+
+
 @dataclass(frozen=True)
 class Snapshot:
     """A consistent copy of the session state after a tick."""

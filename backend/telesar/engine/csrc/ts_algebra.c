@@ -11,6 +11,7 @@
 #include <string.h>
 
 #include "ts_engine.h"
+#include "ts_snapshot.h"
 
 /* Payload on (the dynamic model) or off (the nominal CAD model). */
 static void set_payload(ts_arm *a, int on) {
@@ -156,6 +157,9 @@ int64_t ts_layout_check(int64_t which) {
     case 8: return (int64_t)offsetof(ts_arm, s_lo);
     case 9: return (int64_t)offsetof(ts_session, op_omega);
     case 10: return (int64_t)offsetof(ts_session, head_target);
+    case 11: return (int64_t)sizeof(ts_snapspec);
+    case 12: return (int64_t)offsetof(ts_snapspec, has_head);
+    case 13: return (int64_t)SN_SIZE;
     default: return -1;
   }
 }
