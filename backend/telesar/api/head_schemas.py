@@ -80,14 +80,16 @@ def head_dict(h: HeadSnapshot | None) -> dict[str, Any] | None:
     """The JSON form of a head snapshot (`HeadState`)."""
     if h is None:
         return None
-    err = np.degrees(np.abs(h.target - h.q))
+    # Python floats: the same arithmetic as numpy's degrees and hypot, without their dispatch.
+    (t0, t1), (q0, q1) = h.target.tolist(), h.q.tolist()
+    error_deg = math.hypot(math.degrees(abs(t0 - q0)), math.degrees(abs(t1 - q1)))
     return {
         "q": h.q.tolist(),
         "qd": h.qd.tolist(),
         "target": h.target.tolist(),
         "setpoint": h.setpoint.tolist(),
         "tau": h.tau.tolist(),
-        "error_deg": float(np.hypot(*err)),
+        "error_deg": error_deg,
         "clamped": h.clamped,
         "holding": h.holding,
         "baseline": h.baseline,

@@ -91,8 +91,9 @@ def state_dict(entry: ManagedSession, snap: Snapshot | None = None) -> dict[str,
 
 #: Age [s] up to which a realtime session's explanations are reused: they say what holds an
 #: arm back, for people; a change of status, operator state, law or environment (or, on a
-#: manual clock, of the tick) recomputes them at once.
-EXPLAIN_AGE = 0.1
+#: manual clock, of the tick) recomputes them at once. (Computing them is ~25 us of Python
+#: on a quiet core, several times that beside busy real-time threads, at every stream's rate.)
+EXPLAIN_AGE = 0.5
 
 
 def _explanations(entry: ManagedSession, s: Snapshot) -> list[dict[str, Any]]:

@@ -355,11 +355,23 @@ class CSessionRunner(SessionRunner):
     def snapshot(
         self, max_age: float = SHARE_AGE, min_tick: int | None = None, wait: float | None = None
     ) -> Any:
+        if self._reads_in_place():
+            wait = 0.0  # C's state is copied in place: no need to wait for the service thread
         return super().snapshot(max(max_age, SHARE_AGE) if max_age > 0 else 0.0, min_tick, wait)
 
-    def prefetch(self) -> None:
+    def _reads_in_place(self) -> bool:
+        """A reader copies C's state itself (`_take`): a window is open on a slot. Such a
+        read holds the slot only for the copies (~5 us of C) and costs the reader ~50 us
+        of Python, less than the service thread's round trip it would otherwise wait on
+        (a wake-up and two hand-overs of the GIL)."""
+        return self._window and self.slot >= 0 and getattr(self.session, "_engine", None) is not None
+
+    def prefetch(self) -> bool:
+        if self._reads_in_place():
+            return False
         self._wanted = True
         self._runner.signal.ts_runner_post_service(self._runner.core)
+        return True
 
     def _fresh(self, max_age: float, min_tick: int | None) -> Any:
         cached = self._snap

@@ -305,10 +305,13 @@ class SessionRunner:
                     return cached
             return self._take()
 
-    def prefetch(self) -> None:
+    def prefetch(self) -> bool:
         """Ask the worker for a snapshot after its next tick, without waiting: an event
-        loop calls this, sleeps `PREFETCH` s, then reads `snapshot()` without blocking."""
+        loop calls this, sleeps `PREFETCH` s if it returns True, then reads `snapshot()`
+        without blocking (False: a read is cheap and takes nothing from the tick, no need
+        to ask)."""
         self._wanted = True
+        return True
 
     def _fresh(self, max_age: float, min_tick: int | None) -> Any:
         """The cached snapshot if still valid, else None (with `_snap_lock` held)."""

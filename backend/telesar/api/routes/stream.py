@@ -162,8 +162,8 @@ class _Stream:
             if self.manager.get(self.entry.id) is not self.entry:
                 await self.ws.close(4410, "session deleted")
                 return
-            self.entry.handle.prefetch()  # the worker takes the snapshot: no wait below
-            await asyncio.sleep(PREFETCH)
+            if self.entry.handle.prefetch():  # the worker takes the snapshot: no wait below
+                await asyncio.sleep(PREFETCH)
             # A client that stops reading fills the socket: the send stalls, and ends it.
             if self.head_mode != "only":
                 text = _frame_now(self.entry)
