@@ -106,6 +106,12 @@ class Settings(BaseSettings):
         "SCHED_RR 5, below the stepping threads: holds real time on a busy machine, but a "
         "CPU-bound request then takes a core from normal processes), or normal",
     )
+    runner_idle_poll: bool = Field(
+        default=True,
+        description="while the runner runs, ask the kernel to keep idle cores polling instead of "
+        "halting (PM QoS /dev/cpu_dma_latency = 0 us, needs root): a tick after the 1 ms idle "
+        "wait then finds warm caches; costs power; refused quietly when not permitted",
+    )
     server_nice: int = Field(
         default=-10,
         ge=-20,

@@ -31,6 +31,7 @@ from telesar.errors import ParameterError, StateError
 from telesar.recording.queued import QueuedRecorder, start_recording
 from telesar.sim.config import Environment, SessionConfig
 from telesar.sim.controls import Controls
+from telesar.sim.cpu_idle import IdlePolling
 from telesar.sim.priority import raise_server_priority
 from telesar.sim.runner import Runner, RunnerPool, SessionRunner
 from telesar.sim.session import Session
@@ -158,6 +159,7 @@ class SessionManager:
         self._sweeper: asyncio.Task[None] | None = None
         self._frozen = False  # heap frozen after the first session
         self.priority: str | None = None  # granted to the server's threads at start
+        self.idle = IdlePolling()  # idle cores poll while the runner runs (settings.runner_idle_poll)
 
     def start(self) -> None:
         """Start the runner, read the recordings index and (inside an event loop) the task
@@ -166,6 +168,8 @@ class SessionManager:
         # Before the runner threads start: the threads started from here inherit it.
         self.priority = raise_server_priority(self.settings.server_priority, self.settings.server_nice)
         log.info("server threads: %s", self.priority)
+        if self.settings.runner_idle_poll:
+            log.info("idle cores: %s", self.idle.acquire())
         if self.settings.runner == "shared":
             self.shared.start()
         try:
@@ -433,3 +437,4 @@ class SessionManager:
             except Exception:
                 log.exception("viewer hub failed to stop")
         self.shared.stop()
+        self.idle.release()

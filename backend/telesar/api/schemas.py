@@ -454,6 +454,11 @@ class Health(_Response):
     loop_lag_ms: float = Field(
         description="worst lateness of the server's event loop over the last second [ms] (telesar.api.looplag)"
     )
+    idle: str = Field(
+        default="default (not requested)",
+        description='what idle cores do while the runner runs: "poll (cpu_dma_latency 0 us)" or '
+        '"default (...)" with the reason (settings.runner_idle_poll, telesar.sim.cpu_idle)',
+    )
 
 
 class LockInfo(_Response):

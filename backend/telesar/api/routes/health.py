@@ -26,5 +26,6 @@ async def health(request: Request, manager: Manager) -> dict[str, Any]:
         "viewer": manager.hub is not None,
         "runner_load": manager.load(),
         "runner_errors": manager.runner_errors(),
+        "idle": manager.idle.granted,
         "loop_lag_ms": round(request.app.state.loop_lag.worst() * 1e3, 2),
     }
