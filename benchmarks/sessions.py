@@ -29,9 +29,10 @@ Each trial also prints `loop_cpu_ms_per_frame` (CPU of the server's event-loop t
 frame its clients got), `server_cpu_cores` (the server's CPU time over wall time) and
 `client_errors` (connections that failed or ended). Sessions use the compiled engine when
 the server offers it (`engine` on POST
-/api/sessions), else the server's default; `engine` in the output says which.
+/api/sessions), else the server's default; `engine` in the output says which. `idle`
+says what the server's idle cores do (`/api/health`; `--idle-poll off` lets them halt).
 
-    python benchmarks/sessions.py [--json] [--quick] [--only sessions|viewer|rest]
+    python benchmarks/sessions.py [--json] [--quick] [--only sessions|viewer|rest] [--idle-poll off]
 """
 
 from __future__ import annotations
@@ -228,16 +229,19 @@ async def sweep(args: argparse.Namespace, viewer: bool) -> dict[str, Any]:
             max_sessions=str(args.max + 1),
             rate_limit="0",
             server_priority=args.server_priority,
+            runner_idle_poll=str(args.idle_poll == "on").lower(),
         ),
         args.server_log,
     )
     trials: list[dict[str, Any]] = []
+    idle = None
     try:
         # Idle connections expire before the server's keep-alive (5 s) closes them: no
         # request goes out on a connection the server is closing.
         limits = httpx.Limits(keepalive_expiry=2.0)
         async with httpx.AsyncClient(base_url=f"http://{HOST}:{port}", timeout=120, limits=limits) as client:
             await server.wait_up(client)
+            idle = (await client.get("/api/health")).json().get("idle")  # what idle cores do
             fleet = Fleet(client, port, viewer, await engine_options(client), args.threshold, server.pid)
             good, bad, n = 0, args.max + 1, 1
             started = time.monotonic()
@@ -276,7 +280,7 @@ async def sweep(args: argparse.Namespace, viewer: bool) -> dict[str, Any]:
             await fleet.resize(0, args.hz)
     finally:
         server.stop()
-    return {"sessions": good, "engine": fleet.engine, "trials": trials}
+    return {"sessions": good, "engine": fleet.engine, "idle": idle, "trials": trials}
 
 
 async def rest_step(args: argparse.Namespace) -> dict[str, Any]:
@@ -335,6 +339,12 @@ def main() -> int:
     p.add_argument(
         "--server-priority", choices=["nice", "rr", "normal"], default="nice", help="TELESAR_SERVER_PRIORITY"
     )
+    p.add_argument(
+        "--idle-poll",
+        choices=["on", "off"],
+        default="on",
+        help="TELESAR_RUNNER_IDLE_POLL: idle cores poll (the server's default) or halt",
+    )
     p.add_argument("--only", choices=["sessions", "viewer", "rest"], help="measure one figure only")
     p.add_argument("--quick", action="store_true", help="short run: 3 s trials, 1 s warm-up, <= 16 sessions")
     p.add_argument("--json", action="store_true", help="print one JSON object")
@@ -349,15 +359,18 @@ def main() -> int:
     result: dict[str, Any] = {"cpus": os.cpu_count(), "loadavg_before": load_before}
     if args.only in (None, "sessions"):
         r = asyncio.run(sweep(args, viewer=False))
-        result.update(sessions=r["sessions"], engine=r["engine"], sessions_trials=r["trials"])
+        result.update(sessions=r["sessions"], engine=r["engine"], idle=r["idle"], sessions_trials=r["trials"])
     if args.only in (None, "viewer"):
         r = asyncio.run(sweep(args, viewer=True))
-        result.update(sessions_with_viewer=r["sessions"], engine=r["engine"], viewer_trials=r["trials"])
+        result.update(
+            sessions_with_viewer=r["sessions"], engine=r["engine"], idle=r["idle"], viewer_trials=r["trials"]
+        )
     if args.only in (None, "rest"):
         result.update(asyncio.run(rest_step(args)))
     result.update(
         threshold_ms=args.threshold,
         server_priority=args.server_priority,
+        idle_poll=args.idle_poll,
         min_rtf=args.min_rtf,
         min_rate=args.min_rate,
         seconds=args.seconds,
