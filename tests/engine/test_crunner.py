@@ -350,3 +350,26 @@ def test_a_slot_held_by_python_is_looked_at_again_soon() -> None:
         r.lib.ts_runner_unlock(r.core, h.slot)
     assert 0 < nxt - now <= 1e-4 + 1e-9
     r.remove(h)
+
+
+def test_a_reader_of_an_open_window_copies_it_itself_without_asking_the_service_thread() -> None:
+    """While a window is open a read is a copy on the reader's thread: `prefetch` asks the
+    service thread for nothing and `snapshot` never waits for it, even with a long
+    `publish_wait`; with the window closed (the Python engine) the service thread is asked."""
+    clock = FakeClock()
+    r = _runner(clock)
+    s = Session(SessionConfig(engine="compiled", seed=3))
+    h = r.add(s)
+    h.publish_wait = 3600.0  # a wait for the service thread would hang the test
+    while h.live_tick() < 30:
+        r.cycle()
+    assert h._window
+    assert h.prefetch() is False and not h._wanted
+    snap = h.snapshot(max_age=0, min_tick=h.live_tick())
+    assert snap.tick == h.live_tick() and h._window
+    r.remove(h)
+    p = Session(SessionConfig(engine="python", seed=3))
+    hp = r.add(p)
+    r.cycle()
+    assert not hp._window and hp.prefetch() is True and hp._wanted
+    r.remove(hp)
