@@ -336,6 +336,23 @@ def test_routes_are_built_at_startup_not_by_the_first_request(
     assert built == []
 
 
+def test_the_openapi_schema_is_built_at_startup_not_by_the_first_request(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """Building the OpenAPI schema takes ~0.4 s of CPU: on the loop, the first GET
+    /openapi.json (or a /docs page) would hold every other request that long."""
+    from fastapi import applications
+
+    with Served(Settings(viewer=False, default_session=False)) as s:
+        built: list[int] = []
+        original = applications.get_openapi
+        monkeypatch.setattr(applications, "get_openapi", lambda **kw: built.append(1) or original(**kw))
+        with httpx.Client(base_url=s.url, timeout=30) as h:
+            r = h.get("/openapi.json")
+            assert r.status_code == 200 and "/api/sessions/{session_id}/estop" in r.json()["paths"]
+    assert built == []
+
+
 def test_recording_start_does_not_hold_the_session_lock(srv: Served) -> None:
     """Starting a recording late in a long session used to write the whole input log under
     the session lock (9.2 s near its cap). A recording now starts from a snapshot of the

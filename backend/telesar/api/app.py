@@ -97,6 +97,9 @@ def create_app(
         app.state.loop_lag.start()
         try:
             await asyncio.to_thread(warm_routes, app.router.routes)  # not on the first request's loop
+            # The OpenAPI schema too (~0.4 s of CPU, cached by FastAPI): built here, the first
+            # GET /openapi.json (or /docs) would hold the loop, and every e-stop, that long.
+            await asyncio.to_thread(app.openapi)
             if settings.default_session:
                 await manager.create(SessionCreate(), session_id=DEFAULT_ID, default=True)
             yield
