@@ -737,6 +737,7 @@ class LiveCopy:
             arms[1],
             out[layout.SN_ERROR : layout.SN_ERROR + dim],
             out[layout.SN_OP_WXYZ : layout.SN_OP_WXYZ + 4],
+            out[layout.SN_FE : layout.SN_FE + 6],
         )
         return live, derived
 

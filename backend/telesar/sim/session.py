@@ -19,6 +19,7 @@ watchdog, inputs, rig, safety, telemetry)
 
 from __future__ import annotations
 
+import copy
 import math
 import threading
 from collections.abc import Callable, Mapping
@@ -121,6 +122,7 @@ class Session:
         self.guard = StateGuard(self.rig)
         self.aligner = Aligner()
         self._goal_quat: tuple[Array, Array] | None = None  # (goal_R, its quaternion)
+        self._params_kept: tuple[dict[str, Array], dict[str, list[float]]] | None = None
         self.listeners: list[Callable[[str, dict[str, Any]], None]] = []
         self.total_ticks = 0
         self.journal = InputJournal()
@@ -757,6 +759,14 @@ class Session:
             head=None if self.head is None else self.head.snapshot(),
         )
 
+    def _params_lists(self) -> dict[str, list[float]]:
+        """The law's parameters as lists, kept while `self.params` is the same dict (a law
+        or parameter change replaces it; readers take ~30 snapshots a second)."""
+        kept = self._params_kept
+        if kept is None or kept[0] is not self.params:
+            kept = self._params_kept = (self.params, {k: v.tolist() for k, v in self.params.items()})
+        return dict(kept[1])
+
     def _goal_wxyz(self, goal_R: Array) -> Array:
         """mat_to_quat of the operator's goal orientation, kept while it is the same array
         (an input replaces it; readers take ~30 snapshots a second)."""
@@ -775,7 +785,7 @@ class Session:
             states.append(side.task.pose_of(q, wrist))
             arms.append(ArmSnapshot(q, qd, v.tau[i], wrist[0], mat_to_quat(wrist[1])))
         error = rig.master.task_error(states[0], states[1])
-        return Derived(arms[0], arms[1], error, mat_to_quat(v.op_rot))
+        return Derived(arms[0], arms[1], error, mat_to_quat(v.op_rot), -v.ft[1])
 
     def build_snapshot(self, v: Live, derived: Derived | None = None) -> Snapshot:
         """The snapshot of `v` (and `derived`, `derive(v)` unless given) and the settings in
@@ -797,18 +807,18 @@ class Session:
             status=status,
             fault=self.fault,
             law=self.law.name,
-            params={k: val.tolist() for k, val in self.params.items()},
+            params=self._params_lists(),
             master=d.master,
             slave=d.slave,
             F_o=v.ft[0],
-            F_e=-v.ft[1],
+            F_e=d.F_e,
             tracking_error=d.tracking_error,
             target_position=v.op_p,
             target_wxyz=d.target_wxyz,
             swivel=v.swivel,
             theta3=v.theta3,
             operator_q=v.operator_q,
-            environment=replace(self.env),
+            environment=copy.copy(self.env),
             bodies=v.bodies,
             saturated=v.saturated,
             operator_state=self.watchdog.state,

@@ -57,14 +57,15 @@ class Live(NamedTuple):
 
 class Derived(NamedTuple):
     """What a snapshot computes of a `Live` copy: both arms with their wrist poses (forward
-    kinematics of the controllers' arm models at the plant's angles), the tracking error
-    and the operator target's quaternion. `Session.derive` computes it with Pinocchio; a
+    kinematics of the controllers' arm models at the plant's angles), the tracking error,
+    the operator target's quaternion and F_e. `Session.derive` computes it with Pinocchio; a
     compiled engine's reader with the same values in C (`telesar.engine.compiled.LiveCopy`)."""
 
     master: ArmSnapshot
     slave: ArmSnapshot
     tracking_error: Array  # X_m - X_s (position [m], rotation vector [rad]), master's task
     target_wxyz: Array
+    F_e: Array  # the negated slave F/T reading (`Snapshot.F_e`)
 
 
 @dataclass(frozen=True)

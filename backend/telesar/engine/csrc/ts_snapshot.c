@@ -64,6 +64,8 @@ void ts_snapshot_derive(const ts_snapspec *sp, double *out) {
       o[SN_TAU + j] = a->tau[j];
     }
     memcpy(o + SN_FT, a->ft_y, 6 * sizeof(double));
+    if (i == 1)
+      for (int k = 0; k < 6; k++) out[SN_FE + k] = -a->ft_y[k];
     wrist_pose(a, sp->fk[i], o + SN_Q, o + SN_P, o + SN_R);
     ts_mat_to_quat(o + SN_R, o + SN_WXYZ);
     task_x(a, o + SN_Q, o + SN_P, x[i]);

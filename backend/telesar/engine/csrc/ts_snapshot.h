@@ -23,7 +23,8 @@ enum {
   /* the head: q, qd, set-points, tau [2 each], target [2], holding, eyes (p [3], wxyz [4]) */
   SN_HEAD_Q = 135, SN_HEAD_QD = 137, SN_HEAD_SP = 139, SN_HEAD_TAU = 141, SN_HEAD_TARGET = 143,
   SN_HEAD_HOLDING = 145, SN_EYE_L = 146, SN_EYE_R = 153,
-  SN_SIZE = 160
+  SN_FE = 160, /* F_e [6]: the slave's filtered F/T reading, negated (Snapshot.F_e) */
+  SN_SIZE = 166
 };
 
 /* What the reader's copy holds and how to read it. */
