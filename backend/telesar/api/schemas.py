@@ -469,6 +469,11 @@ class Health(_Response):
         default_factory=list,
         description="connected 3D viewers that get no frames (telesar.viz.liveness); empty when all do",
     )
+    idle: str = Field(
+        default="default (not requested)",
+        description='what idle cores do while the runner runs: "poll (cpu_dma_latency 0 us)" or '
+        '"default (...)" with the reason (settings.runner_idle_poll, telesar.sim.cpu_idle)',
+    )
 
 
 class LockInfo(_Response):

@@ -158,6 +158,7 @@ def _lib() -> ctypes.CDLL:
         "ts_runner_lock": (None, [P, I64]),
         "ts_runner_unlock": (None, [P, I64]),
         "ts_runner_copy": (None, [P, I64, I64, P, P, P]),
+        "ts_snapshot_take": (None, [P, I64, I64, P, P, P, P, P]),
         "ts_runner_pass": (I64, [P, I64]),
         "ts_runner_loop": (None, [P, I64, I64, I64]),
         "ts_runner_wake": (None, [P]),
@@ -354,11 +355,23 @@ class CSessionRunner(SessionRunner):
     def snapshot(
         self, max_age: float = SHARE_AGE, min_tick: int | None = None, wait: float | None = None
     ) -> Any:
+        if self._reads_in_place():
+            wait = 0.0  # C's state is copied in place: no need to wait for the service thread
         return super().snapshot(max(max_age, SHARE_AGE) if max_age > 0 else 0.0, min_tick, wait)
 
-    def prefetch(self) -> None:
+    def _reads_in_place(self) -> bool:
+        """A reader copies C's state itself (`_take`): a window is open on a slot. Such a
+        read holds the slot only for the copies (~5 us of C) and costs the reader ~50 us
+        of Python, less than the service thread's round trip it would otherwise wait on
+        (a wake-up and two hand-overs of the GIL)."""
+        return self._window and self.slot >= 0 and getattr(self.session, "_engine", None) is not None
+
+    def prefetch(self) -> bool:
+        if self._reads_in_place():
+            return False
         self._wanted = True
         self._runner.signal.ts_runner_post_service(self._runner.core)
+        return True
 
     def _fresh(self, max_age: float, min_tick: int | None) -> Any:
         cached = self._snap
@@ -383,10 +396,14 @@ class CSessionRunner(SessionRunner):
         if self._copy is None or self._copy.e is not e:
             self._copy = LiveCopy(e)
         lib, core, slot = self._runner.lib, self._runner.core, self.slot
-        live = self._copy.take(lambda n, src, dst, size: lib.ts_runner_copy(core, slot, n, src, dst, size))
-        if live is None or not self._window:  # a fault or script in it, or closed meanwhile
+        got = self._copy.take(
+            lambda n, src, dst, size, spec, out: lib.ts_snapshot_take(
+                core, slot, n, src, dst, size, spec, out
+            )
+        )
+        if got is None or not self._window:  # a fault or script in it, or closed meanwhile
             return super()._take()
-        snap = self.session.build_snapshot(live)  # type: ignore[attr-defined]
+        snap = self.session.build_snapshot(*got)  # type: ignore[attr-defined]
         self._snap = (now, snap.tick, gen, snap)
         self._wanted = False
         self._published.notify_all()
