@@ -11,6 +11,7 @@ while its connection stayed open. The test runs a push at exactly that point.
 
 from __future__ import annotations
 
+import asyncio
 import collections
 import threading
 import time
@@ -120,7 +121,7 @@ def test_health_reports_a_connected_viewer_that_gets_no_frames(
 
     async def stuck_send(message: Any, *args: Any, **kwargs: Any) -> None:
         while not release.is_set():  # a send that does not complete (a stalled socket)
-            await __import__("asyncio").sleep(0.05)
+            await asyncio.sleep(0.05)
         await real_send(message, *args, **kwargs)
 
     hub.viewer("default").liveness.stall_after = 1.0  # [s] of silence that count as a stall
