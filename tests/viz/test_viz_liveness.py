@@ -13,6 +13,27 @@ import pytest
 from telesar.viz import liveness, wake
 
 
+def _run(coro: Any) -> Any:
+    """`asyncio.run` in a thread of its own: in the whole suite an earlier test (the
+    browser's) can leave this thread inside a running event loop."""
+    out: list[Any] = []
+    errors: list[BaseException] = []
+
+    def body() -> None:
+        try:
+            out.append(asyncio.run(coro))
+        except BaseException as exc:  # re-raised in the test's thread
+            errors.append(exc)
+
+    t = threading.Thread(target=body, name="liveness-test-loop")
+    t.start()
+    t.join(60)
+    if errors:
+        raise errors[0]
+    assert out, "the event loop did not finish"
+    return out[0]
+
+
 class Clock:
     def __init__(self) -> None:
         self.t = 100.0
@@ -101,7 +122,7 @@ def test_a_set_from_another_thread_between_the_check_and_the_wait_is_not_lost() 
         loop = asyncio.get_running_loop()
         return await race(asyncio.Event(), 1.0), await race(wake.LoopEvent(loop), 30.0)
 
-    plain, hardened = asyncio.run(main())
+    plain, hardened = _run(main())
     assert not plain  # the bug, as asyncio.Event has it
     assert hardened
 
@@ -120,4 +141,4 @@ def test_harden_swaps_the_event_once_and_wakes_an_old_waiter() -> None:
         wake.harden(buffer)
         assert buffer.message_event is new
 
-    asyncio.run(main())
+    _run(main())
