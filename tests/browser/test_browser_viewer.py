@@ -125,6 +125,18 @@ def decode(png: bytes) -> np.ndarray:
     return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=np.int32)
 
 
+def _differs(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Pixels of `a` unlike every pixel of `b` within one pixel (summed RGB difference >
+    30): a camera that settles a pixel further between two shots moves every edge of the
+    picture by one pixel, which is not a change of what is drawn."""
+    best = np.full(a.shape[:2], np.inf)
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            shifted = np.roll(np.roll(b, dy, axis=0), dx, axis=1)
+            best = np.minimum(best, np.abs(a - shifted).sum(axis=2))
+    return best > 30
+
+
 def test_viewer_renders_the_arms(viewer: Any, server: Any, shots: Path) -> None:
     """The arms are drawn: with the session paused (nothing moves between the shots) and
     the camera moved in on them (in the default view they are small), hiding only their
@@ -161,8 +173,8 @@ def test_viewer_renders_the_arms(viewer: Any, server: Any, shots: Path) -> None:
     finally:
         server.post("/api/sessions/default/resume")
     assert n >= 6, f"only {n} arm body nodes in the scene"
-    changed = np.abs(decode(shown) - decode(hidden)).sum(axis=2) > 30
-    restored = np.abs(decode(shown) - decode(again)).sum(axis=2) > 30
+    changed = _differs(decode(shown), decode(hidden))
+    restored = _differs(decode(shown), decode(again))
     print(
         f"arms cover {100 * changed.mean():.2f} % of the framed view; {100 * restored.mean():.2f} % differ after"
     )
