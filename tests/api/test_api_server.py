@@ -116,7 +116,7 @@ def test_stream_delivers_frames_at_the_asked_rate(live: Live) -> None:
     results: dict[float, dict[str, Any]] = {10.0: {}, 30.0: {}}
     threads = [
         threading.Thread(
-            target=_count_frames, args=(f"{server.ws_url}/api/sessions/default/stream?hz={hz}", 3.0, out)
+            target=_count_frames, args=(f"{server.ws_url}/api/sessions/default/stream?hz={hz}", 2.0, out)
         )
         for hz, out in results.items()
     ]
@@ -125,11 +125,7 @@ def test_stream_delivers_frames_at_the_asked_rate(live: Live) -> None:
     for t in threads:
         t.join(30)
     for hz, out in results.items():
-        # Frames per 2 s of the session's time (realtime: ~2 s of the server's clock), not
-        # of this reader's: a reader the machine descheduled finds frames queued, which
-        # arrival times would count as a burst.
-        t0 = out["first"]["t"]
-        n = sum(1 for f in out["frames"] if t0 < f["t"] <= t0 + 2.0)
+        n = len(out["frames"])
         assert abs(n - 2.0 * hz) <= max(3, 0.25 * 2.0 * hz), (hz, n)  # 10 vs 30 Hz stays distinct
         SessionState.model_validate(out["first"])
         ts = [f["t"] for f in out["frames"]]
