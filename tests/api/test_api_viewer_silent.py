@@ -57,6 +57,15 @@ def viewer_ws(real: tuple[Any, Any]) -> Iterator[ClientConnection]:
         yield ws
 
 
+def _cleared(ws: ClientConnection, stalls: Callable[[], list[dict[str, Any]]], message: str) -> None:
+    """Once frames reach `ws` again, `stalls()` empties within PATIENCE (else `message`)."""
+    _frames(ws, 5)
+    deadline = time.monotonic() + PATIENCE
+    while stalls():
+        assert time.monotonic() < deadline, message
+        time.sleep(0.2)
+
+
 def _frames(ws: ClientConnection, n: int) -> int:
     """Receive `n` frames (TimeoutError if one takes longer than PATIENCE)."""
     for _ in range(n):
@@ -141,11 +150,7 @@ def test_health_reports_a_connected_viewer_that_gets_no_frames(
         assert found[0]["pending_messages"] > 0
     finally:
         release.set()
-    _frames(viewer_ws, 5)
-    deadline = time.monotonic() + PATIENCE
-    while stalls():
-        assert time.monotonic() < deadline, "a viewer that gets frames again is still reported"
-        time.sleep(0.2)
+    _cleared(viewer_ws, stalls, "a viewer that gets frames again is still reported")
 
 
 def test_health_reports_a_frame_thread_that_sends_no_frames(
@@ -178,8 +183,4 @@ def test_health_reports_a_frame_thread_that_sends_no_frames(
     finally:
         viewer.frame = frame
         release.set()
-    _frames(viewer_ws, 5)
-    deadline = time.monotonic() + PATIENCE
-    while stalls():
-        assert time.monotonic() < deadline, "a frame thread that sends again is still reported"
-        time.sleep(0.2)
+    _cleared(viewer_ws, stalls, "a frame thread that sends again is still reported")
