@@ -112,6 +112,10 @@ def _count_frames(url: str, seconds: float, out: dict[str, Any]) -> None:
 
 
 def test_stream_delivers_frames_at_the_asked_rate(live: Live) -> None:
+    """Two streams of one session at 10 and 30 Hz: their frames are spaced 3:1 in the
+    session's time. (Their pacing against the loop's clock is tested in virtual time in
+    test_stream_pacing; counted on this process's clock, a stalled reader read frames
+    queued before its count began, and a session below real time spaced them closer.)"""
     server = live[0]
     results: dict[float, dict[str, Any]] = {10.0: {}, 30.0: {}}
     threads = [
@@ -124,12 +128,14 @@ def test_stream_delivers_frames_at_the_asked_rate(live: Live) -> None:
         t.start()
     for t in threads:
         t.join(30)
+    spacing = {}
     for hz, out in results.items():
-        n = len(out["frames"])
-        assert abs(n - 2.0 * hz) <= max(3, 0.25 * 2.0 * hz), (hz, n)  # 10 vs 30 Hz stays distinct
         SessionState.model_validate(out["first"])
         ts = [f["t"] for f in out["frames"]]
+        assert len(ts) >= 5, (hz, len(ts))
         assert ts == sorted(ts) and ts[-1] > ts[0]  # a realtime session: time moves on
+        spacing[hz] = float(np.median(np.diff(ts)))  # [s] of session time between frames
+    assert 2.0 <= spacing[10.0] / spacing[30.0] <= 4.5, spacing  # 10 vs 30 Hz stays distinct
 
 
 def closed_with(url: str, **kwargs: Any) -> Close:

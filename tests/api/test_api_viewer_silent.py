@@ -101,14 +101,31 @@ def test_a_push_racing_the_wait_does_not_silence_the_viewer(
     real: tuple[Any, Any], viewer_ws: ClientConnection
 ) -> None:
     _, hub = real
-    _frames(viewer_ws, 5)  # the client's producer runs and waits between frames
-    buffer = _broadcast_buffer(hub)
-    server = hub.viewer("default").server
-    event = buffer.message_event
+    _frames(viewer_ws, 5)  # the client's producer runs (its buffer's event hardened)
+    viewer = hub.viewer("default")
+    server = viewer.server
+    event = _broadcast_buffer(hub).message_event
     race = _PushBeforeWait(event._waiters, lambda: server.scene.add_frame("/race_probe", show_axes=False))
-    event._waiters = race
-    # The generator waits whenever it has sent all there was (between two frames).
-    assert race.fired.wait(PATIENCE), "the window generator never waited"
+    # The generator waits only once it has sent all there is. With the frame thread
+    # pushing every frame it may never find the buffer empty on a busy machine, so the
+    # frame thread is held (in its frame call) until the race has run.
+    release = threading.Event()
+    frame = viewer.frame
+
+    def held(*args: Any, **kwargs: Any) -> None:
+        release.wait(PATIENCE)
+        frame(*args, **kwargs)
+
+    viewer.frame = held
+    try:
+        event._waiters = race
+        # A generator already waiting on the old deque's future: one push wakes it, and
+        # its next wait registers in `race`.
+        server.scene.add_frame("/race_wake", show_axes=False)
+        assert race.fired.wait(PATIENCE), "the window generator never waited"
+    finally:
+        viewer.frame = frame
+        release.set()
     # A frame or two sent before the race may be queued in the client: 30 are not.
     assert _frames(viewer_ws, 30) == 30  # the session's frames still arrive
 

@@ -1,0 +1,105 @@
+"""The state stream's pacing on the event loop's clock, run in virtual time (`looptime`):
+frames at the asked rate, on the grid of whole periods, no burst after a stalled send, and
+a rate change taking effect at once. No wall clock is involved, so a busy machine cannot
+change what these tests see (the live-server test only checks the rates stay distinct)."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import itertools
+from types import SimpleNamespace
+from typing import Any
+
+import looptime
+import pytest
+
+from telesar.api.routes import stream
+from telesar.config import Settings
+
+
+class _Socket:
+    """A WebSocket that records when (loop time [s]) each text frame was sent; the send
+    at `stall_at` [s] or later, once, takes `stall_s` [s]."""
+
+    def __init__(self, stall_at: float | None = None, stall_s: float = 0.0) -> None:
+        self.sent: list[float] = []
+        self.stall_at, self.stall_s = stall_at, stall_s
+        self.client = SimpleNamespace(host="test")
+        self.app = SimpleNamespace(state=SimpleNamespace())
+
+    async def send_text(self, text: str) -> None:
+        now = asyncio.get_running_loop().time()
+        if self.stall_at is not None and now >= self.stall_at:
+            self.stall_at = None
+            await asyncio.sleep(self.stall_s)  # a client that stopped reading for a while
+        self.sent.append(now)
+
+    async def close(self, code: int, reason: str) -> None:  # pragma: no cover - not deleted here
+        raise AssertionError(f"closed {code} {reason}")
+
+
+def _run(
+    ws: _Socket, hz: float, seconds: float, monkeypatch: pytest.MonkeyPatch, during: Any = None
+) -> list[float]:
+    """Run one stream's sender for `seconds` of virtual time; its frames' send times [s]."""
+    entry = SimpleNamespace(id="s", handle=SimpleNamespace(prefetch=lambda: False), lease_timeout=1.0)
+    manager = SimpleNamespace(get=lambda sid: entry)
+    monkeypatch.setattr(stream, "_frame_now", lambda e: "{}")
+    s = stream._Stream(ws, manager, entry, hz, "c", Settings())  # type: ignore[arg-type]
+
+    async def main() -> None:
+        task = asyncio.create_task(s.sender())
+        if during is not None:
+            await during(s)
+        await asyncio.sleep(seconds - asyncio.get_running_loop().time() + START)
+        task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await task
+
+    loop = looptime.new_event_loop(start=START, resolution=1e-7)
+    try:
+        loop.run_until_complete(main())
+    finally:
+        loop.close()
+    return [t - START for t in ws.sent]
+
+
+#: Virtual loop time at the start [s] (not a whole number of periods of any rate here).
+START = 1000.01
+
+
+@pytest.mark.parametrize("hz", [10.0, 30.0, 60.0])
+def test_frames_come_at_the_asked_rate_on_the_grid(hz: float, monkeypatch: pytest.MonkeyPatch) -> None:
+    sent = _run(_Socket(), hz, 2.0, monkeypatch)
+    assert len(sent) in (int(2 * hz), int(2 * hz) + 1), len(sent)  # the first frame at once
+    assert sent[0] == pytest.approx(0.0, abs=1e-9)
+    grid = [(t + START) * hz for t in sent[1:]]  # later ones on whole periods of the loop clock
+    assert all(abs(g - round(g)) < 1e-4 for g in grid), grid[:5]  # periods
+    gaps = [b - a for a, b in itertools.pairwise(sent[1:])]
+    assert all(g == pytest.approx(1 / hz, abs=1e-6) for g in gaps)
+
+
+def test_a_stalled_send_is_not_made_up_with_a_burst(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A send that takes 0.5 s (a client that stopped reading) costs the frames of those
+    0.5 s; the next frames come one period apart, not back to back to catch up."""
+    sent = _run(_Socket(stall_at=START + 0.5, stall_s=0.5), 30.0, 2.0, monkeypatch)
+    gaps = [b - a for a, b in itertools.pairwise(sent[1:])]  # the first is off the grid
+    assert min(gaps) >= 1 / 30 - 1e-6, min(gaps)
+    assert max(gaps) == pytest.approx(0.5 + 1 / 30, abs=1 / 30)
+    assert 60 - 15 - 2 <= len(sent) <= 60 - 15 + 1, len(sent)
+
+
+def test_a_rate_change_takes_effect_at_once(monkeypatch: pytest.MonkeyPatch) -> None:
+    async def slow_down(s: stream._Stream) -> None:
+        await asyncio.sleep(1.0)
+        s.handle({"hz": 5})  # as the client's {"hz": 5} message does
+
+    sent = _run(_Socket(), 30.0, 2.0, monkeypatch, during=slow_down)
+    before = [t for t in sent if t < 1.0]
+    after = [t for t in sent if t >= 1.0]
+    assert len(before) in (30, 31)
+    assert after[0] - 1.0 < 1e-6  # the change wakes the sender: a frame at the new rate now
+    gaps = [b - a for a, b in itertools.pairwise(after)]
+    assert gaps and all(g <= 0.2 + 1e-6 for g in gaps) and min(gaps) > 1 / 30 + 1e-3
+    assert len(after) in (5, 6)
