@@ -9,6 +9,7 @@ import numpy as np
 from viser_wire import ViserClient
 
 from telesar.viz import wire
+from telesar.viz.scene import POSE_TOLERANCE
 
 if TYPE_CHECKING:  # the fixture's class (tests/viz/conftest.py), for annotations only
     from conftest import Twin
@@ -22,9 +23,10 @@ def _bodies_shown(c: ViserClient, twin: Twin) -> bool:
             node = c.nodes.get(handle.name)
             if node is None or not view._shown[b]:
                 continue
-            if not (
-                np.allclose(node.position, xpos[b], atol=1e-6) and np.allclose(node.wxyz, xquat[b], atol=1e-6)
-            ):
+            # A body is re-sent once it moved by more than POSE_TOLERANCE (its last pose shown).
+            tol = POSE_TOLERANCE * (1 + 1e-6)
+            shown = np.allclose(node.position, xpos[b], atol=tol, rtol=0)
+            if not (shown and np.allclose(node.wxyz, xquat[b], atol=tol, rtol=0)):
                 return False
     return True
 
@@ -65,8 +67,8 @@ def test_window_cache_tells_windows_apart_by_their_messages() -> None:
 
 
 def test_each_thread_compresses_with_its_own_compressor() -> None:
-    """Each session's viser server encodes on its own thread; a zstd compressor used by
-    two threads at once crashed the process, so every thread has its own, and frames
+    """viser servers encode on their event loop's thread (one per server without
+    `telesar.viz.shared_loop`); a zstd compressor used by two threads at once crashed the process, so every thread has its own, and frames
     encoded concurrently all decompress to what was compressed."""
     import threading
 

@@ -1,4 +1,5 @@
-"""`ViewerHub`: one viser server and one `SessionViewer` per session.
+"""`ViewerHub`: one viser server and one `SessionViewer` per session, their frames taken in
+turn on one thread (`telesar.viz.frame_clock`).
 
 Each server binds 127.0.0.1 on an ephemeral port (`port=0`; viser reports the bound one),
 so sessions never collide and nothing is reachable from outside: the FastAPI app relays the
@@ -16,7 +17,8 @@ import viser
 
 from telesar.sim.controls import Controls
 from telesar.sim.session import Session
-from telesar.viz import guard, wire
+from telesar.viz import guard, shared_loop, wire
+from telesar.viz.frame_clock import FrameClock
 from telesar.viz.viewer import SessionViewer, ViewerOptions
 
 
@@ -35,6 +37,7 @@ class ViewerHub:
         self.options = options
         self._lock = threading.Lock()
         self._entries: dict[str, _Entry] = {}
+        self._clock: FrameClock | None = None  # made with the first viewer
 
     def open(self, session_id: str, session: Session, controls: Controls) -> int:
         """Start the viewer of a session; returns its port. Opening an open session again
@@ -47,13 +50,16 @@ class ViewerHub:
                 return entry.server.get_port()
             guard.install()  # reachable only through the relay (telesar.viz.guard)
             wire.install()  # a frame encoded once for all its viewers (telesar.viz.wire)
+            shared_loop.install()  # all servers on one event loop (telesar.viz.shared_loop)
             server = viser.ViserServer(host=self.host, port=0, label=f"telesar {session_id}", verbose=False)
             guard.register(server.get_port())
             guard.harden(server)
             try:
                 viewer = SessionViewer(server, session, controls, self.options)
                 viewer.liveness.label = session_id
-                viewer.start()
+                if self._clock is None:
+                    self._clock = FrameClock()
+                viewer.start(self._clock)
                 viewer.head_view.link(session_id)  # the HMD page of this session
             except BaseException:
                 guard.unregister(server.get_port())
@@ -102,8 +108,11 @@ class ViewerHub:
         """Stop every viewer and server (call on shutdown)."""
         with self._lock:
             entries, self._entries = list(self._entries.values()), {}
+            clock, self._clock = self._clock, None
         for entry in entries:
             guard.unregister(entry.server.get_port())
             entry.viewer.stop()
             entry.viewer.head_view.stop()  # issue 9: its eye-image thread
             entry.server.stop()
+        if clock is not None:
+            clock.stop()

@@ -25,8 +25,10 @@ from telesar.viz import wire
 
 Array = np.ndarray
 
-#: Pose change [m] or quaternion-component change below which a body is not re-sent.
-POSE_TOLERANCE = 1e-7
+#: Pose change [m] or quaternion-component change below which a body is not re-sent:
+#: 10 um (and ~1e-3 deg), a hundredth of a pixel at a viewer's distance. (1e-7 re-sent
+#: the bodies of a resting arm for its sub-micrometre creep: a fifth of a frame's cost.)
+POSE_TOLERANCE = 1e-5
 #: Side [m] of the grid drawn for an infinite plane (MJCF size 0).
 PLANE_EXTENT = 2.4
 #: Alpha below which a geom counts as removed.

@@ -1,7 +1,8 @@
 """The 3D console of one session: `SessionViewer` draws the twin in a viser server and keeps
 its GUI in step with the session.
 
-Threads: a frame thread (the only one that mutates the scene and pushes GUI state) takes a
+Threads: a frame thread (the only one that mutates the scene and pushes GUI state: the
+viewer's own, or a `FrameClock` that a hub's viewers share) takes a
 `Session.snapshot()` at `fps` and sends all pose updates of a frame in one
 `server.atomic()` block; viser's event loop runs the callbacks, which only forward commands
 to the session's validated inputs; a one-worker executor runs slow actions (reset, pause).
@@ -40,6 +41,7 @@ from telesar.sim.config import Environment
 from telesar.sim.controls import Controls
 from telesar.sim.session import Session
 from telesar.sim.snapshot import Snapshot
+from telesar.viz.frame_clock import FrameClock, Wake
 from telesar.viz.gui import ControlPanel, send_markdown
 from telesar.viz.head import HeadView
 from telesar.viz.insight import Insight
@@ -67,6 +69,11 @@ STATS_INTERVAL = 0.25
 REJECTION_SHOWN = 10.0
 #: Interval [s] at which the frame thread checks that its clients get frames.
 LIVENESS_INTERVAL = 1.0
+#: Poll interval [s] while a response frame waits for its tick.
+RESPONSE_POLL = 0.0002
+#: Frames come this long [s] after the whole periods of the monotonic clock, at which the
+#: state streams of the same rate take their snapshots.
+FRAME_OFFSET = 0.002
 
 
 @dataclass(frozen=True)
@@ -148,8 +155,12 @@ class SessionViewer:
         self.options = options = options or ViewerOptions()
         self.control: Synced[tuple[str, dict[str, list[float]]]] = Synced()
         self.environment: Synced[dict[str, Any]] = Synced()
-        self._wake = threading.Event()
+        self._wake = Wake()
         self._stopping = False
+        self._clock: FrameClock | None = None
+        self._woken = False  # woken since the last frame (its wake flag already cleared)
+        self._next_frame = self._next_check = self._last = 0.0  # [s, monotonic]
+        self._respond_deadline: float | None = None
         self._lock = threading.Lock()
         self._respond_tick: int | None = None
         self._reset_seen = False
@@ -224,15 +235,28 @@ class SessionViewer:
         self._apply(snap, self._read_alpha(), False)
 
     # -- lifecycle ------------------------------------------------------------------------------
-    def start(self) -> SessionViewer:
-        self._thread = threading.Thread(target=self._run, name="telesar-viewer", daemon=True)
-        self._thread.start()
+    def start(self, clock: FrameClock | None = None) -> SessionViewer:
+        """Start taking frames: on `clock`'s thread (shared with other viewers), or on a
+        thread of its own."""
+        if clock is not None:
+            self._clock = clock
+            clock.add(self)
+        else:
+            self._thread = threading.Thread(target=self._run, name="telesar-viewer", daemon=True)
+            self._thread.start()
         return self
+
+    @property
+    def wake(self) -> Wake:
+        """The flag that wakes this viewer's frame loop (`FrameClock` reads it)."""
+        return self._wake
 
     def stop(self) -> None:
         """Stop the frame thread and unsubscribe (the server is stopped by its owner)."""
         self._stopping = True
         self._wake.set()
+        if self._clock is not None:
+            self._clock.remove(self)  # waits for a frame of this viewer under way
         if self._thread is not None:
             self._thread.join(timeout=2.0)
         with contextlib.suppress(ValueError):
@@ -322,47 +346,62 @@ class SessionViewer:
 
     # -- frames -----------------------------------------------------------------------------------
     def _run(self) -> None:
-        period = 1.0 / self.options.fps
-        next_frame = time.perf_counter() + period
-        last = 0.0
-        next_check = time.monotonic() + LIVENESS_INTERVAL
+        """The viewer's own frame thread (without a `FrameClock`)."""
         while not self._stopping:
-            self._wake.wait(max(0.0, next_frame - time.perf_counter()))
-            if self._stopping:
-                break
-            self._wake.clear()
-            if time.monotonic() >= next_check:  # logs a client that gets no frames
-                next_check = time.monotonic() + LIVENESS_INTERVAL
-                try:
-                    self.liveness.check()
-                except Exception:
-                    log.exception("viewer liveness check failed")
-            gap = MIN_FRAME_INTERVAL - (time.perf_counter() - last)
-            if gap > 0:
-                time.sleep(gap)
-            if not self.server.get_clients():
-                # Nobody is watching: skip the frame (a connecting client gets the scene
-                # state viser keeps, then fresh frames).
-                next_frame = time.perf_counter() + period
-                self.liveness.idle()
-                continue
-            with self._lock:
-                respond, self._respond_tick = self._respond_tick, None
-            if respond is not None:
-                deadline = time.perf_counter() + RESPONSE_WAIT
-                while (
-                    self.controls.live_tick() < respond
-                    and time.perf_counter() < deadline
-                    and not self._stopping
-                ):
-                    time.sleep(0.0002)
-            start = time.perf_counter()
+            due = self.turn(time.monotonic())
+            self._wake.wait(max(0.0, due - time.monotonic()))
+
+    def turn(self, now: float) -> float:
+        """One turn of the frame loop at `now` [s, monotonic]: a frame if one is due (its
+        period has come, or something woke the viewer); returns when [s] the next turn is
+        due. Its own thread or a hub's `FrameClock` calls this."""
+        if now >= self._next_check:  # logs a client that gets no frames
+            self._next_check = now + LIVENESS_INTERVAL
             try:
-                self.frame(respond)
+                self.liveness.check()
             except Exception:
-                log.exception("viewer frame failed")
-            last = time.perf_counter()
-            next_frame = max(start + period, last + MIN_FRAME_INTERVAL)
+                log.exception("viewer liveness check failed")
+        if self._wake.is_set():
+            self._wake.clear()
+            self._woken = True
+        if self._stopping or (not self._woken and now < self._next_frame):
+            return min(self._next_frame, self._next_check)
+        if now - self._last < MIN_FRAME_INTERVAL:
+            return self._last + MIN_FRAME_INTERVAL
+        if not self.server.get_clients():
+            # Nobody is watching: skip the frame (a connecting client gets the scene
+            # state viser keeps, then fresh frames).
+            self._woken = False
+            self._next_frame = self._grid_after(now)
+            self.liveness.idle()
+            return min(self._next_frame, self._next_check)
+        with self._lock:
+            respond = self._respond_tick
+        if respond is not None and self.controls.live_tick() < respond:
+            # A drag's response frame waits (up to RESPONSE_WAIT) for the slave to respond.
+            if self._respond_deadline is None:
+                self._respond_deadline = now + RESPONSE_WAIT
+            if now < self._respond_deadline:
+                return now + RESPONSE_POLL
+        self._respond_deadline = None
+        self._woken = False
+        with self._lock:
+            respond, self._respond_tick = self._respond_tick, None
+        try:
+            self.frame(respond)
+        except Exception:
+            log.exception("viewer frame failed")
+        self._last = time.monotonic()
+        self._next_frame = max(self._grid_after(now), self._last + MIN_FRAME_INTERVAL)
+        return min(self._next_frame, self._next_check)
+
+    def _grid_after(self, t: float) -> float:
+        """The first frame time after `t` [s, monotonic] on the grid of whole frame periods
+        plus FRAME_OFFSET: a state stream of the same rate takes its snapshot on the same
+        grid (`telesar.api.routes.stream`), so the frame shows that one instead of taking
+        another (`frame`'s `max_age`), and all viewers of a hub take turns together."""
+        fps = self.options.fps
+        return (math.floor((t - FRAME_OFFSET) * fps) + 1) / fps + FRAME_OFFSET
 
     def _read_alpha(self) -> list[np.ndarray]:
         return self.session.geom_alphas()  # the views are in `Rig.worlds` order

@@ -16,12 +16,25 @@ seen under load, when the frame thread preempts the event loop at that point.
 flag (what synchronous readers of `is_set()` see) and touches no future of the loop; set()
 on the loop wakes every waiter even if the flag was already raised. viser follows every
 push from another thread with a set() on the loop, so a wake-up is never lost.
+
+It also routes the loop wake-ups that end an atomic block and a flush through `WakeBatch`:
+inside one (on the thread that made it) they are collected and sent as one call per loop
+when it ends, or once it has held one for `WakeBatch.max_delay`. Each wake-up is a write
+to the loop's self-pipe (a system call that drops the GIL, then a wait to get it back
+behind the other threads) and a turn of the loop: a `FrameClock` that took 16 viewers'
+frames made 32 of them per round, now one or a few.
 """
 
 from __future__ import annotations
 
 import asyncio
+import contextlib
+import threading
+import time
+import types
 from typing import Any
+
+from telesar.viz.shared_loop import real_loop
 
 
 class LoopEvent(asyncio.Event):
@@ -51,7 +64,83 @@ def harden(buffer: Any) -> None:
     old = buffer.message_event
     if isinstance(old, LoopEvent):
         return
-    new = LoopEvent(buffer.event_loop)
+    new = LoopEvent(real_loop(buffer.event_loop))
     new._value = True  # one spurious wake-up: a waiter of the new event rescans the buffer
     buffer.message_event = new
     _wake(old)  # a generator already waiting on the old event (none in telesar) rescans too
+    buffer.atomic_end = types.MethodType(_atomic_end, buffer)
+    buffer.flush = types.MethodType(_flush, buffer)
+
+
+_local = threading.local()
+
+
+class WakeBatch:
+    """The loop wake-ups of hardened buffers made on this thread while it is active
+    (`with WakeBatch() as batch:`), sent as one call per loop at its end, or by `send`
+    (`due()`: one has waited `max_delay` [s])."""
+
+    def __init__(self, max_delay: float = 0.002) -> None:
+        self.max_delay = max_delay
+        self._items: dict[int, tuple[Any, bool]] = {}  # id(buffer) -> (buffer, flush)
+        self._first = 0.0  # [s, monotonic] of the oldest wake-up held
+
+    def __enter__(self) -> WakeBatch:
+        _local.batch = self
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        _local.batch = None
+        self.send()
+
+    def add(self, buffer: Any, flush: bool) -> None:
+        if not self._items:
+            self._first = time.monotonic()
+        held = self._items.get(id(buffer))
+        self._items[id(buffer)] = (buffer, flush or (held is not None and held[1]))
+
+    def due(self) -> bool:
+        return bool(self._items) and time.monotonic() - self._first >= self.max_delay
+
+    def send(self) -> None:
+        """Send the wake-ups held: one call per loop."""
+        by_loop: dict[int, tuple[asyncio.AbstractEventLoop, list[tuple[Any, bool]]]] = {}
+        for buffer, flush in self._items.values():
+            loop = real_loop(buffer.event_loop)
+            by_loop.setdefault(id(loop), (loop, []))[1].append((buffer, flush))
+        self._items.clear()
+        for loop, items in by_loop.values():
+            with contextlib.suppress(RuntimeError):  # a closed loop has nobody to wake
+                loop.call_soon_threadsafe(_pulse, items)
+
+
+def _pulse(items: list[tuple[Any, bool]]) -> None:
+    """On the loop: what the held wake-ups would have done."""
+    for buffer, flush in items:
+        buffer.message_event.set()
+        if flush:
+            buffer.flush_event.set()
+
+
+def _request(buffer: Any, flush: bool) -> None:
+    batch: WakeBatch | None = getattr(_local, "batch", None)
+    if batch is not None:
+        batch.add(buffer, flush)
+        return
+    event = buffer.flush_event if flush else buffer.message_event
+    with contextlib.suppress(RuntimeError):  # a closed loop has nobody to wake
+        buffer.event_loop.call_soon_threadsafe(event.set)
+
+
+def _atomic_end(buffer: Any) -> None:
+    """viser's `AsyncMessageBuffer.atomic_end`, its wake-up through `_request`."""
+    with buffer.buffer_lock:
+        buffer.atomic_counter -= 1
+        should_flush = buffer.atomic_counter == 0
+    if should_flush:
+        _request(buffer, flush=False)
+
+
+def _flush(buffer: Any) -> None:
+    """viser's `AsyncMessageBuffer.flush`, through `_request`."""
+    _request(buffer, flush=True)

@@ -173,8 +173,9 @@ _local = threading.local()
 
 def _zstd() -> Any:
     """This thread's compressor: a ZstdCompressor must not be used by two threads at once
-    (each session's viser server encodes on its own event loop thread; one shared
-    compressor crashed the process with several sessions' viewers)."""
+    (viser servers encode on their event loop's thread, one per server unless
+    `telesar.viz.shared_loop` is installed; one shared compressor crashed the process
+    with several sessions' viewers)."""
     comp = getattr(_local, "compressor", None)
     if comp is None:
         import zstandard
