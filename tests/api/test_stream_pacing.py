@@ -8,6 +8,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import itertools
+import math
 from types import SimpleNamespace
 from typing import Any
 
@@ -34,15 +35,24 @@ class _Socket:
             self.stall_at = None
             await asyncio.sleep(self.stall_s)  # a client that stopped reading for a while
         self.sent.append(now)
+        if len(self.sent) > 1000:  # a sender that sends the same grid point again spins
+            raise AssertionError(f"1000 frames by {now:.6f} s")
 
     async def close(self, code: int, reason: str) -> None:  # pragma: no cover - not deleted here
         raise AssertionError(f"closed {code} {reason}")
 
 
 def _run(
-    ws: _Socket, hz: float, seconds: float, monkeypatch: pytest.MonkeyPatch, during: Any = None
+    ws: _Socket,
+    hz: float,
+    seconds: float,
+    monkeypatch: pytest.MonkeyPatch,
+    during: Any = None,
+    ms_timers: bool = False,
 ) -> list[float]:
-    """Run one stream's sender for `seconds` of virtual time; its frames' send times [s]."""
+    """Run one stream's sender for `seconds` of virtual time; its frames' send times [s].
+    `ms_timers`: timers fire at their time rounded down to the ms, as uvloop's (uvicorn's
+    loop when installed) do, i.e. up to 1 ms before the loop's clock reaches it."""
     entry = SimpleNamespace(id="s", handle=SimpleNamespace(prefetch=lambda: False), lease_timeout=1.0)
     manager = SimpleNamespace(get=lambda sid: entry)
     monkeypatch.setattr(stream, "_frame_now", lambda e: "{}")
@@ -58,6 +68,13 @@ def _run(
             await task
 
     loop = looptime.new_event_loop(start=START, resolution=1e-7)
+    if ms_timers:
+        call_at = loop.call_at
+
+        def early(when: float, callback: Any, *args: Any, context: Any = None) -> Any:
+            return call_at(math.floor(when * 1000.0) / 1000.0, callback, *args, context=context)
+
+        loop.call_at = early  # type: ignore[method-assign]
     try:
         loop.run_until_complete(main())
     finally:
@@ -69,15 +86,19 @@ def _run(
 START = 1000.01
 
 
+@pytest.mark.parametrize("ms_timers", [False, True], ids=["exact timers", "ms timers (uvloop)"])
 @pytest.mark.parametrize("hz", [10.0, 30.0, 60.0])
-def test_frames_come_at_the_asked_rate_on_the_grid(hz: float, monkeypatch: pytest.MonkeyPatch) -> None:
-    sent = _run(_Socket(), hz, 2.0, monkeypatch)
+def test_frames_come_at_the_asked_rate_on_the_grid(
+    hz: float, ms_timers: bool, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    sent = _run(_Socket(), hz, 2.0, monkeypatch, ms_timers=ms_timers)
     assert len(sent) in (int(2 * hz), int(2 * hz) + 1), len(sent)  # the first frame at once
     assert sent[0] == pytest.approx(0.0, abs=1e-9)
+    early = 1e-3 if ms_timers else 0.0  # [s] a timer may fire before its time
     grid = [(t + START) * hz for t in sent[1:]]  # later ones on whole periods of the loop clock
-    assert all(abs(g - round(g)) < 1e-4 for g in grid), grid[:5]  # periods
+    assert all(-early * hz - 1e-4 < g - round(g) < 1e-4 for g in grid), grid[:5]  # periods
     gaps = [b - a for a, b in itertools.pairwise(sent[1:])]
-    assert all(g == pytest.approx(1 / hz, abs=1e-6) for g in gaps)
+    assert all(g == pytest.approx(1 / hz, abs=1e-6 + early) for g in gaps), min(gaps)
 
 
 def test_a_stalled_send_is_not_made_up_with_a_burst(monkeypatch: pytest.MonkeyPatch) -> None:

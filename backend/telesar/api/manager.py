@@ -91,9 +91,10 @@ class ManagedSession:
         path = self.session.recording_path
         return None if path is None else PurePath(path).stem
 
-    def snapshot(self) -> Snapshot:
-        """The shared snapshot, without waiting for the runner (an event loop calls this)."""
-        return self.handle.snapshot(wait=0.0)
+    def snapshot(self, max_age: float = 0.005) -> Snapshot:
+        """The shared snapshot (taken at most `max_age` [s] ago while the session ticks),
+        without waiting for the runner (an event loop calls this)."""
+        return self.handle.snapshot(max_age, wait=0.0)
 
     def set_goal(self, body: OperatorUpdate) -> None:
         """Give the session the operator goal `body`; omitted wxyz / swivel keep the current

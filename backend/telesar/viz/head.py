@@ -18,7 +18,7 @@ import viser
 from telesar.sim import eyes
 from telesar.sim.head import HeadSnapshot
 from telesar.viz.gui import set_value
-from telesar.viz.scene import WorldView
+from telesar.viz.scene import POSE_TOLERANCE, WorldView
 
 log = logging.getLogger(__name__)
 
@@ -87,12 +87,12 @@ class HeadView:
         offset = self.view.offset
         last = self._last
         moved = last is None or not (
-            np.array_equal(last.left.position, head.left.position)
-            and np.array_equal(last.left.wxyz, head.left.wxyz)
-            and np.array_equal(last.right.position, head.right.position)
+            _near(last.left.position, head.left.position)
+            and _near(last.left.wxyz, head.left.wxyz)
+            and _near(last.right.position, head.right.position)
         )
-        self._last = head
         if moved:  # a still head sends nothing
+            self._last = head  # the poses shown (a creep below the tolerance adds up)
             for eye, pose in (("left", head.left), ("right", head.right)):
                 self.view.poses.send(self.frusta[eye], pose.position, opencv_wxyz(pose.wxyz))
         if self.through.value:
@@ -136,3 +136,8 @@ class HeadView:
         self._wake.set()
         if self._thread is not None:
             self._thread.join(timeout=5)
+
+
+def _near(a: np.ndarray, b: np.ndarray) -> bool:
+    """Within the viewer's pose tolerance (`telesar.viz.scene.POSE_TOLERANCE`)."""
+    return bool(np.abs(a - b).max() <= POSE_TOLERANCE)

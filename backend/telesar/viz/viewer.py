@@ -227,7 +227,9 @@ class SessionViewer:
             cam.position, cam.look_at = (1.7, 1.1, 0.4), (0.25, 0.19, -0.3)
         snap = session.snapshot()
         self._alpha_time = -math.inf
-        self._next_plot = -math.inf
+        # The charts' updates of a hub's viewers spread over the frames of a plot period
+        # (a round of the shared frame thread with every viewer's charts is a slow one).
+        self._next_plot = time.monotonic() + (id(self) // 16 % 7) / (7 * self.options.plot_hz)
         self._stats_time = -math.inf
         self._stats_cache: dict[str, Any] = {}
         self._env_seen: Environment | None = None

@@ -75,6 +75,8 @@ SEND_DEADLINE = 5.0
 #: times in a row; then it is taken in a worker thread.
 MAX_DEFERRED = 3
 MAX_HZ = 60.0
+#: Oldest snapshot [s] a frame shows while the session ticks (below the shortest period).
+SNAPSHOT_AGE = 0.01
 DEFAULT_HZ = 30.0
 _CLIENT = re.compile(CLIENT_PATTERN)
 _KEYS = {"hz", "operator", "takeover", "release", "network", "head"}
@@ -123,8 +125,10 @@ def _frame_now(entry: ManagedSession) -> str | None:
 
 
 def _frame(entry: ManagedSession) -> str:
-    """The state frame, shared by every stream of the session while its snapshot is."""
-    return state_text(entry, entry.snapshot())
+    """The state frame, shared by every stream of the session while its snapshot is (one
+    taken up to SNAPSHOT_AGE ago: the viewer's frame of this period, `FRAME_OFFSET` after
+    the grid the streams send on, is one when this loop runs late)."""
+    return state_text(entry, entry.snapshot(SNAPSHOT_AGE))
 
 
 class _Stream:
@@ -151,6 +155,7 @@ class _Stream:
         self.head_burst_until = 0.0
         self.refusals = TokenBucket(REFUSAL_RATE, REFUSAL_BURST)
         self.deferred = 0  # frames put off in a row because the session lock was held
+        self._grid = (0.0, 0)  # (rate [Hz], index) of the grid point last waited for
 
     async def send(self, text: str) -> None:
         async with self.send_lock:
@@ -183,15 +188,20 @@ class _Stream:
             now = loop.time()
             # The next frame on the grid of whole periods of the loop's clock: all streams
             # of one rate send in the same loop iteration (one wake-up of the loop for all
-            # of them instead of one each; after a fall-behind, no burst).
-            next_at = (math.floor(now * self.hz) + 1) / self.hz
+            # of them instead of one each; after a fall-behind, no burst). Past the grid
+            # point last waited for: uvloop's timers fire up to 1 ms early (its clock has
+            # ms steps), and the same point again sent two or three frames a period.
+            k = math.floor(now * self.hz) + 1
+            if self.hz == self._grid[0]:
+                k = max(k, self._grid[1] + 1)
+            self._grid = (self.hz, k)
+            next_at = k / self.hz
             if now < self.head_burst_until:
                 next_at = min(next_at, now + HEAD_BURST_PERIOD)
             self.rate_changed.clear()
             with contextlib.suppress(TimeoutError):
                 async with asyncio.timeout_at(next_at):
                     await self.rate_changed.wait()
-                next_at = loop.time()
 
     async def receiver(self) -> None:
         while True:
