@@ -29,6 +29,10 @@ Array = np.ndarray
 #: 10 um (and ~1e-3 deg), a hundredth of a pixel at a viewer's distance. (1e-7 re-sent
 #: the bodies of a resting arm for its sub-micrometre creep: a fifth of a frame's cost.)
 POSE_TOLERANCE = 1e-5
+#: The same for a drag's response frame: the slave's first motion after a goal step is
+#: well below POSE_TOLERANCE for tens of ms (0.3 um 3 ms after a 2 cm step under the
+#: paper's impedance), and that frame is there to show that it moved at all.
+RESPONSE_TOLERANCE = 1e-7
 #: Side [m] of the grid drawn for an infinite plane (MJCF size 0).
 PLANE_EXTENT = 2.4
 #: Alpha below which a geom counts as removed.
@@ -267,13 +271,14 @@ class WorldView:
         )
         return _GeomNode(g, handle, alpha)
 
-    def set_poses(self, xpos: Array, xquat: Array) -> int:
+    def set_poses(self, xpos: Array, xquat: Array, tolerance: float = POSE_TOLERANCE) -> int:
         """Move the body frames to the world poses (nbody x 3 [m], nbody x 4 wxyz) of a
-        snapshot; only bodies that moved are sent. Returns how many were sent."""
+        snapshot; only bodies that moved by more than `tolerance` since they were last sent
+        are sent. Returns how many were sent."""
         pose = np.concatenate((xpos, xquat), axis=1)
         # A body moved if any component changed by more than the tolerance; a NaN (never
         # sent, or to be re-sent) compares False, so it counts as moved.
-        moved = ~(np.abs(pose - self._pose) <= POSE_TOLERANCE).all(axis=1)
+        moved = ~(np.abs(pose - self._pose) <= tolerance).all(axis=1)
         moved &= self._shown
         moved[0] = False
         idx = np.flatnonzero(moved)

@@ -48,7 +48,7 @@ from telesar.viz.insight import Insight
 from telesar.viz.liveness import Liveness
 from telesar.viz.overlays import F_E_COLOR, F_O_COLOR, ForceArrow, Ghost
 from telesar.viz.plots import Plots
-from telesar.viz.scene import POSE_TOLERANCE, PoseSender, WorldView
+from telesar.viz.scene import POSE_TOLERANCE, RESPONSE_TOLERANCE, PoseSender, WorldView
 from telesar.viz.state import Synced, require_undriven
 from telesar.viz.target import HandTarget
 
@@ -430,15 +430,22 @@ class SessionViewer:
         if now >= self._next_plot:
             self._next_plot = now + 1.0 / self.options.plot_hz
             plots = self.plots.pull() or plots
-        self._apply(snap, alpha, plots, reset)
+        self._apply(snap, alpha, plots, reset, response=min_tick is not None)
         self.server.flush()
         self.frames += 1
         self.liveness.frame_sent(snap.tick)
         self.frame_log.append((t0, time.perf_counter(), snap.tick))
 
     def _apply(
-        self, snap: Snapshot, alpha: list[np.ndarray] | None, plots: bool, reset: bool = False
+        self,
+        snap: Snapshot,
+        alpha: list[np.ndarray] | None,
+        plots: bool,
+        reset: bool = False,
+        response: bool = False,
     ) -> None:
+        """Push one frame; `response`: a drag's response frame (its poses to a finer
+        tolerance, `telesar.viz.scene.RESPONSE_TOLERANCE`)."""
         env = self._env_dict(snap.environment)
         control = self.control.resolve((snap.law, snap.params), snap.tick)
         environment = self.environment.resolve(env, snap.tick)
@@ -461,7 +468,7 @@ class SessionViewer:
                 self._env_seen, self._alpha_time = snap.environment, time.monotonic()
             for view in self.views:
                 xpos, xquat = snap.bodies[view.key]
-                view.set_poses(xpos, xquat)
+                view.set_poses(xpos, xquat, RESPONSE_TOLERANCE if response else POSE_TOLERANCE)
             self._overlays(snap)
             self.target.push()
             if control is not None:
