@@ -131,11 +131,10 @@ def _signal_lib(lib: ctypes.CDLL) -> ctypes.PyDLL:
     `ts_runner_post_service` only signal a condition variable (no wait), and a thread that
     drops the GIL for them has to queue for it again behind the other Python threads (a
     stream frame's prefetch did, ~30 times a second per session); the window lock's
-    `ts_runner_lock` / `ts_runner_unlock` (`CSessionRunner._hold`); `ts_snapshot_take`
-    (tens of us: a few `memcpy`s and two forward kinematics; the slot it waits for is held
-    only by C, for one tick at most; dropping the GIL for it cost each of the ~1000 stream
-    and viewer snapshots a second a wait behind the other threads at 16 viewers). The C
-    loop never takes the GIL."""
+    `ts_runner_lock` / `ts_runner_unlock` (`CSessionRunner._hold`). The C loop never takes
+    the GIL. (`ts_snapshot_take` must drop it: it waits for the session's slot, which a
+    thread closing the window holds while it runs Python, `_hold`; with the GIL held that
+    wait deadlocked a server at 16 viewer sessions.)"""
     got = _SIGNAL.get(id(lib))
     if got is None:
         got = ctypes.PyDLL(lib._name)
@@ -145,8 +144,6 @@ def _signal_lib(lib: ctypes.CDLL) -> ctypes.PyDLL:
         for name in ("ts_runner_lock", "ts_runner_unlock"):  # `CSessionRunner._hold`
             fn = getattr(got, name)
             fn.restype, fn.argtypes = None, [P, I64]
-        take = got.ts_snapshot_take  # `CSessionRunner._take`
-        take.restype, take.argtypes = lib.ts_snapshot_take.restype, lib.ts_snapshot_take.argtypes
         _SIGNAL[id(lib)] = got
     return got
 
@@ -400,7 +397,7 @@ class CSessionRunner(SessionRunner):
         now, gen = self.timebase.monotonic(), self._gen
         if self._copy is None or self._copy.e is not e:
             self._copy = LiveCopy(e)
-        lib, core, slot = self._runner.signal, self._runner.core, self.slot
+        lib, core, slot = self._runner.lib, self._runner.core, self.slot
         got = self._copy.take(
             lambda n, src, dst, size, spec, out: lib.ts_snapshot_take(
                 core, slot, n, src, dst, size, spec, out
