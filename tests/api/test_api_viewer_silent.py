@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import asyncio
 import collections
+import contextlib
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -73,6 +74,24 @@ def _frames(ws: ClientConnection, n: int) -> int:
     return n
 
 
+@contextlib.contextmanager
+def _frames_held(viewer: Any) -> Iterator[None]:
+    """The viewer's frame calls wait (its frame thread blocked in them) until the block ends."""
+    release = threading.Event()
+    frame = viewer.frame
+
+    def held(*args: Any, **kwargs: Any) -> None:
+        release.wait(PATIENCE)
+        frame(*args, **kwargs)
+
+    viewer.frame = held
+    try:
+        yield
+    finally:
+        viewer.frame = frame
+        release.set()
+
+
 def _broadcast_buffer(hub: Any) -> Any:
     return hub.viewer("default").server._websock_server._broadcast_buffer
 
@@ -109,23 +128,12 @@ def test_a_push_racing_the_wait_does_not_silence_the_viewer(
     # The generator waits only once it has sent all there is. With the frame thread
     # pushing every frame it may never find the buffer empty on a busy machine, so the
     # frame thread is held (in its frame call) until the race has run.
-    release = threading.Event()
-    frame = viewer.frame
-
-    def held(*args: Any, **kwargs: Any) -> None:
-        release.wait(PATIENCE)
-        frame(*args, **kwargs)
-
-    viewer.frame = held
-    try:
+    with _frames_held(viewer):
         event._waiters = race
         # A generator already waiting on the old deque's future: one push wakes it, and
         # its next wait registers in `race`.
         server.scene.add_frame("/race_wake", show_axes=False)
         assert race.fired.wait(PATIENCE), "the window generator never waited"
-    finally:
-        viewer.frame = frame
-        release.set()
     # A frame or two sent before the race may be queued in the client: 30 are not.
     assert _frames(viewer_ws, 30) == 30  # the session's frames still arrive
 
@@ -179,25 +187,14 @@ def test_health_reports_a_frame_thread_that_sends_no_frames(
     _frames(viewer_ws, 3)
     viewer = hub.viewer("default")
     viewer.liveness.stall_after = 1.0
-    release = threading.Event()
-    frame = viewer.frame
-
-    def blocked(*args: Any, **kwargs: Any) -> None:
-        release.wait(PATIENCE)
-        frame(*args, **kwargs)
-
-    viewer.frame = blocked
 
     def stalls() -> list[dict[str, Any]]:
         body = httpx.get(f"{server.url}/api/health", timeout=30).json()
         return [s for s in body["viewer_stalls"] if s["session"] == "default" and s["client"] is None]
 
-    try:
+    with _frames_held(viewer):
         deadline = time.monotonic() + PATIENCE
         while not stalls():
             assert time.monotonic() < deadline, "the stopped frame thread was never reported"
             time.sleep(0.2)
-    finally:
-        viewer.frame = frame
-        release.set()
     _cleared(viewer_ws, stalls, "a frame thread that sends again is still reported")

@@ -34,17 +34,28 @@ def _bodies_shown(c: ViserClient, twin: Twin) -> bool:
 def test_viewers_of_a_session_share_each_frames_encoding(twin: Twin) -> None:
     clients = [twin.client() for _ in range(3)]
     cache = wire.cache_of(twin.viewer.server._websock_server._broadcast_buffer)
-    shared0 = cache.shared
     home = twin.session.snapshot().target_position
     clients[0].drag_gizmo("/operator/hand_target", home + np.array([0.0, 0.05, 0.0]), (1.0, 0.0, 0.0, 0.0))
     twin.events.wait("operator")
-    for _ in range(5):
-        twin.session.step(40)  # the twin moves; each viewer frame carries new poses
-        for c in clients:
-            c.wait_for(lambda c: _bodies_shown(c, twin))
-    # Three clients read the same frames: most windows went out from the cache.
-    assert cache.shared - shared0 >= 5
-    assert cache.shared > cache.encoded
+    # Frames from this test only, each read by every client before the next (the frame
+    # thread's own, on a busy machine, can reach one client merged with the next one).
+    clock = twin.hub._clock
+    assert clock is not None
+    clock.remove(twin.viewer)
+    try:
+        shared0, encoded0 = cache.shared, cache.encoded
+        for _ in range(5):
+            twin.session.step(40)  # the twin moves; each viewer frame carries new poses
+            twin.viewer.frame()
+            for c in clients:
+                c.wait_for(lambda c: _bodies_shown(c, twin))
+        shared, encoded = cache.shared - shared0, cache.encoded - encoded0
+    finally:
+        clock.add(twin.viewer)
+    # Three clients read the same frames: most windows went out from the cache (a client
+    # whose producer woke while another's was still in viser's windowing delay can get a
+    # frame merged with what followed it, e.g. the drag's echo: a window of its own).
+    assert shared >= 5 and shared > encoded, (shared, encoded)
 
 
 def test_window_cache_tells_windows_apart_by_their_messages() -> None:
