@@ -11,12 +11,9 @@ import threading
 from types import SimpleNamespace
 from typing import Any
 
-import msgpack
 import pytest
 import viser
-from viser_wire import camera_message
-from websockets.sync.client import connect
-from websockets.typing import Subprotocol
+from viser_wire import ViserClient
 
 from telesar.viz import guard, shared_loop, wake
 from telesar.viz.frame_clock import FrameClock, Wake
@@ -158,20 +155,16 @@ def test_a_batch_sends_its_wake_ups_as_one_call_per_loop() -> None:
 
 
 # -- one event loop for every viser server -------------------------------------------------------
-def _first_message(port: int) -> bytes:
-    """The first message a client of the viser server on `port` gets (as the relay: a
-    guarded server, `telesar.viz.guard`, turns everyone else away)."""
-    with connect(
-        f"ws://127.0.0.1:{port}",
-        subprotocols=[Subprotocol(f"viser-v{viser.__version__}")],
-        additional_headers={guard.RELAY_HEADER: guard.register(port)},
-        open_timeout=PATIENCE,
-        max_size=None,
-    ) as ws:
-        ws.send(msgpack.packb(camera_message((2.0, 0.0, 1.0)).as_serializable_dict()))
-        data = ws.recv(timeout=PATIENCE)
-        assert isinstance(data, bytes)
-        return data
+def _serves(server: viser.ViserServer, name: str) -> None:
+    """A client of `server` (as the relay: a guarded server turns everyone else away,
+    `telesar.viz.guard`) gets the scene node `name`."""
+    port = server.get_port()
+    guard.register(port)
+    try:
+        with ViserClient.to_port(port) as c:
+            c.wait_for(lambda c: name in c.nodes, timeout=PATIENCE)
+    finally:
+        guard.unregister(port)
 
 
 def test_viser_servers_share_one_loop_and_each_serves_on_it() -> None:
@@ -183,9 +176,10 @@ def test_viser_servers_share_one_loop_and_each_serves_on_it() -> None:
         assert shared_loop.real_loop(loops[0]) is shared_loop.real_loop(loops[1]) is shared_loop.shared_loop()
         for s in servers:
             s.scene.add_frame("/probe", show_axes=False)
-            assert _first_message(s.get_port())
+            _serves(s, "/probe")
         servers[0].stop()
-        assert _first_message(servers[1].get_port())  # one server's stop leaves the loop running
+        servers[1].scene.add_frame("/after", show_axes=False)
+        _serves(servers[1], "/after")  # one server's stop leaves the loop running
         assert shared_loop.shared_loop().is_running()
     finally:
         for s in servers[1:]:

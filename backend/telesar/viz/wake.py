@@ -122,7 +122,9 @@ def _pulse(items: list[tuple[Any, bool]]) -> None:
             buffer.flush_event.set()
 
 
-def _request(buffer: Any, flush: bool) -> None:
+def request(buffer: Any, flush: bool) -> None:
+    """Wake `buffer`'s loop for a new message (or, `flush`, to skip its windowing delay):
+    held by this thread's `WakeBatch` if one is active, else at once."""
     batch: WakeBatch | None = getattr(_local, "batch", None)
     if batch is not None:
         batch.add(buffer, flush)
@@ -133,14 +135,14 @@ def _request(buffer: Any, flush: bool) -> None:
 
 
 def _atomic_end(buffer: Any) -> None:
-    """viser's `AsyncMessageBuffer.atomic_end`, its wake-up through `_request`."""
+    """viser's `AsyncMessageBuffer.atomic_end`, its wake-up through `request`."""
     with buffer.buffer_lock:
         buffer.atomic_counter -= 1
         should_flush = buffer.atomic_counter == 0
     if should_flush:
-        _request(buffer, flush=False)
+        request(buffer, flush=False)
 
 
 def _flush(buffer: Any) -> None:
-    """viser's `AsyncMessageBuffer.flush`, through `_request`."""
-    _request(buffer, flush=True)
+    """viser's `AsyncMessageBuffer.flush`, through `request`."""
+    request(buffer, flush=True)

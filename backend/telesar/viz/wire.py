@@ -23,7 +23,6 @@ compressor is per thread: one process runs a viser server per session).
 
 from __future__ import annotations
 
-import contextlib
 import threading
 import time
 from collections import OrderedDict
@@ -164,8 +163,7 @@ def push_scene_updates(scene: Any, messages: list[Any]) -> None:
                 key_ids[key] = mid
             buffer.message_event.set()
             if buffer.atomic_counter == 0:
-                with contextlib.suppress(RuntimeError):  # a closed loop has nobody to wake
-                    buffer.event_loop.call_soon_threadsafe(buffer.message_event.set)
+                wake.request(buffer, flush=False)
 
 
 _local = threading.local()
