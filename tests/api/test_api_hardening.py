@@ -621,6 +621,57 @@ def test_reads_are_limited_per_address_whatever_the_headers() -> None:
 
 
 # -- 6. resource limits -------------------------------------------------------------------------
+def test_state_frames_are_written_directly(srv: Served, monkeypatch: pytest.MonkeyPatch) -> None:
+    """A stream's state frames take the protocol's direct write (`send_text_now`), not the
+    ASGI send: the client gets them as JSON text frames, each one the session's state."""
+    from telesar.api.limits import RefusingWebSocketsProtocol
+
+    direct = RefusingWebSocketsProtocol.send_text_now
+    written: list[bytes] = []
+
+    def counted(self: Any, payload: bytes) -> bool:
+        sent = direct(self, payload)
+        if sent:
+            written.append(payload)
+        return sent
+
+    monkeypatch.setattr(RefusingWebSocketsProtocol, "send_text_now", counted)
+    with connect(f"{srv.ws}/api/sessions/default/stream?hz=60", open_timeout=10) as ws:
+        frames = [ws.recv(timeout=10) for _ in range(5)]
+    assert all(isinstance(f, str) and json.loads(f)["id"] == "default" for f in frames)
+    assert [f.encode() for f in frames] == written[:5]
+
+
+def test_a_stream_client_that_stops_reading_is_dropped(
+    srv: Served, monkeypatch: pytest.MonkeyPatch, caplog: pytest.LogCaptureFixture
+) -> None:
+    """A client that stops reading fills the server's write buffer: the direct write then
+    stops (the buffer stays bounded), the ASGI send waits for room, and after SEND_DEADLINE
+    the stream ends (before the keep-alive ping would drop the connection)."""
+    from telesar.api.routes import stream
+
+    monkeypatch.setattr(stream, "SEND_DEADLINE", 0.5)
+    sock = socket.socket()
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4096)  # a small window: fills fast
+    sock.connect(("127.0.0.1", srv.port))
+    url = f"{srv.ws}/api/sessions/default/stream?hz=60"
+    with caplog.at_level("WARNING", logger="telesar.api"), connect(url, sock=sock, max_queue=1) as ws:
+        protocol = _ws_protocol(srv, ws)
+        # The server's side of the socket with a small send buffer too (the kernel's
+        # buffers would otherwise take megabytes before the protocol's fills).
+        protocol.transport.get_extra_info("socket").setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 4096)
+        most = 0
+        deadline = time.monotonic() + 60
+        while protocol.transport is not None and not protocol.transport.is_closing():
+            assert time.monotonic() < deadline, "the stream went on sending to a client that does not read"
+            most = max(most, protocol.transport.get_write_buffer_size())
+            time.sleep(0.01)
+    high = protocol.transport.get_write_buffer_limits()[1]
+    assert most <= high + 64 * 1024  # what was over the high-water mark: at most a frame more
+    ended = [r for r in caplog.records if "ended by TimeoutError" in r.getMessage()]
+    assert ended, [r.getMessage() for r in caplog.records]
+
+
 def test_stream_refuses_big_and_malformed_messages(srv: Served) -> None:
     url = f"{srv.ws}/api/sessions/default/stream?hz=1"
     with connect(url, open_timeout=10, max_size=None) as ws:

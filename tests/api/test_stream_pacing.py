@@ -27,6 +27,7 @@ class _Socket:
         self.sent: list[float] = []
         self.stall_at, self.stall_s = stall_at, stall_s
         self.client = SimpleNamespace(host="test")
+        self.scope: dict[str, Any] = {}  # no direct send offered: every frame is an ASGI send
         self.app = SimpleNamespace(state=SimpleNamespace())
 
     async def send_text(self, text: str) -> None:
@@ -55,7 +56,7 @@ def _run(
     loop when installed) do, i.e. up to 1 ms before the loop's clock reaches it."""
     entry = SimpleNamespace(id="s", handle=SimpleNamespace(prefetch=lambda: False), lease_timeout=1.0)
     manager = SimpleNamespace(get=lambda sid: entry)
-    monkeypatch.setattr(stream, "_frame_now", lambda e: "{}")
+    monkeypatch.setattr(stream, "_frame_now", lambda e: b"{}")
     s = stream._Stream(ws, manager, entry, hz, "c", Settings())  # type: ignore[arg-type]
 
     async def main() -> None:
@@ -103,12 +104,28 @@ def test_frames_come_at_the_asked_rate_on_the_grid(
 
 def test_a_stalled_send_is_not_made_up_with_a_burst(monkeypatch: pytest.MonkeyPatch) -> None:
     """A send that takes 0.5 s (a client that stopped reading) costs the frames of those
-    0.5 s; the next frames come one period apart, not back to back to catch up."""
-    sent = _run(_Socket(stall_at=START + 0.5, stall_s=0.5), 30.0, 2.0, monkeypatch)
-    gaps = [b - a for a, b in itertools.pairwise(sent[1:])]  # the first is off the grid
-    assert min(gaps) >= 1 / 30 - 1e-6, min(gaps)
-    assert max(gaps) == pytest.approx(0.5 + 1 / 30, abs=1 / 30)
-    assert 60 - 15 - 2 <= len(sent) <= 60 - 15 + 1, len(sent)
+    0.5 s: one frame goes out at once when it ends (the newest one due), and the next ones
+    come on the grid again, not back to back to catch up."""
+    ws = _Socket(stall_at=START + 0.5, stall_s=0.5)
+    sent = _run(ws, 30.0, 2.0, monkeypatch)
+    stalled = next(i for i, t in enumerate(sent) if t >= 0.5)
+    assert sent[stalled + 1] == pytest.approx(sent[stalled] + 0.5, abs=1e-6)  # at once after it
+    after = sent[stalled + 2 :]
+    assert after[0] - sent[stalled + 1] <= 1 / 30 + 1e-6
+    gaps = [b - a for a, b in itertools.pairwise(after)]
+    assert all(g == pytest.approx(1 / 30, abs=1e-6) for g in gaps), min(gaps)
+    assert 60 - 15 - 1 <= len(sent) <= 60 - 15 + 2, len(sent)
+
+
+def test_a_late_frame_is_sent_not_dropped(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A send that takes 1.2 periods (the loop busy with other streams' frames) delays the
+    next frame, which then goes out at once: no frame of the asked rate is lost."""
+    ws = _Socket(stall_at=START + 0.5, stall_s=1.2 / 30)
+    sent = _run(ws, 30.0, 2.0, monkeypatch)
+    assert len(sent) in (60, 61), len(sent)
+    stalled = next(i for i, t in enumerate(sent) if t >= 0.5)
+    assert sent[stalled + 1] == pytest.approx(sent[stalled] + 1.2 / 30, abs=1e-6)
+    assert sent[stalled + 2] == pytest.approx(sent[stalled] + 2 / 30, abs=1e-6)  # back on the grid
 
 
 def test_a_rate_change_takes_effect_at_once(monkeypatch: pytest.MonkeyPatch) -> None:

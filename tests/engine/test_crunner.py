@@ -215,6 +215,26 @@ def test_the_c_loop_steps_on_the_wall_clock_without_the_gil() -> None:
     assert st["core"] == "c" and st["ticks"] > 0
 
 
+def test_a_pools_workers_step_on_staggered_grids() -> None:
+    """Each C worker of a pool releases its sessions' ticks on its own 1 kHz grid, offset
+    by DT / workers from the others': aligned grids made all workers step in the same part
+    of each millisecond, at real-time priority, and took every core from the event loop
+    there. (Not started: the anchors are set when a session is added.)"""
+    from telesar.control.base import DT
+    from telesar.engine.crunner import CRunner
+    from telesar.sim.runner import RunnerPool
+
+    pool = RunnerPool(2, worker=CRunner, priority="normal")
+    dt_ns = round(DT * 1e9)
+    handles = [pool.add(Session(SessionConfig(engine="compiled", seed=k))) for k in range(4)]
+    phases = sorted({int(h.pace.t0_ns) % dt_ns for h in handles})  # type: ignore[attr-defined]
+    assert phases == [0, dt_ns // 2]
+    for w in pool.workers:
+        assert {int(h.pace.t0_ns) % dt_ns for h in w._handles} == {w.phase_ns}
+    for h in handles:
+        pool.remove(h)
+
+
 #: Snapshot values a C reader derives itself (`ts_snapshot_derive`): held to rounding.
 _DERIVED = (
     ".master.position",

@@ -62,6 +62,14 @@ def dumps(obj: Any) -> str:
         return json.dumps(sanitize(obj), allow_nan=False, separators=(",", ":"))
 
 
+def dumpb(obj: Any) -> bytes:
+    """`dumps` as UTF-8 bytes (what a socket sends: no decode and encode again)."""
+    try:
+        return _encoder.encode(obj)
+    except (TypeError, ValueError, OverflowError):
+        return dumps(obj).encode()
+
+
 def _reject_constant(name: str) -> Any:
     raise ValueError(f"{name} is not valid JSON; numbers must be finite")
 

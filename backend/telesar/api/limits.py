@@ -34,6 +34,9 @@ from telesar.config import Settings
 TELEMETRY_RATE = 1_000_000
 TELEMETRY_BURST = 3_000_000
 
+#: The ASGI scope extension under which a WebSocket connection offers `send_text_now`
+#: (`RefusingWebSocketsProtocol`): {"send": callable(bytes) -> bool}.
+SEND_NOW = "telesar.send_text_now"
 #: Largest header block [bytes] h11 buffers before refusing the request.
 MAX_HEADER_BYTES = 16 * 1024
 #: WebSocket keep-alive: ping interval and pong timeout [s].
@@ -82,6 +85,12 @@ class RefusingWebSocketsProtocol(WebSocketsSansIOProtocol):
       dropped and the socket is closed `REFUSED_LINGER` s later (the peer has had our close
       frame), aborted if still open `REFUSED_ABORT` s later (a peer that does not read keeps
       the write buffer full).
+
+    It also offers the app a way to send a text frame without the ASGI round trip
+    (`SEND_NOW` in the scope's extensions: `send_text_now`): a state stream sends ~1000
+    frames a second, and the ASGI send (Starlette's state checks and exception wrapper,
+    an awaited flow-control event, the text encoded again to UTF-8) cost about a fifth of
+    each frame's time on the loop.
     """
 
     refused = False  # closed for a flood: never read again
@@ -93,6 +102,29 @@ class RefusingWebSocketsProtocol(WebSocketsSansIOProtocol):
         # What parsing cost (the tests read it): messages parsed, and the most messages and
         # bytes parsed in one turn of the loop.
         self.messages = self.most_per_turn = self.most_bytes = 0
+
+    def handle_connect(self, event: Any) -> None:
+        super().handle_connect(event)
+        scope = getattr(self, "scope", None)  # not set for a refused handshake
+        if scope is not None:
+            scope["extensions"][SEND_NOW] = {"send": self.send_text_now}
+
+    def send_text_now(self, payload: bytes) -> bool:
+        """Write a text frame of the UTF-8 `payload` now, as the ASGI send would; False
+        (nothing written) unless the connection is open and its write buffer has room:
+        then the caller uses the ASGI send, which waits for room."""
+        if (
+            not self.writable.is_set()
+            or self.disconnected
+            or self.close_sent
+            or not self.handshake_complete
+            or self.initial_response is not None
+            or self.transport.is_closing()
+        ):
+            return False
+        self.conn.send_text(payload)
+        self.transport.write(b"".join(self.conn.data_to_send()))
+        return True
 
     def data_received(self, data: bytes) -> None:
         if self.refused:

@@ -65,7 +65,7 @@ class ManagedSession:
     lock: threading.Lock = field(default_factory=threading.Lock)  # serialises edits
     driving: ControlLock = field(init=False)  # the control lock (telesar.api.driving)
     lease_timeout: float = 10.0  # [s] a REST control lease lasts without a write
-    frame: tuple[Snapshot, bool, str] | None = None  # last stream frame: (snapshot, paused, JSON)
+    frame: tuple[Snapshot, bool, bytes] | None = None  # last stream frame: (snapshot, paused, JSON)
     explained: tuple[Any, float, list[dict[str, Any]]] | None = None  # (key, time, explanations)
 
     def __post_init__(self) -> None:

@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from telesar.api.head_schemas import head_dict
-from telesar.api.jsonutil import dumps
+from telesar.api.jsonutil import dumpb
 from telesar.api.manager import ManagedSession
 from telesar.sim.explain import explain
 from telesar.sim.snapshot import ArmSnapshot, Snapshot
@@ -107,14 +107,14 @@ def _explanations(entry: ManagedSession, s: Snapshot) -> list[dict[str, Any]]:
     return out
 
 
-def state_text(entry: ManagedSession, snap: Snapshot) -> str:
-    """`state_dict` as JSON text, shared by every reader of the session (its streams and
+def state_json(entry: ManagedSession, snap: Snapshot) -> bytes:
+    """`state_dict` as UTF-8 JSON, shared by every reader of the session (its streams and
     GET .../state) while the snapshot is the same one."""
     paused = entry.handle.paused
     cached = entry.frame
     if cached is not None and cached[0] is snap and cached[1] == paused:
         return cached[2]
-    text = dumps(state_dict(entry, snap))
+    text = dumpb(state_dict(entry, snap))
     entry.frame = (snap, paused, text)
     return text
 

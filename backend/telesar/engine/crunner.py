@@ -309,10 +309,12 @@ class CSessionRunner(SessionRunner):
             return
         p = self.pace
         now = self._runner.now_ns()
-        # On the wall clock every session's ticks are released on one grid of whole
-        # milliseconds: the C loop wakes once per millisecond for all of them instead of
-        # once per session (each wake-up of a sleeping thread costs ~50 us of CPU in a VM).
-        p.t0_ns = now if self._runner.fake else now - now % _DT_NS
+        # On the wall clock every session of a worker has its ticks released on one grid
+        # of whole milliseconds (shifted by the worker's `phase_ns`): the C loop wakes once
+        # per millisecond for all of them instead of once per session (each wake-up of a
+        # sleeping thread costs ~50 us of CPU in a VM).
+        phase = self._runner.phase_ns
+        p.t0_ns = now if self._runner.fake else now - (now - phase) % _DT_NS
         p.d = 0
         p.rtf_n = 0
         self._stats = None
@@ -466,6 +468,9 @@ class CRunner:
         self.clock = clock
         self.policy: Policy = priority
         self.index = index
+        #: Offset [ns] of this worker's 1 kHz grid from whole milliseconds (`RunnerPool`
+        #: staggers its workers' grids so that they do not all step at once).
+        self.phase_ns = 0
         self.priority: str | None = None
         self.fake = clock is not WALL
         self.died: str | None = None  # why a thread of the worker ended unexpectedly (`_died`)

@@ -634,6 +634,13 @@ class RunnerPool:
         self.workers = [
             make(f"telesar-runner-{i}", batch, max_lag, mode, clock, priority, index=i) for i in range(count)
         ]
+        # Workers whose ticks are released on a grid (the C runner's) get grids staggered
+        # by DT / count: with the grids aligned, all workers stepped in the same part of
+        # each millisecond and, at real-time priority, took every core from the server's
+        # event loop there (its stream frames then came in bursts over a period late).
+        for i, w in enumerate(self.workers):
+            if hasattr(w, "phase_ns"):
+                w.phase_ns = round(DT * 1e9) * i // count
 
     def add(self, session: Steppable, clock: ClockKind = "realtime") -> SessionRunner:
         worker = min(self.workers, key=len)

@@ -22,7 +22,7 @@ from telesar.api.estop import snapshot as snapshot_nowait
 from telesar.api.jobs import long_step
 from telesar.api.limits import telemetry_charge
 from telesar.api.manager import ManagedSession
-from telesar.api.state import info_dict, state_dict, state_text
+from telesar.api.state import info_dict, state_dict, state_json
 from telesar.api.telemetry_json import cached_body, encode_body
 from telesar.control.base import DT
 from telesar.errors import ParameterError, StateError
@@ -194,7 +194,7 @@ async def get_state(entry: Entry) -> Response:
     """The latest consistent state (frames and signs: see the schema)."""
     snap = await snapshot_nowait(entry)  # no lock wait on the loop
     # The text its streams send (encoded once per snapshot), not re-validated per request.
-    return Response(state_text(entry, snap), media_type="application/json")
+    return Response(state_json(entry, snap), media_type="application/json")
 
 
 @router.get(

@@ -46,10 +46,11 @@ from telesar.api.driving import CLIENT_PATTERN, Lease, LockHeldError
 from telesar.api.estop import lock_is_free
 from telesar.api.head_schemas import HeadUpdate, head_frame
 from telesar.api.jsonutil import dumps, loads_strict
+from telesar.api.limits import SEND_NOW
 from telesar.api.manager import ManagedSession, SessionManager
 from telesar.api.schemas import NetworkUpdate, OperatorUpdate
 from telesar.api.security import SharedBucket, TokenBucket
-from telesar.api.state import state_text
+from telesar.api.state import state_json
 from telesar.config import Settings
 from telesar.errors import StateError, TelesarError
 from telesar.sim.runner import PREFETCH
@@ -115,7 +116,7 @@ def _validation_items(exc: ValidationError, where: str = "operator") -> list[dic
     ]
 
 
-def _frame_now(entry: ManagedSession) -> str | None:
+def _frame_now(entry: ManagedSession) -> bytes | None:
     """`_frame`, or None instead of waiting for the session lock (a tick batch or a long
     request holds it): the event loop calls this. (Only a probe: holding the session lock
     while the runner's snapshot lock is taken would invert their order and deadlock.)"""
@@ -124,11 +125,11 @@ def _frame_now(entry: ManagedSession) -> str | None:
     return _frame(entry)
 
 
-def _frame(entry: ManagedSession) -> str:
-    """The state frame, shared by every stream of the session while its snapshot is (one
-    taken up to SNAPSHOT_AGE ago: the viewer's frame of this period, `FRAME_OFFSET` after
-    the grid the streams send on, is one when this loop runs late)."""
-    return state_text(entry, entry.snapshot(SNAPSHOT_AGE))
+def _frame(entry: ManagedSession) -> bytes:
+    """The state frame (UTF-8 JSON), shared by every stream of the session while its
+    snapshot is (one taken up to SNAPSHOT_AGE ago: the viewer's frame of this period,
+    `FRAME_OFFSET` after the grid the streams send on, is one when this loop runs late)."""
+    return state_json(entry, entry.snapshot(SNAPSHOT_AGE))
 
 
 class _Stream:
@@ -156,10 +157,21 @@ class _Stream:
         self.refusals = TokenBucket(REFUSAL_RATE, REFUSAL_BURST)
         self.deferred = 0  # frames put off in a row because the session lock was held
         self._grid = (0.0, 0)  # (rate [Hz], index) of the grid point last waited for
+        # The server's direct write of a text frame, if it offers one (`limits.SEND_NOW`).
+        self._send_now = ws.scope.get("extensions", {}).get(SEND_NOW, {}).get("send")
 
     async def send(self, text: str) -> None:
         async with self.send_lock:
             await self.ws.send_text(text)
+
+    async def send_frame(self, payload: bytes) -> None:
+        """Send a state frame (UTF-8 JSON text): written at once when the socket has room
+        and no other send waits (the frames stay in order), else through the ASGI send,
+        which waits for room; a client that stops reading for SEND_DEADLINE s ends it."""
+        if self._send_now is not None and not self.send_lock.locked() and self._send_now(payload):
+            return
+        async with asyncio.timeout(SEND_DEADLINE):  # no task per frame, unlike wait_for
+            await self.send(payload.decode())
 
     async def sender(self) -> None:
         loop = asyncio.get_running_loop()
@@ -178,30 +190,39 @@ class _Stream:
                         continue
                     text = await asyncio.to_thread(_frame, self.entry)  # waits for the lock, off the loop
                 self.deferred = 0
-                async with asyncio.timeout(SEND_DEADLINE):  # no task per frame, unlike wait_for
-                    await self.send(text)
+                await self.send_frame(text)
             if self.head_mode != "off":
-                text = head_frame(self.entry)
-                if text is not None:
+                head = head_frame(self.entry)
+                if head is not None:
                     async with asyncio.timeout(SEND_DEADLINE):
-                        await self.send(text)
+                        await self.send(head)
             now = loop.time()
-            # The next frame on the grid of whole periods of the loop's clock: all streams
-            # of one rate send in the same loop iteration (one wake-up of the loop for all
-            # of them instead of one each; after a fall-behind, no burst). Past the grid
-            # point last waited for: uvloop's timers fire up to 1 ms early (its clock has
-            # ms steps), and the same point again sent two or three frames a period.
-            k = math.floor(now * self.hz) + 1
-            if self.hz == self._grid[0]:
-                k = max(k, self._grid[1] + 1)
-            self._grid = (self.hz, k)
-            next_at = k / self.hz
+            next_at = self._next_frame_at(now)
             if now < self.head_burst_until:
                 next_at = min(next_at, now + HEAD_BURST_PERIOD)
             self.rate_changed.clear()
             with contextlib.suppress(TimeoutError):
                 async with asyncio.timeout_at(next_at):
                     await self.rate_changed.wait()
+
+    def _next_frame_at(self, now: float) -> float:
+        """When [s, loop clock] the next frame is due, `now` just after a frame was sent.
+
+        Frames are due on the grid of whole periods of the loop's clock: all streams of one
+        rate send in the same loop iteration (one wake-up of the loop for all of them
+        instead of one each). The next one is the grid point after the one last waited
+        for (uvloop's timers fire up to 1 ms early, as its clock has ms steps: "the grid
+        point after now" would send the same point again). A frame that is late (the loop
+        was busy past the next grid point) is still sent, at once, but only the newest
+        point due: a sender that fell behind by more than a period (a stalled send) skips
+        the points it missed and sends one frame, not a burst."""
+        k = math.floor(now * self.hz)  # the newest grid point due by now
+        if self.hz == self._grid[0]:
+            k = max(k, self._grid[1] + 1)
+        else:  # a new rate: its first grid point after now
+            k += 1
+        self._grid = (self.hz, k)
+        return k / self.hz
 
     async def receiver(self) -> None:
         while True:
