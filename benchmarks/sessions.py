@@ -251,9 +251,14 @@ async def sweep(args: argparse.Namespace, viewer: bool) -> dict[str, Any]:
             while bad - good > 1 and time.monotonic() - started < args.timeout:
                 await fleet.resize(n, args.hz)
                 await asyncio.sleep(args.warmup)
+                limit = args.trial_timeout if args.trial_timeout > 0 else 3 * args.seconds + 60
                 try:
-                    trial = await fleet.measure(args.seconds)
-                except httpx.HTTPError as exc:  # the server could not answer in time: not held
+                    # An overloaded server answers slowly: one trial took 11 min at 64 sessions.
+                    trial = await asyncio.wait_for(fleet.measure(args.seconds), limit)
+                except (
+                    httpx.HTTPError,
+                    TimeoutError,
+                ) as exc:  # the server could not answer in time: not held
                     trial = {
                         "sessions": n,
                         "error": repr(exc),
@@ -336,7 +341,13 @@ def main() -> int:
     p.add_argument("--max", type=int, default=64, help="most sessions to try")
     p.add_argument("--warmup", type=float, default=3.0, help="settling time per trial [s]")
     p.add_argument("--seconds", type=float, default=30.0, help="measurement per trial [s]")
-    p.add_argument("--timeout", type=float, default=900.0, help="stop a sweep after [s]")
+    p.add_argument("--timeout", type=float, default=900.0, help="start no trial of a sweep after [s]")
+    p.add_argument(
+        "--trial-timeout",
+        type=float,
+        default=0.0,
+        help="a trial's measurement that takes longer [s] is not held (0: 3 x --seconds + 60)",
+    )
     p.add_argument("--steps", type=int, default=3, help="POST /step requests for rest_step_rtf")
     p.add_argument("--step-seconds", type=float, default=10.0, help="simulated seconds per POST /step")
     p.add_argument(

@@ -22,6 +22,8 @@ TINY = 1e-12
 def quat(q: Any) -> list[float]:
     """A quaternion (w, x, y, z) for JSON, with tiny components as 0."""
     values = q.tolist() if isinstance(q, np.ndarray) else [float(x) for x in q]
+    if min(map(abs, values)) >= TINY:  # most quaternions (False for a NaN: the path below)
+        return values
     return [0.0 if abs(x) < TINY else x for x in values]  # NaN stays (written as null)
 
 

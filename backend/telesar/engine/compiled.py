@@ -679,65 +679,78 @@ class LiveCopy:
             spec.head_act[:], spec.head_cam[:] = h.act_adr, h.cam_ids
         self._spec_ref = ctypes.byref(spec)
         self._nv = (int(e.state.arm[0].nv), int(e.state.arm[1].nv))
+        # One buffer per take: the snapshot's numbers (SN_SIZE), then the fresh arrays (the
+        # bodies' poses); its views are cut with slices made here (a take runs at every
+        # stream's rate, and making these per take was a third of its Python).
+        L = layout
+        self._cut = []
+        for i, nv in enumerate(self._nv):
+            b = L.SN_ARM_STRIDE * i
+            self._cut.append(
+                tuple(slice(b + o, b + o + m) for o, m in ((L.SN_Q, nv), (L.SN_QD, nv), (L.SN_TAU, nv)))
+                + (slice(b + L.SN_P, b + L.SN_P + 3), slice(b + L.SN_WXYZ, b + L.SN_WXYZ + 4))
+                + (slice(b + L.SN_FT, b + L.SN_FT + 6),)
+            )
+        self._fresh_at: list[tuple[int, slice, tuple[int, ...]]] = []  # (region, slice, shape)
+        at = L.SN_SIZE
+        for k, a in self._fresh:
+            assert a.dtype == np.float64  # xpos, xquat
+            self._fresh_at.append((k, slice(at, at + a.size), a.shape))
+            at += a.size
+        self._size = at
+        self._scenes = [w.scene for w in rig.worlds]
 
     def take(self, copy: Any) -> tuple[Live, Derived] | None:
         """Copy and derive; `copy(n, src, dst, size, spec, out)` is the runner's
         `ts_snapshot_take` for this session's slot. None if the copy is not what
         `Session.live()` would give (a fault C has not reported yet, a scripted goal): the
         caller closes the window."""
+        L = layout
+        buf = np.empty(self._size)
+        base = buf.ctypes.data
         fresh = []
-        for k, a in self._fresh:
-            buf = np.empty_like(a)
-            self.dst[k] = buf.ctypes.data
-            fresh.append(buf)
-        out = np.empty(layout.SN_SIZE)
-        copy(self.n, self.src, self.dst, self.size, self._spec_ref, out.ctypes.data)
-        if out[layout.SN_TRIP] or out[layout.SN_SCRIPT]:
+        for k, sl, shape in self._fresh_at:
+            self.dst[k] = base + 8 * sl.start
+            fresh.append(buf[sl].reshape(shape))
+        out = buf[: L.SN_SIZE]
+        copy(self.n, self.src, self.dst, self.size, self._spec_ref, base)
+        if out[L.SN_TRIP] or out[L.SN_SCRIPT]:
             return None
         s = self.e.session
-        arms = []
-        for i, nv in enumerate(self._nv):
-            b = layout.SN_ARM_STRIDE * i
-            arms.append(
-                ArmSnapshot(
-                    out[b + layout.SN_Q : b + layout.SN_Q + nv],
-                    out[b + layout.SN_QD : b + layout.SN_QD + nv],
-                    out[b + layout.SN_TAU : b + layout.SN_TAU + nv],
-                    out[b + layout.SN_P : b + layout.SN_P + 3],
-                    out[b + layout.SN_WXYZ : b + layout.SN_WXYZ + 4],
-                )
-            )
-        b = layout.SN_ARM_STRIDE
+        (q0, qd0, tau0, p0, w0, ft0), (q1, qd1, tau1, p1, w1, ft1) = (
+            tuple(out[c] for c in cut) for cut in self._cut
+        )
+        arms = (ArmSnapshot(q0, qd0, tau0, p0, w0), ArmSnapshot(q1, qd1, tau1, p1, w1))
         operator_q: np.ndarray | None
-        if out[layout.SN_HAS_OPERATOR_Q]:
-            operator_q = out[layout.SN_OPERATOR_Q : layout.SN_OPERATOR_Q + 7]
+        if out[L.SN_HAS_OPERATOR_Q]:
+            operator_q = out[L.SN_OPERATOR_Q : L.SN_OPERATOR_Q + 7]
         else:
             operator_q = None if s.operator_q is None else s.operator_q.copy()
         live = Live(
-            tick=int(out[layout.SN_TICK]),
-            total_ticks=int(out[layout.SN_TOTAL_TICKS]),
-            q=(arms[0].q, arms[1].q),
-            qd=(arms[0].qd, arms[1].qd),
-            tau=(arms[0].tau, arms[1].tau),
-            ft=(out[layout.SN_FT : layout.SN_FT + 6], out[b + layout.SN_FT : b + layout.SN_FT + 6]),
-            op_p=out[layout.SN_OP_P : layout.SN_OP_P + 3],
-            op_rot=out[layout.SN_OP_R : layout.SN_OP_R + 9].reshape(3, 3),
-            op_v=out[layout.SN_OP_V : layout.SN_OP_V + 3],
-            swivel=float(out[layout.SN_SWIVEL]),
-            theta3=float(out[layout.SN_THETA3]) if out[layout.SN_HAS_THETA3] else None,
-            operator_q=operator_q,
-            saturated=bool(out[layout.SN_SATURATED]),
-            aligning=bool(out[layout.SN_ALIGNING]),
-            bodies={w.scene: (fresh[2 * k], fresh[2 * k + 1]) for k, w in enumerate(s.rig.worlds)},
-            head=None if self.head is None else self._head(out),
+            int(out[L.SN_TICK]),
+            int(out[L.SN_TOTAL_TICKS]),
+            (q0, q1),
+            (qd0, qd1),
+            (tau0, tau1),
+            (ft0, ft1),
+            out[L.SN_OP_P : L.SN_OP_P + 3],
+            out[L.SN_OP_R : L.SN_OP_R + 9].reshape(3, 3),
+            out[L.SN_OP_V : L.SN_OP_V + 3],
+            float(out[L.SN_SWIVEL]),
+            float(out[L.SN_THETA3]) if out[L.SN_HAS_THETA3] else None,
+            operator_q,
+            bool(out[L.SN_SATURATED]),
+            bool(out[L.SN_ALIGNING]),
+            {scene: (fresh[2 * k], fresh[2 * k + 1]) for k, scene in enumerate(self._scenes)},
+            None if self.head is None else self._head(out),
         )
-        dim = int(out[layout.SN_ERROR_DIM])
+        dim = int(out[L.SN_ERROR_DIM])
         derived = Derived(
             arms[0],
             arms[1],
-            out[layout.SN_ERROR : layout.SN_ERROR + dim],
-            out[layout.SN_OP_WXYZ : layout.SN_OP_WXYZ + 4],
-            out[layout.SN_FE : layout.SN_FE + 6],
+            out[L.SN_ERROR : L.SN_ERROR + dim],
+            out[L.SN_OP_WXYZ : L.SN_OP_WXYZ + 4],
+            out[L.SN_FE : L.SN_FE + 6],
         )
         return live, derived
 

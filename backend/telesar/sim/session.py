@@ -123,6 +123,7 @@ class Session:
         self.aligner = Aligner()
         self._goal_quat: tuple[Array, Array] | None = None  # (goal_R, its quaternion)
         self._params_kept: tuple[dict[str, Array], dict[str, list[float]]] | None = None
+        self._env_kept: tuple[tuple[Any, ...], Environment] | None = None  # (fields, a copy)
         self.listeners: list[Callable[[str, dict[str, Any]], None]] = []
         self.total_ticks = 0
         self.journal = InputJournal()
@@ -767,6 +768,15 @@ class Session:
             kept = self._params_kept = (self.params, {k: v.tolist() for k, v in self.params.items()})
         return dict(kept[1])
 
+    def _environment(self) -> Environment:
+        """A copy of the environment, the same one while its fields are (snapshots are
+        read-only; `copy.copy` of it cost a sixth of building one)."""
+        fields = tuple(vars(self.env).values())
+        kept = self._env_kept
+        if kept is None or kept[0] != fields:
+            kept = self._env_kept = (fields, copy.copy(self.env))
+        return kept[1]
+
     def _goal_wxyz(self, goal_R: Array) -> Array:
         """mat_to_quat of the operator's goal orientation, kept while it is the same array
         (an input replaces it; readers take ~30 snapshots a second)."""
@@ -818,7 +828,7 @@ class Session:
             swivel=v.swivel,
             theta3=v.theta3,
             operator_q=v.operator_q,
-            environment=copy.copy(self.env),
+            environment=self._environment(),
             bodies=v.bodies,
             saturated=v.saturated,
             operator_state=self.watchdog.state,
