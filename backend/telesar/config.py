@@ -94,6 +94,12 @@ class Settings(BaseSettings):
         le=256,
         description="stepping workers (threads) the shared runner spreads sessions over; 0: one per core",
     )
+    runner_cpus: Literal["auto", "off"] = Field(
+        default="auto",
+        description="auto: while the stepping workers' load fits, their C loops run on the last "
+        "half of the process's CPUs and every other thread on the rest, so they do not preempt "
+        "the event loop (telesar.sim.cpu_split); off: the scheduler places every thread",
+    )
     runner_priority: Literal["fifo", "rr", "nice", "normal"] = Field(
         default="fifo",
         description="scheduling priority each stepping thread asks for: real-time SCHED_FIFO / "

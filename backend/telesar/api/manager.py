@@ -32,6 +32,7 @@ from telesar.recording.queued import QueuedRecorder, start_recording
 from telesar.sim.config import Environment, SessionConfig
 from telesar.sim.controls import Controls
 from telesar.sim.cpu_idle import IdlePolling
+from telesar.sim.cpu_split import CpuSplit
 from telesar.sim.priority import raise_server_priority
 from telesar.sim.runner import Runner, RunnerPool, SessionRunner
 from telesar.sim.session import Session
@@ -161,6 +162,7 @@ class SessionManager:
         self._frozen = False  # heap frozen after the first session
         self.priority: str | None = None  # granted to the server's threads at start
         self.idle = IdlePolling()  # idle cores poll while the runner runs (settings.runner_idle_poll)
+        self.cpus = CpuSplit(settings.runner_cpus)  # the workers' CPUs and the others' (checked by _sweep)
 
     def start(self) -> None:
         """Start the runner, read the recordings index and (inside an event loop) the task
@@ -181,7 +183,8 @@ class SessionManager:
             self._sweeper = asyncio.get_running_loop().create_task(self._sweep())
 
     async def _sweep(self, period: float = 0.25) -> None:
-        """Expire idle REST control leases (their holder stops driving: the master holds)."""
+        """Expire idle REST control leases (their holder stops driving: the master holds)
+        and lay the threads out over the CPUs for the workers' load (`CpuSplit`)."""
         while True:
             await asyncio.sleep(period)
             for entry in list(self.sessions.values()):
@@ -189,6 +192,11 @@ class SessionManager:
                     entry.driving.expire()
                 except Exception:
                     log.exception("control lock of session %s", entry.id)
+            if self.settings.runner == "shared":
+                try:
+                    self.cpus.update(time.monotonic(), self.shared.busy_s(), self.shared.loop_tids())
+                except Exception:
+                    log.exception("CPU layout")
 
     def runners(self) -> list[Runner]:
         if self.settings.runner == "shared":
@@ -438,4 +446,5 @@ class SessionManager:
             except Exception:
                 log.exception("viewer hub failed to stop")
         self.shared.stop()
+        self.cpus.restore()
         self.idle.release()

@@ -451,6 +451,19 @@ class ViewerStall(_Response):
     pending_messages: int = Field(description="scene messages queued since the last one it was sent")
 
 
+class CpuLayout(_Response):
+    """The CPUs of the stepping workers' C loops and of every other thread
+    (`telesar.sim.cpu_split`)."""
+
+    layout: Literal["split", "shared"] = Field(
+        description="split: the workers on their own CPUs; shared: every thread on every CPU"
+    )
+    worker_cpus: list[int] = Field(description="CPUs the workers' loops may run on")
+    other_cpus: list[int] = Field(description="CPUs every other thread may run on")
+    worker_load: float = Field(description="the workers' busy fraction of their CPUs over the last check")
+    reason: str = Field(description="why this layout, e.g. 'split (worker load 46% of CPU [1])'")
+
+
 class Health(_Response):
     status: Literal["ok"] = Field(description="ok while the server runs")
     version: str = Field(description="telesar version")
@@ -473,6 +486,10 @@ class Health(_Response):
         default="default (not requested)",
         description='what idle cores do while the runner runs: "poll (cpu_dma_latency 0 us)" or '
         '"default (...)" with the reason (settings.runner_idle_poll, telesar.sim.cpu_idle)',
+    )
+    cpus: CpuLayout | None = Field(
+        default=None,
+        description="where the stepping workers and the other threads run (settings.runner_cpus)",
     )
 
 

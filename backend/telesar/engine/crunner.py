@@ -550,9 +550,19 @@ class CRunner:
 
     def load(self) -> float:
         """Fraction of time the worker spent stepping since start."""
+        return self.busy_s() / max(self.clock.monotonic() - self._started, 1e-9)
+
+    def busy_s(self) -> float:
+        """Time [s] the worker spent stepping since start (its C passes, and the ticks of
+        sessions the Python tick steps)."""
         busy = (self.lib.ts_runner_busy_ns(self.core) - self._busy0) * 1e-9
-        busy += sum(h.stepping for h in self._handles)
-        return busy / max(self.clock.monotonic() - self._started, 1e-9)
+        return busy + sum(h.stepping for h in self._handles)
+
+    def loop_tids(self) -> list[int]:
+        """Native id of the thread running the GIL-free C loop (none with a fake clock)."""
+        if self.fake or not self._threads or self._threads[0].native_id is None:
+            return []
+        return [self._threads[0].native_id]
 
     @property
     def yields(self) -> int:

@@ -524,6 +524,15 @@ class Runner:
         """Fraction of time the worker spent stepping since start."""
         return self.busy / max(self.clock.monotonic() - self._started, 1e-9)
 
+    def busy_s(self) -> float:
+        """Time [s] the worker spent stepping since start."""
+        return self.busy
+
+    def loop_tids(self) -> list[int]:
+        """Native ids of the worker's threads that step without the GIL: none (this
+        loop is Python; it stays with the interpreter's threads, `telesar.sim.cpu_split`)."""
+        return []
+
     # -- the loop ---------------------------------------------------------------------------
     def _loop(self) -> None:
         self.priority = raise_priority(self.policy)
@@ -669,3 +678,11 @@ class RunnerPool:
     def load(self) -> float:
         """Stepping time summed over workers, per unit of time (up to `len(workers)`)."""
         return sum(w.load() for w in self.workers)
+
+    def busy_s(self) -> float:
+        """Stepping time [s] summed over workers since they started."""
+        return sum(w.busy_s() for w in self.workers)
+
+    def loop_tids(self) -> list[int]:
+        """Native ids of the workers' GIL-free loop threads."""
+        return [tid for w in self.workers for tid in w.loop_tids()]

@@ -27,6 +27,7 @@ async def health(request: Request, manager: Manager) -> dict[str, Any]:
         "runner_load": manager.load(),
         "runner_errors": manager.runner_errors(),
         "idle": manager.idle.granted,
+        "cpus": manager.cpus.state,
         "loop_lag_ms": round(request.app.state.loop_lag.worst() * 1e3, 2),
         # Connected viewers that get no frames (telesar.viz.liveness), [] when all do.
         "viewer_stalls": getattr(manager.hub, "stalls", list)(),
