@@ -123,6 +123,12 @@ class Fleet:
             if self.viewer:
                 clients.append(Counter(f"{ws}/viewer/{sid}", viser=True))
             self.clients[sid] = clients
+        # A client an overloaded trial dropped is connected again: each trial measures its
+        # sessions with live clients (else a trial after a failed one fails for its dead ones).
+        for clients in self.clients.values():
+            for i, c in enumerate(clients):
+                if c.task.done():
+                    clients[i] = Counter(c.url, c.viser)
 
     async def states(self) -> list[dict[str, Any]]:
         return [s for s, _ in await self.stamped()]
