@@ -158,3 +158,28 @@ def test_a_server_puts_its_c_workers_on_their_cpus_and_says_so(tmp_path: object)
         assert os.sched_getaffinity(0) == set(state["other_cpus"])
         assert set(state["worker_cpus"]) | set(state["other_cpus"]) == cpus
     assert os.sched_getaffinity(0) == cpus
+
+
+@pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="needs two CPUs")
+def test_an_experiment_job_takes_all_the_servers_cpus_back() -> None:
+    """A job's process inherits the CPUs of the event loop's thread (confined while split):
+    it takes the server's CPUs back before it runs (here in a thread standing in for that
+    process: the job fails at once on an unknown experiment, and reports it)."""
+    import multiprocessing
+
+    from telesar.api.routes.experiment_jobs import _child
+
+    cpus = os.sched_getaffinity(0)
+    seen: dict[str, object] = {}
+    parent, child = multiprocessing.Pipe(duplex=False)
+
+    def job() -> None:
+        os.sched_setaffinity(0, {min(cpus)})  # as the split leaves the event loop's thread
+        _child("no-such-experiment", child, cpus)
+        seen["cpus"] = os.sched_getaffinity(0)
+
+    t = threading.Thread(target=job)
+    t.start()
+    t.join(60)
+    kind, _ = parent.recv()
+    assert kind == "error" and seen["cpus"] == cpus

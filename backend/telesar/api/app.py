@@ -91,7 +91,7 @@ def create_app(
         app.state.manager = manager
         app.state.settings = settings
         app.state.started = time.time()
-        app.state.experiment_jobs = Jobs()  # experiments run as jobs, one at a time
+        app.state.experiment_jobs = Jobs(manager.cpus.cpus)  # experiments run as jobs, one at a time
         app.state.telemetry = asyncio.Semaphore(1)  # telemetry bodies are built one at a time
         app.state.loop_lag = LoopLag()  # reported by GET /api/health
         app.state.loop_lag.start()

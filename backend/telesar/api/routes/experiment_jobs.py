@@ -14,6 +14,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import multiprocessing
+import os
 import secrets
 import time
 from dataclasses import dataclass, field
@@ -49,8 +50,16 @@ class JobInfo(BaseModel):
     result: dict[str, Any] | None = Field(default=None, description="the experiment's result, once done")
 
 
-def _child(name: str, conn: Any) -> None:
-    """The job's process: run the experiment, send ("ok", result) or ("error", text)."""
+def _child(name: str, conn: Any, cpus: set[int] | None = None) -> None:
+    """The job's process: run the experiment, send ("ok", result) or ("error", text).
+    `cpus`: the server's CPUs, all of which the job may use (it inherits the CPUs of the
+    event loop's thread, which `telesar.sim.cpu_split` may have confined to the rest of the
+    workers'); it also drops the server's raised priority: long work, not real time."""
+    if cpus:
+        with contextlib.suppress(OSError):
+            os.sched_setaffinity(0, cpus)
+    with contextlib.suppress(OSError):
+        os.setpriority(os.PRIO_PROCESS, 0, max(0, os.getpriority(os.PRIO_PROCESS, 0)))
     try:
         from telesar.experiments import registry
 
@@ -91,9 +100,10 @@ class Job:
 class Jobs:
     """The experiment jobs of one server (create in its event loop)."""
 
-    def __init__(self) -> None:
+    def __init__(self, cpus: set[int] | None = None) -> None:
         self.jobs: dict[str, Job] = {}
         self._one = asyncio.Semaphore(1)
+        self.cpus = cpus  # the CPUs a job's process may use (`_child`)
 
     def submit(self, name: str) -> Job:
         waiting = sum(j.status in ("queued", "running") for j in self.jobs.values())
@@ -113,7 +123,7 @@ class Jobs:
                 return
             ctx = multiprocessing.get_context("spawn")
             parent, child = ctx.Pipe(duplex=False)
-            job.process = ctx.Process(target=_child, args=(job.experiment, child), daemon=True)
+            job.process = ctx.Process(target=_child, args=(job.experiment, child, self.cpus), daemon=True)
             job.status, job.started = "running", time.monotonic()
             try:
                 job.process.start()
