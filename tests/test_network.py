@@ -82,6 +82,19 @@ def test_schedule_is_batch_invariant_and_non_decreasing() -> None:
     assert np.all(np.diff(a) >= 0) and np.all(a <= np.arange(6000))
 
 
+def test_heavy_jittery_loss_never_goes_back_in_time() -> None:
+    """97 % loss with a long jitter tail: a look-back window with no delivered packet holds
+    the newest frame sent before it (all of those have arrived), so the schedule does not
+    depend on the batching and never decreases (it used to fall back to an older frame)."""
+    s = LinkSettings(delay_ms=5, jitter_ms=20, loss=0.97)
+    a = Link(27, 0, s).schedule(0, 3000)
+    assert np.all(np.diff(a) >= 0)
+    for chunk in (1, 97, 128):
+        link = Link(27, 0, s)
+        b = np.concatenate([link.schedule(i, chunk) for i in range(0, 3000, chunk)])[:3000]
+        assert np.array_equal(a, b), chunk
+
+
 def test_channel_uses_the_schedule() -> None:
     """What a ring-buffer channel gets from `schedule` is what the Python channel delivers."""
     net = NetworkSettings(
@@ -153,3 +166,16 @@ def test_fixed_delay_line_hands_over_to_the_ring() -> None:
     assert not a.legacy
     assert got_a == got_b
     assert got_a[:10] == [0.0] * 6 + [1.0, 2.0, 3.0, 4.0]
+
+
+def test_a_live_network_on_the_zero_delay_line() -> None:
+    """The default channel (no delay: nothing in flight between ticks) switched to a
+    network mid-run: until new packets arrive each side keeps the last frame sent before
+    the switch (it used to look for it in the ring and fail)."""
+    ch = Channel()
+    for t in range(5):
+        ch.exchange(_frame(t), _frame(100 + t))
+    ch.set_network(NetworkSettings(LinkSettings(delay_ms=5), LinkSettings(delay_ms=3)))
+    got = [ch.exchange(_frame(t), _frame(100 + t)) for t in range(5, 12)]
+    assert [g[1].xd[0] for g in got] == [4, 4, 4, 4, 4, 5, 6]
+    assert [g[0].xd[0] for g in got] == [104, 104, 104, 105, 106, 107, 108]

@@ -11,6 +11,7 @@ delay in both directions (1 tick = 1 ms), kept for the callers that only need th
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,6 +21,9 @@ from telesar.sim.network import RING, Link, LinkSettings, NetworkSettings
 
 #: Ticks of schedule computed at a time.
 BATCH = 128
+#: `_Direction.plan` codes, per tick: a packet offered (sent), lost in the network, and the
+#: shared-memory shortcut (this tick's frame delivered, the age not updated).
+SENT, LOST, IDEAL = 1, 2, 4
 
 
 @dataclass
@@ -51,6 +55,7 @@ class _Direction:
         self._sched = np.zeros(0, dtype=np.int64)
         self._sent: list[bool] = []
         self._lost: list[bool] = []
+        self._code = np.zeros(0, dtype=np.int64)
         self._held_tick = -1  # send tick of the frame delivered last, and that frame
         self._held: ChannelFrame | None = None
         self.ideal = link.ideal
@@ -67,13 +72,8 @@ class _Direction:
         self.ring[tick % RING] = frame
         i = tick - self._start
         if i >= len(self._sched) or i < 0:
-            self._start, i = tick, 0
-            self._sched = self.link.schedule(tick, BATCH)
-            if self.link.ideal:  # every frame delivered in its own tick
-                self._sent, self._lost = [True] * BATCH, [False] * BATCH
-            else:
-                sent, lost, _ = self.link.packets(tick, tick + BATCH)
-                self._sent, self._lost = sent.tolist(), (sent & lost).tolist()
+            self._fetch(tick, BATCH)
+            i = 0
         k = int(self._sched[i])
         st = self.stats
         st.sent += self._sent[i]
@@ -86,6 +86,30 @@ class _Direction:
             raise AssertionError(f"frame of tick {k} not in the ring at tick {tick}")
         self._held_tick, self._held = k, out
         return out
+
+    def _fetch(self, tick: int, n: int) -> None:
+        """The schedule and the packet flags of ticks tick..tick+n-1 (a pure function of the
+        link's history: how the ticks are batched does not matter)."""
+        self._start = tick
+        self._sched = self.link.schedule(tick, n)
+        if self.link.ideal:  # every frame delivered in its own tick
+            sent, lost = np.ones(n, dtype=bool), np.zeros(n, dtype=bool)
+        else:
+            sent, lost, _ = self.link.packets(tick, tick + n)
+            lost = sent & lost
+        self._sent, self._lost = sent.tolist(), lost.tolist()
+        self._code = (sent * SENT + lost * LOST).astype(np.int64)
+
+    def plan(self, tick: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """What `deliver` does at ticks tick..tick+n-1, for a compiled tick: the send tick
+        of the frame delivered (int64) and a code (SENT | LOST | IDEAL) per tick."""
+        if self.ideal:
+            return np.arange(tick, tick + n, dtype=np.int64), np.full(n, SENT | IDEAL, dtype=np.int64)
+        i = tick - self._start
+        if i < 0 or i + n > len(self._code):
+            self._fetch(tick, max(n, BATCH))
+            i = 0
+        return self._sched[i : i + n], self._code[i : i + n]
 
     def reset(self) -> None:
         self.ring = [None] * RING
@@ -121,15 +145,27 @@ class Channel:
         )
         self.legacy = _plain_delay(network) is not None
         self.delay_ticks = _plain_delay(network) or 0
+        self._last: tuple[ChannelFrame, ChannelFrame] | None = None  # the fixed delay's last frames sent
+        # The compiled engine's write-back of the frames it holds and this object does not
+        # yet (telesar.engine.compiled): run before anything here reads or moves frames.
+        self._pull: Callable[[], None] | None = None
+
+    def _sync(self) -> None:
+        pull, self._pull = self._pull, None
+        if pull is not None:
+            pull()
 
     def exchange(
         self, from_master: ChannelFrame, from_slave: ChannelFrame
     ) -> tuple[ChannelFrame, ChannelFrame]:
         """Send both frames; return (frame delivered to the master, frame delivered to the slave)."""
+        if self._pull is not None:
+            self._sync()
         t = self.tick
         self.tick = t + 1
         if self.legacy:
             d = self.delay_ticks
+            self._last = (from_master, from_slave)
             self._to_slave.append(from_master)
             self._to_master.append(from_slave)
             # Until the line has filled, deliver the oldest frame (the first one sent).
@@ -157,13 +193,17 @@ class Channel:
             d.invalidate(self.tick)
 
     def _leave_legacy(self) -> None:
-        """Move the frames in flight on the deques into the ring, at their send ticks."""
-        for d, line in zip(self._dirs, (self._to_slave, self._to_master), strict=True):
+        """Move the frames in flight on the deques into the ring, at their send ticks; with
+        none in flight (no delay) the last frame sent is the one delivered last."""
+        self._sync()
+        for i, (d, line) in enumerate(zip(self._dirs, (self._to_slave, self._to_master), strict=True)):
             first = self.tick - len(line)
-            for i, frame in enumerate(line):
-                d.ring[(first + i) % RING] = frame
+            for j, frame in enumerate(line):
+                d.ring[(first + j) % RING] = frame
             if line:
                 d._held_tick, d._held = first, line[0]
+            elif self._last is not None and self.tick > 0:
+                d._held_tick, d._held = self.tick - 1, self._last[i]
             d.invalidate(self.tick)
         self._to_slave.clear()
         self._to_master.clear()
@@ -184,6 +224,7 @@ class Channel:
         return self._dirs[direction].link.schedule(start, n)
 
     def reset(self) -> None:
+        self._pull = self._last = None
         self.tick = 0
         self._to_slave.clear()
         self._to_master.clear()

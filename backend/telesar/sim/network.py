@@ -294,20 +294,21 @@ class Link:
         return out
 
     def _latest_before(self, k0: int) -> int:
-        """The newest frame sent before k0 that has arrived by k0 (0 if none): only needed
-        when the look-back window holds no delivered packet (heavy loss). Scans back from
-        k0, resuming from the last answer: packets sent before kc - max latency had all
-        arrived by kc."""
+        """The newest frame sent before k0 and not lost (0 if none): only needed when the
+        look-back window holds no delivered packet (heavy loss). A packet is at most
+        `max_latency() - 1` ticks late, so every packet sent before k0 = start - that has
+        arrived by the window's start: the answer depends on k0 alone (not on how the ticks
+        are batched, and never older than what an earlier tick got). Scans back from k0,
+        resuming from the last answer (kc, vc): vc is the newest before kc."""
         kc, vc = self._floor
-        lo_limit = max(0, kc - self.max_latency()) if kc <= k0 else 0
+        lo_limit = kc if kc <= k0 else 0
         end = k0
         while end > lo_limit:
             lo = max(lo_limit, end - BLOCK)
-            sent, lost, arrival = self.packets(lo, end)
-            k = np.arange(lo, end)
-            ok = sent & ~lost & (arrival <= k0)
-            if ok.any():
-                self._floor = (k0, int(k[ok].max()))
+            sent, lost, _ = self.packets(lo, end)
+            ok = np.flatnonzero(sent & ~lost)
+            if len(ok):
+                self._floor = (k0, lo + int(ok[-1]))
                 return self._floor[1]
             end = lo
         value = vc if kc <= k0 else 0
