@@ -34,11 +34,22 @@ frame sent `delay_ticks` earlier (the first frame until the line has filled), as
 sim/channel.py does. The ring can instead take, per tick and direction, the send index to
 deliver from a buffer Python fills per batch (`CompiledEngine.set_delivery`: a jitter/loss
 model), the index clamped to the frames still in the ring.
+
+Network model (E7: jitter, loss, send rate, bursts, per-direction settings, live changes):
+when the Python channel is not on its fixed delay line (`Channel.legacy` False), the C tick
+runs its ring path (csrc/ts_network.c): a ring of `network.RING` frames per direction at
+their send ticks, per tick the send tick each link's schedule delivers and the packet flags
+(`_Direction.plan`, a pure function of the seed and the settings history), and the frame
+delivered last held aside, so a frame held longer than the ring under heavy loss is still
+delivered exactly. `sync_out` writes the channel's tick and counters back at once and the
+frames lazily (`Channel._pull`: only when Python next reads them, e.g. a Python batch); the
+energy telemetry row (network ages and losses) is written by the C tick.
 """
 
 from __future__ import annotations
 
 import ctypes
+import pickle
 from collections.abc import Callable
 from types import SimpleNamespace
 from typing import TYPE_CHECKING, Any
@@ -58,6 +69,8 @@ from telesar.engine.nominal import NominalArm, set_payload
 from telesar.kinematics import swivel as swivel_ik
 from telesar.sim import head as head_mod
 from telesar.sim import safety as safety_mod
+from telesar.sim.channel import LinkStats
+from telesar.sim.network import RING
 from telesar.sim.operator import MAX_TARGET_SPEED
 from telesar.sim.snapshot import ArmSnapshot, Derived, Live
 
@@ -139,6 +152,7 @@ class CompiledEngine:
         self.delivery: Delivery | None = None
         self._deliver = np.zeros((0, 2), dtype=np.int64)
         self._bind_telemetry()
+        self._net_init()
         # Views of the struct used every batch, sliced once.
         sv, av = self.sv, self.av
         self._good_views = [  # StateGuard's last finite state per world
@@ -237,9 +251,7 @@ class CompiledEngine:
         """Why the next batch cannot run compiled (then Python ticks it), or None."""
         if (safety_mod.SATURATION_TIME, safety_mod.ENERGY_LIMIT) != _KERNEL_SAFETY:
             return "sim/safety.py's limits differ from the C kernel's (ts_safety.h)"
-        # Issue 10: a network model (jitter, loss, rate, ...) or a passivity tool runs in Python.
-        if not self.session.channel.legacy:
-            return "a network model beyond a fixed delay is on (telesar.sim.network)"
+        # Issue 10: a passivity tool runs in Python.
         if self.session.passivity.active:
             return "a passivity tool is on (telesar.control.passivity)"
         if self.session.operator.max_speed != MAX_TARGET_SPEED:  # the C target's cap is fixed
@@ -287,6 +299,7 @@ class CompiledEngine:
             self._head_in(s.head)
         if s.telemetry._buf is not self._tel_buf:
             self._bind_telemetry()
+        self._network_in()
         marks = self._marks_out
         if not full and marks is not None and s.total_ticks == st.total_ticks and s.tick == st.tick:
             now = self._marks()
@@ -399,6 +412,8 @@ class CompiledEngine:
     def _channel_in(self) -> None:
         """Take the Python channel's frames unless they are the ones sync_out left there."""
         st, ch = self.state, self.session.channel
+        if not ch.legacy:  # the network model's ring: `_network_in`
+            return
         dq_s, dq_m = ch._to_slave, ch._to_master
         tail = (dq_s[-1], dq_m[-1]) if dq_s and dq_m else None
         if self._deque_tail is not None and tail is not None and tail[0] is self._deque_tail[0]:
@@ -472,7 +487,7 @@ class CompiledEngine:
         tel.count = count = st.tel_count
         if count:
             tel._row[:] = tel._buf[(count - 1) % tel.capacity]
-        self._channel_out()
+        self._network_out()
         self._marks_out = self._marks()
 
     def _channel_out(self) -> None:
@@ -537,12 +552,194 @@ class CompiledEngine:
             st.deliver = None
 
     def _fill_delivery(self, n: int) -> None:
+        if self.state.net_on:
+            self._net_plan(n)
+            return
         if self.delivery is None:
             return
         st = self.state
         d = np.ascontiguousarray(self.delivery(st.sent, n), dtype=np.int64).reshape(n, 2)
         self._deliver = d
         st.deliver = d.ctypes.data
+
+    # -- network model (see the module docstring) ------------------------------------------
+    def _net_init(self) -> None:
+        if layout.NET_RING != RING:
+            raise ValueError(f"the engine's network ring {layout.NET_RING} != network.RING {RING}")
+        st = self.state
+        st.net_held_tick[0] = st.net_held_tick[1] = -1
+        self._energy_buf: Array | None = None
+        self._bind_energy()
+        self._net_mark: tuple[int, ...] | None = None  # the channel as C last matched it
+        self._net_refs: tuple[Any, ...] = ()  # the ring lists of that mark (kept alive)
+        self._pull_from = 0  # send tick from which the Python rings lack C's frames
+        self._net_buf = np.zeros((0, 2), dtype=np.int64)
+        self._net_codes = np.zeros((0, 2), dtype=np.int64)
+
+    def _bind_energy(self) -> None:
+        """C writes the energy telemetry rows (t, meters, network ages and losses) into the
+        session's ring buffer, if its layout is the one ts_net_energy_row writes."""
+        tl, st = self.session.energy_telemetry, self.state
+        buf = tl._buf
+        self._energy_buf = buf
+        ok = tuple(tl.fields) == _ENERGY_FIELDS and buf.flags.c_contiguous and buf.dtype == np.float64
+        st.energy_buf = buf.ctypes.data if ok else None
+        st.energy_capacity, st.energy_width = buf.shape[0], buf.shape[1]
+
+    def _net_marks(self) -> tuple[int, ...]:
+        ch = self.session.channel
+        r0, r1 = ch._dirs[0].ring, ch._dirs[1].ring
+        return (int(ch.legacy), ch.tick, ch.delay_ticks, id(r0), id(r1))
+
+    def _network_in(self) -> None:
+        """The Python channel's state into C where it changed since C left it (a Python
+        tick, a live `set_network` leaving the fixed delay line, a reset, a restore), and
+        the energy telemetry's count and meters."""
+        s, st, ch = self.session, self.state, self.session.channel
+        tl = s.energy_telemetry
+        if tl._buf is not self._energy_buf:
+            self._bind_energy()
+        st.energy_count = tl.count
+        m = s.passivity.meter  # constant while C ticks (a passivity tool runs in Python)
+        self.sv["energy_meter"][:] = (m.e_in, m.e_out, m.generated, m.w_m, m.w_s)
+        mark = self._net_marks()
+        if mark != self._net_mark:
+            self._net_load(
+                incremental=bool(st.net_on) and self._net_mark is not None and mark[3:] == self._net_mark[3:]
+            )
+            self._net_mark = self._net_marks()
+            self._net_refs = (ch._dirs[0].ring, ch._dirs[1].ring)
+        if ch._pull is None:  # the Python rings hold every frame sent so far
+            self._pull_from = st.net_tick
+
+    def _net_load(self, incremental: bool) -> None:
+        st, ch = self.state, self.session.channel
+        t = ch.tick
+        for d, dirn in enumerate(ch._dirs):
+            stats = dirn.stats
+            st.net_sent[d], st.net_lost[d], st.net_age[d] = stats.sent, stats.lost, stats.age
+        if ch.legacy:  # the fixed delay line (`_channel_in`), maybe anew after a reset
+            if st.net_on or st.delay != ch.delay_ticks:
+                st.net_on, st.deliver, st.delay = 0, None, ch.delay_ticks
+                if st.ring_cap < st.delay + 2:
+                    self._net_ring(st.delay + 2)
+                self._deque_tail, st.sent = None, -1  # `_channel_in` takes the line as Python holds it
+            st.net_tick = t
+            self._channel_in()
+            return
+        first = st.net_tick if incremental and t >= st.net_tick else -1
+        if not st.net_on:
+            self._net_ring(RING)
+            st.net_on, first = 1, -1
+        for d, dirn in enumerate(ch._dirs):
+            # Frames a later tick may deliver: newer than the one delivered last (the
+            # schedule never goes back), and not older than the ring.
+            lo = max(first, dirn._held_tick + 1, t - RING, 0)
+            ring = dirn.ring
+            for k in range(lo, t):
+                f = ring[k % RING]
+                if f is not None:
+                    self._frame_in(self.ring[d, k % RING], f)
+            st.net_held_tick[d] = dirn._held_tick
+            if dirn._held is not None:
+                self._frame_in(self.sv["net_held"][d * layout.FRAME : (d + 1) * layout.FRAME], dirn._held)
+        st.net_tick = st.sent = t
+
+    def _net_ring(self, cap: int) -> None:
+        """A ring of `cap` frames per direction, keeping the frames of the last sent."""
+        st = self.state
+        ring = np.zeros((2, cap, layout.FRAME))
+        for k in range(max(0, st.sent - min(cap, st.ring_cap)), max(0, st.sent)):
+            ring[:, k % cap] = self.ring[:, k % st.ring_cap]
+        self.ring, st.ring, st.ring_cap = ring, ring.ctypes.data, cap
+
+    def _net_plan(self, n: int) -> None:
+        """The batch's delivery: per tick and direction the send tick of the frame delivered
+        and the packet flags, as `_Direction.deliver` would use them."""
+        st, ch = self.state, self.session.channel
+        buf, codes = np.empty((n, 2), dtype=np.int64), np.empty((n, 2), dtype=np.int64)
+        for d, dirn in enumerate(ch._dirs):
+            buf[:, d], codes[:, d] = dirn.plan(st.net_tick, n)
+        self._net_buf, self._net_codes = buf, codes
+        st.deliver, st.net_code = buf.ctypes.data, codes.ctypes.data
+
+    def _network_out(self) -> None:
+        """The channel's tick and counters and the energy telemetry's count now; the frames
+        when Python next reads them (`Channel._pull`)."""
+        s, st, ch = self.session, self.state, self.session.channel
+        ch.tick = st.net_tick
+        for d, dirn in enumerate(ch._dirs):
+            stats = dirn.stats
+            stats.sent, stats.lost, stats.age = int(st.net_sent[d]), int(st.net_lost[d]), int(st.net_age[d])
+        tl = s.energy_telemetry
+        if st.energy_buf:
+            tl.count = count = st.energy_count
+            if count:
+                tl._row[:] = tl._buf[(count - 1) % tl.capacity]
+        if st.net_on:
+            ch._pull = self._net_pull
+        else:
+            self._channel_out()
+            if st.delay == 0 and st.sent > 0:  # `Channel._last`, if a network comes on
+                ch._pull = self._net_pull
+        self._net_mark = self._net_marks()
+        self._net_refs = (ch._dirs[0].ring, ch._dirs[1].ring)
+
+    def _net_pull(self) -> None:
+        """Write the frames C holds into the Python channel: on the ring, those a later tick
+        may deliver (sent since the last pull, newer than the one delivered last) and the
+        frame delivered last; on the zero-delay line, the last frames sent."""
+        st, ch = self.state, self.session.channel
+        if not st.net_on:
+            i = (st.sent - 1) % st.ring_cap
+            ch._last = (
+                self._frame_out(self.ring[0, i], self.arms[0]),
+                self._frame_out(self.ring[1, i], self.arms[1]),
+            )
+            return
+        t, held = st.net_tick, self.sv["net_held"]
+        for d, dirn in enumerate(ch._dirs):
+            a, h = self.arms[d], int(st.net_held_tick[d])
+            for k in range(max(self._pull_from, h + 1, t - RING, 0), t):
+                dirn.ring[k % RING] = self._frame_out(self.ring[d, k % RING], a)
+            dirn._held_tick = h
+            if h >= 0:
+                dirn._held = self._frame_out(held[d * layout.FRAME : (d + 1) * layout.FRAME], a)
+        self._pull_from = t
+
+    def network_state(self) -> bytes:
+        """The Python channel without the frames C holds (the ring, the frame held, the
+        fixed delay line: `network_restore` and `sync_out` bring them back from C): its
+        settings and link histories, tick, counters and schedule caches."""
+        ch = self.session.channel
+        skip = ("_pull", "_last", "_to_slave", "_to_master", "_dirs")
+        dirs = []
+        for dirn in ch._dirs:
+            part = {k: v for k, v in dirn.__dict__.items() if k not in ("ring", "_held", "link")}
+            link = {k: v for k, v in dirn.link.__dict__.items() if k != "_blocks"}  # a cache of draws
+            dirs.append((part, link))
+        return pickle.dumps(({k: v for k, v in ch.__dict__.items() if k not in skip}, dirs))
+
+    def network_restore(self, blob: bytes) -> None:
+        """Put a `network_state` into the Python channel (before `sync_out`), after the C
+        struct and ring were restored; the ring's size is in the struct."""
+        from telesar import safe_pickle  # admits only telesar and numpy classes
+
+        ch, st = self.session.channel, self.state
+        state, dirs = safe_pickle.loads(blob)
+        ch.__dict__.update(state)
+        ch._pull = ch._last = None
+        ch._to_slave.clear()
+        ch._to_master.clear()
+        for dirn, (part, link) in zip(ch._dirs, dirs, strict=True):
+            dirn.__dict__.update(part)
+            dirn.link.__dict__.update(link)
+            dirn.link._blocks = {}
+            dirn.ring, dirn._held = [None] * RING, None
+        self._pull_from = 0
+        self._net_mark = None
+        self._bind_energy()
+        st.net_code = None
 
     # -- noise ----------------------------------------------------------------------------
     def draw_noise(self, n: int) -> None:
@@ -599,6 +796,20 @@ class CompiledEngine:
             )
         return f"{layer.arm.spec.name}: kinetic energy {st.trip_value:.1f} J > {safety_mod.ENERGY_LIMIT:g} J"
 
+
+#: sim/session.py ENERGY_FIELDS, the row ts_net_energy_row writes.
+_ENERGY_FIELDS = (
+    "t_energy",
+    "E_in_m",
+    "E_out_s",
+    "E_generated",
+    "W_m",
+    "W_s",
+    "delay_to_slave_ms",
+    "delay_to_master_ms",
+    "lost_to_slave",
+    "lost_to_master",
+)
 
 #: How many of `CompiledEngine._marks` are the operator's.
 _OPERATOR_MARKS = 5
@@ -730,6 +941,7 @@ class LiveCopy:
             aligning=bool(out[layout.SN_ALIGNING]),
             bodies={w.scene: (fresh[2 * k], fresh[2 * k + 1]) for k, w in enumerate(s.rig.worlds)},
             head=None if self.head is None else self._head(out),
+            network=self._network(),
         )
         dim = int(out[layout.SN_ERROR_DIM])
         derived = Derived(
@@ -740,6 +952,14 @@ class LiveCopy:
             out[layout.SN_FE : layout.SN_FE + 6],
         )
         return live, derived
+
+    def _network(self) -> dict[str, dict[str, float]]:
+        """The network model's counters of the copied state (`Channel.stats()`)."""
+        sh = self.shadow
+        return {
+            name: LinkStats(int(sh.net_sent[d]), int(sh.net_lost[d]), int(sh.net_age[d])).as_dict()
+            for d, name in enumerate(("to_slave", "to_master"))
+        }
 
     def _head(self, out: np.ndarray) -> head_mod.HeadSnapshot:
         h = self.head

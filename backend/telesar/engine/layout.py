@@ -12,6 +12,7 @@ D, I, P = ctypes.c_double, ctypes.c_int64, ctypes.c_void_p  # noqa: E741
 NV = 8  # TS_NV
 NQ = 48  # TS_NQ
 FRAME = 32  # TS_FRAME
+NET_RING = 4096  # TS_NET_RING: the network model's ring of frames per direction (network.RING)
 SCRIPT = 20  # TS_SCRIPT: a scripted operator target p[3], R[9] (row-major), v[3], w[3], swivel, rate
 #: Offsets in a channel frame (ts_tick.c F_*): pose x [m] (3, or 1 for the arc task),
 #: R (9, row-major), xd (dim), force (dim), theta3 [rad], theta3d [rad/s], and two flags.
@@ -205,6 +206,20 @@ class SessionState(ctypes.Structure):
         ("head_holding", I),
         ("script", P),
         ("script_rows", I),
+        # network model (ts_engine.h): the ring path, the channel's counters, the energy row
+        ("net_on", I),
+        ("net_tick", I),
+        ("net_code", P),
+        ("net_held_tick", I * 2),
+        ("net_held", D * (2 * FRAME)),
+        ("net_sent", I * 2),
+        ("net_lost", I * 2),
+        ("net_age", I * 2),
+        ("energy_buf", P),
+        ("energy_capacity", I),
+        ("energy_width", I),
+        ("energy_count", I),
+        ("energy_meter", D * 5),
     ]
 
 
@@ -258,6 +273,7 @@ def check(lib: ctypes.CDLL) -> None:
         11: ctypes.sizeof(SnapSpec),
         12: SnapSpec.has_head.offset,
         13: SN_SIZE,
+        14: SessionState.net_on.offset,  # network model
     }
     for which, value in expected.items():
         got = lib.ts_layout_check(which)

@@ -66,6 +66,9 @@ def save_state(engine: CompiledEngine) -> bytes:
         "head": None if s.head is None else s.head.state(),  # issue 9: its servo is in the MJCF
         # The passivity tool (issue 10) runs in Python (such batches take the Python tick).
         "passivity": base64.b64encode(pickle.dumps(s.passivity.__dict__)).decode(),
+        # The network model: the channel's settings, link histories and counters (its frames
+        # are in the struct and the ring).
+        "network": base64.b64encode(engine.network_state()).decode(),
     }
     text = json.dumps(head).encode()
     return b"".join([_BLOB_MAGIC, len(text).to_bytes(8, "little"), text, raw, engine.ring.tobytes(), *worlds])
@@ -85,8 +88,10 @@ def load_state(engine: CompiledEngine, blob: bytes) -> None:
     head = json.loads(blob[pos : pos + size])
     pos += size
     s, st, lib = engine.session, engine.state, engine.lib
-    if head["struct"] != ctypes.sizeof(st) or head["ring"] != engine.ring.nbytes:
-        raise ValueError("engine state of another layout or channel delay")
+    if head["struct"] != ctypes.sizeof(st):
+        raise ValueError("engine state of another layout")
+    if head["ring"] != engine.ring.nbytes:  # the network model's ring, or another delay line
+        engine._net_ring(head["ring"] // engine.ring[:, :1].nbytes)
     if len(head["worlds"]) != len(s.rig.worlds):
         raise ValueError("engine state of another scenario")
     raw = blob[pos : pos + head["struct"]]
@@ -146,4 +151,6 @@ def load_state(engine: CompiledEngine, blob: bytes) -> None:
     engine._deque_tail = None
     engine._deque_span = (0, 0)
     engine._marks_out = None
+    if head.get("network") is not None:
+        engine.network_restore(base64.b64decode(head["network"]))
     engine.sync_out()  # the Python objects (and channel) now mirror the restored state

@@ -62,6 +62,7 @@ class _Direction:
 
     def invalidate(self, tick: int) -> None:
         self._start, self._sched = tick, np.zeros(0, dtype=np.int64)
+        self._code = self._sched
         self.ideal = self.link.ideal
 
     def deliver(self, tick: int, frame: ChannelFrame) -> ChannelFrame:

@@ -828,7 +828,7 @@ class Session:
             goal_position=op.goal_p.copy(),
             goal_wxyz=self._goal_wxyz(op.goal_R),
             goal_swivel=float(op.goal_swivel),
-            network={"settings": self.channel.network.as_dict(), **self.channel.stats()},
+            network={"settings": self.channel.network.as_dict(), **(v.network or self.channel.stats())},
             passivity={**self.passivity.settings.as_dict(), **self.passivity.meter.as_dict()},
             head=v.head,
             target_speed=math.hypot(*v.op_v.tolist()),

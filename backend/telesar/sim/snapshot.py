@@ -53,6 +53,9 @@ class Live(NamedTuple):
     aligning: bool
     bodies: dict[str, tuple[Array, Array]]  # world scene -> (xpos, xquat)
     head: HeadSnapshot | None
+    # The channel's counters per direction (`Channel.stats()`) if read from the C state;
+    # None: the Python channel's are current.
+    network: dict[str, dict[str, float]] | None = None
 
 
 class Derived(NamedTuple):

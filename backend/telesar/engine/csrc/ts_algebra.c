@@ -160,6 +160,7 @@ int64_t ts_layout_check(int64_t which) {
     case 11: return (int64_t)sizeof(ts_snapspec);
     case 12: return (int64_t)offsetof(ts_snapspec, has_head);
     case 13: return (int64_t)SN_SIZE;
+    case 14: return (int64_t)offsetof(ts_session, net_on); /* network model */
     default: return -1;
   }
 }

@@ -24,6 +24,9 @@
 #define TS_NQ 48    /* largest qpos / qvel size of one plant world */
 #define TS_FRAME 32 /* doubles per channel frame (see ts_frame_* offsets in ts_engine.c) */
 #define TS_SCRIPT 20 /* doubles per scripted operator target: p[3], R[9], v[3], w[3], swivel, rate */
+#define TS_NET_RING 4096 /* network model: frames of the ring per direction (network.RING) */
+/* network model: net_code bits, per tick and direction (sim/channel.py SENT, LOST, IDEAL) */
+enum { TS_NET_SENT = 1, TS_NET_LOST = 2, TS_NET_IDEAL = 4 };
 
 enum { TS_LAW_IMPEDANCE = 0, TS_LAW_SYMMETRIC = 1, TS_LAW_FORCE_FEEDBACK = 2 };
 enum { TS_TASK_WRIST = 0, TS_TASK_ARC = 1 };
@@ -153,6 +156,23 @@ typedef struct {
    * if k < script_rows, is Operator.set_target's at the start of its tick */
   double *script;
   int64_t script_rows;
+  /* network model (sim/channel.py, sim/network.py; ts_network.c). With net_on, the ring
+   * holds TS_NET_RING frames per direction, each at its send tick % TS_NET_RING (sent ==
+   * net_tick), and per tick k of the batch and direction d, deliver[2k + d] is the send
+   * tick of the frame delivered and net_code[2k + d] what the link did (TS_NET_*); the
+   * frame delivered last is kept (net_held), as it may be older than the ring. Without
+   * it: the fixed delay line above. Both keep the channel's tick, per direction (0 to
+   * the slave, 1 to the master) the packets offered and lost and the age [ticks] of the
+   * frame delivered, and write the energy telemetry row (session.py ENERGY_FIELDS: t, the
+   * passivity meters [J] as energy_meter holds them, ages, losses). */
+  int64_t net_on, net_tick;
+  int64_t *net_code;
+  int64_t net_held_tick[2];
+  double net_held[2 * TS_FRAME];
+  int64_t net_sent[2], net_lost[2], net_age[2];
+  double *energy_buf; /* NULL: no energy telemetry */
+  int64_t energy_capacity, energy_width, energy_count;
+  double energy_meter[5]; /* E_in_m, E_out_s, E_generated, W_m, W_s [J] */
 } ts_session;
 
 int ts_abi(void);
@@ -192,6 +212,12 @@ void ts_run(ts_session **sessions, int64_t count);
  * ts_load_data returns 0, or -1 for a blob of another model. */
 int64_t ts_save_data(const mjData *d, char *out, int64_t cap);
 int64_t ts_load_data(mjData *d, const char *in, int64_t len);
+
+/* network model (ts_network.c): the frames delivered this tick (tick index k of the batch;
+ * this tick's frames are in the ring), the channel's counters, and the energy row. */
+void ts_net_deliver(ts_session *s, int64_t k, const double **to_slave, const double **to_master);
+void ts_net_fixed_delay(ts_session *s);
+void ts_net_energy_row(ts_session *s);
 
 /* n mj_steps of each of `count` worlds and nothing else (the physics floor, benchmarks). */
 void ts_step_worlds(mjModel **m, mjData **d, int64_t count, int64_t n);

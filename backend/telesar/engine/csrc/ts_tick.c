@@ -410,19 +410,27 @@ static void tick(ts_session *s, int64_t k) {
   frame_from_arm(to_slave_ring + idx * TS_FRAME, ma, ma->fext, (int)s->has_theta3, s->theta3, s->theta3d);
   frame_from_arm(to_master_ring + idx * TS_FRAME, sa, sa->fext, 0, 0.0, 0.0);
   s->sent++;
-  int64_t ds, dm;
-  if (s->deliver) { /* a channel model's choice, clamped to the frames in the ring */
-    int64_t lo = s->sent > cap ? s->sent - cap : 0, hi = s->sent - 1;
-    ds = s->deliver[2 * k];
-    dm = s->deliver[2 * k + 1];
-    ds = ds < lo ? lo : ds > hi ? hi : ds;
-    dm = dm < lo ? lo : dm > hi ? hi : dm;
+  const double *src_s, *src_m;
+  if (s->net_on) {
+    ts_net_deliver(s, k, &src_s, &src_m); /* network model: ts_network.c */
   } else {
-    ds = dm = s->sent - 1 - s->delay > 0 ? s->sent - 1 - s->delay : 0;
+    int64_t ds, dm;
+    if (s->deliver) { /* a channel model's choice, clamped to the frames in the ring */
+      int64_t lo = s->sent > cap ? s->sent - cap : 0, hi = s->sent - 1;
+      ds = s->deliver[2 * k];
+      dm = s->deliver[2 * k + 1];
+      ds = ds < lo ? lo : ds > hi ? hi : ds;
+      dm = dm < lo ? lo : dm > hi ? hi : dm;
+    } else {
+      ds = dm = s->sent - 1 - s->delay > 0 ? s->sent - 1 - s->delay : 0;
+    }
+    src_s = to_slave_ring + (ds % cap) * TS_FRAME;
+    src_m = to_master_ring + (dm % cap) * TS_FRAME;
+    ts_net_fixed_delay(s);
   }
   double to_slave[TS_FRAME], to_master[TS_FRAME];
-  memcpy(to_slave, to_slave_ring + (ds % cap) * TS_FRAME, sizeof to_slave);
-  memcpy(to_master, to_master_ring + (dm % cap) * TS_FRAME, sizeof to_master);
+  memcpy(to_slave, src_s, sizeof to_slave);
+  memcpy(to_master, src_m, sizeof to_master);
   if (s->align_active) {
     /* the slave walks to the master; the master sees itself with no force */
     align_frame(s, sa, to_slave);
@@ -506,6 +514,7 @@ static void tick(ts_session *s, int64_t k) {
   s->tick++;
   s->total_ticks++;
   record(s);
+  ts_net_energy_row(s);
 }
 
 void ts_run(ts_session **sessions, int64_t count) {
