@@ -1,5 +1,5 @@
 """The C-core runner (telesar.engine.crunner) against `Session.step`: a realtime session it
-paces on a fake clock, with inputs, an e-stop, a law switch, a network model and a fault
+paces on a fake clock, with inputs, an e-stop, a law switch, network models and a fault
 arriving between ticks, is tick for tick (bit for bit) the session `step(n)` gives; its
 windows, locks and removal. Pacing figures common to both runners are in
 tests/api/test_api_runner.py (run against both)."""
@@ -80,15 +80,46 @@ def test_runner_windows_equal_step_with_inputs_arriving() -> None:
     assert a.estopped and a.law.name == "symmetric"
 
 
-def test_runner_hands_a_network_model_to_the_python_tick_and_back() -> None:
-    """A network model the C tick lacks: the runner steps those ticks in Python
-    (python mode) and returns to C windows when it is off again."""
+def test_runner_windows_with_a_network_model_set_live() -> None:
+    """A network model set live on the default line runs in the C windows (the ring),
+    changed again, then no network (still the ring until a reset)."""
     actions: dict[int, Action] = {
         50: lambda s: s.set_network({"delay_ms": 20, "jitter_ms": 5, "loss": 0.1}),
-        250: lambda s: s.set_network({"delay_ms": 0, "jitter_ms": 0, "loss": 0.0}),
+        150: lambda s: s.set_network({"to_master": {"rate_hz": 200}}),
+        250: lambda s: s.set_network({"delay_ms": 0, "jitter_ms": 0, "loss": 0.0, "rate_hz": 1000}),
     }
     a, b = _lockstep(SessionConfig(engine="compiled", seed=5), actions, 400)
     _same(a, b)
+    assert a.channel.stats() == b.channel.stats() and not a.channel.legacy
+
+
+def test_runner_windows_with_bursts_of_loss() -> None:
+    """Gilbert-Elliott bursts of heavy loss from the start, a goal, a law switch and a
+    change of the network: the runner's windows are tick for tick (bit for bit) `step`'s,
+    counters and energy telemetry included."""
+    net = {
+        "delay_ms": 10,
+        "jitter_ms": 3,
+        "loss": 0.05,
+        "burst_enter": 0.01,
+        "burst_exit": 0.02,
+        "burst_loss": 1.0,
+    }
+    goal = np.array([0.25, -0.05, -0.2])
+    actions: dict[int, Action] = {
+        30: lambda s: s.set_operator_goal(goal, np.array([1.0, 0.0, 0.0, 0.0])),
+        300: lambda s: s.set_control("symmetric"),
+        420: lambda s: s.set_network({"jitter_ms": 6}),
+    }
+    a, b = _lockstep(
+        SessionConfig(engine="compiled", seed=9, scenario="dual_master", network=net), actions, 700
+    )
+    _same(a, b)
+    assert a.channel.stats() == b.channel.stats() and a.channel.stats()["to_slave"]["lost"] > 0
+    assert a._engine.supported() is None  # the C tick ran the network
+    ea, eb = a.energy_telemetry.window(), b.energy_telemetry.window()
+    for k in ea:
+        np.testing.assert_array_equal(ea[k], eb[k], err_msg=k)
 
 
 def test_a_fault_inside_a_window_is_reported_at_its_tick() -> None:

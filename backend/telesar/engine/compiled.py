@@ -573,8 +573,8 @@ class CompiledEngine:
         self._net_mark: tuple[int, ...] | None = None  # the channel as C last matched it
         self._net_refs: tuple[Any, ...] = ()  # the ring lists of that mark (kept alive)
         self._pull_from = 0  # send tick from which the Python rings lack C's frames
-        self._net_buf = np.zeros((0, 2), dtype=np.int64)
-        self._net_codes = np.zeros((0, 2), dtype=np.int64)
+        self._net_buf = self._net_codes = np.zeros((0, 2), dtype=np.int64)  # `_net_plan`'s
+        self._net_ptrs = (0, 0)
 
     def _bind_energy(self) -> None:
         """C writes the energy telemetry rows (t, meters, network ages and losses) into the
@@ -657,11 +657,14 @@ class CompiledEngine:
         """The batch's delivery: per tick and direction the send tick of the frame delivered
         and the packet flags, as `_Direction.deliver` would use them."""
         st, ch = self.state, self.session.channel
-        buf, codes = np.empty((n, 2), dtype=np.int64), np.empty((n, 2), dtype=np.int64)
+        if len(self._net_buf) < n:  # rows 0..n-1 of buffers kept (a pointer costs ~1 us)
+            self._net_buf = np.empty((max(n, 2 * len(self._net_buf)), 2), dtype=np.int64)
+            self._net_codes = np.empty_like(self._net_buf)
+            self._net_ptrs = (self._net_buf.ctypes.data, self._net_codes.ctypes.data)
+        buf, codes, t = self._net_buf, self._net_codes, st.net_tick
         for d, dirn in enumerate(ch._dirs):
-            buf[:, d], codes[:, d] = dirn.plan(st.net_tick, n)
-        self._net_buf, self._net_codes = buf, codes
-        st.deliver, st.net_code = buf.ctypes.data, codes.ctypes.data
+            buf[:n, d], codes[:n, d] = dirn.plan(t, n)
+        st.deliver, st.net_code = self._net_ptrs
 
     def _network_out(self) -> None:
         """The channel's tick and counters and the energy telemetry's count now; the frames

@@ -19,8 +19,9 @@ import numpy as np
 from telesar.control.base import ChannelFrame
 from telesar.sim.network import RING, Link, LinkSettings, NetworkSettings
 
-#: Ticks of schedule computed at a time.
-BATCH = 128
+#: Ticks of schedule computed at a time: by the Python tick, for a compiled tick's batches
+#: (its fixed cost is ~80 us per direction: 0.13 us a tick in chunks of 1024).
+BATCH, PLAN = 128, 1024
 #: `_Direction.plan` codes, per tick: a packet offered (sent), lost in the network, and the
 #: shared-memory shortcut (this tick's frame delivered, the age not updated).
 SENT, LOST, IDEAL = 1, 2, 4
@@ -108,7 +109,7 @@ class _Direction:
             return np.arange(tick, tick + n, dtype=np.int64), np.full(n, SENT | IDEAL, dtype=np.int64)
         i = tick - self._start
         if i < 0 or i + n > len(self._code):
-            self._fetch(tick, max(n, BATCH))
+            self._fetch(tick, max(n, PLAN))
             i = 0
         return self._sched[i : i + n], self._code[i : i + n]
 
