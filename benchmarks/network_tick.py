@@ -26,8 +26,6 @@ from dataclasses import replace
 from typing import Any
 
 import tick
-from tick import Script, machine, time_step1, time_ticks
-
 from telesar.sim.config import SessionConfig
 from telesar.sim.session import Session
 
@@ -53,14 +51,14 @@ def measure(name: str, batches: int, ticks: int, python_ticks: int) -> dict[str,
     base = SessionConfig(scenario="telesar", network=NETWORKS[name], telemetry_seconds=10.0)
     com = Session(replace(base, engine="compiled"))
     ref = Session(replace(base, engine="python"))
-    scripts = {id(com): Script(com), id(ref): Script(ref)}
+    scripts = {id(com): tick.Script(com), id(ref): tick.Script(ref)}
     for s in (com, ref):  # the arms moving and packets in flight when timing starts
-        time_ticks(s, scripts[id(s)], 200)
+        tick.time_ticks(s, scripts[id(s)], 200)
     tick_s, py_s, step1_s = [], [], []
     for _ in range(batches):
-        tick_s.append(time_ticks(com, scripts[id(com)], ticks))
-        py_s.append(time_ticks(ref, scripts[id(ref)], python_ticks))
-        step1_s.append(time_step1(com, scripts[id(com)], max(50, ticks // 5)))
+        tick_s.append(tick.time_ticks(com, scripts[id(com)], ticks))
+        py_s.append(tick.time_ticks(ref, scripts[id(ref)], python_ticks))
+        step1_s.append(tick.time_step1(com, scripts[id(com)], max(50, ticks // 5)))
     tick_us = statistics.median(tick_s) * 1e6
     py_us = statistics.median(py_s) * 1e6
     engine = com._engine
@@ -89,7 +87,7 @@ def main(argv: list[str] | None = None) -> None:
 
         tick.CLOCK = time.perf_counter
     rows = [measure(n, args.batches, args.ticks, args.python_ticks) for n in NETWORKS]
-    m = machine()
+    m = tick.machine()
     if args.json:
         print(
             json.dumps(

@@ -121,6 +121,23 @@ def test_lockstep_live_network_from_the_fixed_delay_line_and_a_law_switch() -> N
     _lockstep_net(replace(DUAL, channel_delay_ticks=6), script, 200)  # a delay line in flight
 
 
+def test_lockstep_reset_with_a_network_and_back_to_the_line() -> None:
+    """A reset with the network on (the ring from tick 0 again), then a reset after the
+    settings became a plain delay (the fixed delay line again)."""
+    plain = {"delay_ms": 4, "jitter_ms": 0, "loss": 0, "burst_enter": 0, "burst_exit": 1}
+    script = _both(
+        _goal([0.03, 0.01, 0.02]),
+        _at(150, lambda s: s.reset()),
+        _at(
+            160, lambda s: s.set_operator_goal(s.operator.p + np.array([0.02, 0.0, 0.02]), [1, 0, 0, 0], 0.0)
+        ),
+        _at(260, lambda s: s.set_network(plain)),
+        _at(300, lambda s: s.reset()),
+    )
+    _ref, com = _lockstep_net(replace(DUAL, network=BURSTS, seed=6), script, 420)
+    assert com.channel.legacy and com.channel.delay_ticks == 4 and com.tick == 120
+
+
 # -- free running -----------------------------------------------------------------------------
 def _free(config: SessionConfig, script: Script, ticks: int, batch: int = 50) -> Session:
     s = Session(replace(config, telemetry_seconds=ticks / 1000))

@@ -556,6 +556,7 @@ class CompiledEngine:
             self._net_plan(n)
             return
         if self.delivery is None:
+            self.state.deliver = None  # not a network model's plan left from before
             return
         st = self.state
         d = np.ascontiguousarray(self.delivery(st.sent, n), dtype=np.int64).reshape(n, 2)
