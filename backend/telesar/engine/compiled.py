@@ -672,9 +672,15 @@ class CompiledEngine:
         when Python next reads them (`Channel._pull`)."""
         s, st, ch = self.session, self.state, self.session.channel
         ch.tick = st.net_tick
-        for d, dirn in enumerate(ch._dirs):
-            stats = dirn.stats
-            stats.sent, stats.lost, stats.age = int(st.net_sent[d]), int(st.net_lost[d]), int(st.net_age[d])
+        sv = self.sv
+        for stats, sent, lost, age in zip(
+            (ch._dirs[0].stats, ch._dirs[1].stats),
+            sv["net_sent"].tolist(),
+            sv["net_lost"].tolist(),
+            sv["net_age"].tolist(),
+            strict=True,
+        ):
+            stats.sent, stats.lost, stats.age = sent, lost, age
         tl = s.energy_telemetry
         if st.energy_buf:
             tl.count = count = st.energy_count
