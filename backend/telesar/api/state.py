@@ -9,7 +9,7 @@ from typing import Any
 import numpy as np
 
 from telesar.api.head_schemas import head_dict
-from telesar.api.jsonutil import dumps
+from telesar.api.jsonutil import dumpb
 from telesar.api.manager import ManagedSession
 from telesar.sim.explain import explain
 from telesar.sim.snapshot import ArmSnapshot, Snapshot
@@ -22,6 +22,8 @@ TINY = 1e-12
 def quat(q: Any) -> list[float]:
     """A quaternion (w, x, y, z) for JSON, with tiny components as 0."""
     values = q.tolist() if isinstance(q, np.ndarray) else [float(x) for x in q]
+    if min(map(abs, values)) >= TINY:  # most quaternions (False for a NaN: the path below)
+        return values
     return [0.0 if abs(x) < TINY else x for x in values]  # NaN stays (written as null)
 
 
@@ -107,14 +109,14 @@ def _explanations(entry: ManagedSession, s: Snapshot) -> list[dict[str, Any]]:
     return out
 
 
-def state_text(entry: ManagedSession, snap: Snapshot) -> str:
-    """`state_dict` as JSON text, shared by every reader of the session (its streams and
+def state_json(entry: ManagedSession, snap: Snapshot) -> bytes:
+    """`state_dict` as UTF-8 JSON, shared by every reader of the session (its streams and
     GET .../state) while the snapshot is the same one."""
     paused = entry.handle.paused
     cached = entry.frame
     if cached is not None and cached[0] is snap and cached[1] == paused:
         return cached[2]
-    text = dumps(state_dict(entry, snap))
+    text = dumpb(state_dict(entry, snap))
     entry.frame = (snap, paused, text)
     return text
 
