@@ -298,8 +298,14 @@ def _flat(x: object, key: str = "") -> dict[str, object]:
         SessionConfig(engine="compiled", seed=2),
         SessionConfig(engine="compiled", seed=4, scenario="dual_master"),
         SessionConfig(engine="compiled", seed=6, scenario="dual_master", axes="yaw", law="force_feedback"),
+        SessionConfig(
+            engine="compiled",
+            seed=8,
+            scenario="dual_master",
+            network={"delay_ms": 9, "jitter_ms": 4, "loss": 0.2},
+        ),
     ],
-    ids=["telesar", "dual_master", "yaw"],
+    ids=["telesar", "dual_master", "yaw", "network"],
 )
 def test_a_snapshot_read_inside_a_window_is_the_closed_windows(
     config: SessionConfig, monkeypatch: pytest.MonkeyPatch

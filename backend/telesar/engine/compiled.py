@@ -854,6 +854,8 @@ class LiveCopy:
         s = e.session
         rig = s.rig
         self.shadow = type(e.state)()
+        sh = self.shadow  # the network model's counters in the copy, per direction
+        self._net_counts = (_np(sh.net_sent), _np(sh.net_lost), _np(sh.net_age))
         src = [ctypes.addressof(e.state)]
         dst = [ctypes.addressof(self.shadow)]
         size = [ctypes.sizeof(e.state)]
@@ -978,10 +980,10 @@ class LiveCopy:
 
     def _network(self) -> dict[str, dict[str, float]]:
         """The network model's counters of the copied state (`Channel.stats()`)."""
-        sh = self.shadow
+        sent, lost, age = (a.tolist() for a in self._net_counts)
         return {
-            name: LinkStats(int(sh.net_sent[d]), int(sh.net_lost[d]), int(sh.net_age[d])).as_dict()
-            for d, name in enumerate(("to_slave", "to_master"))
+            "to_slave": LinkStats(sent[0], lost[0], age[0]).as_dict(),
+            "to_master": LinkStats(sent[1], lost[1], age[1]).as_dict(),
         }
 
     def _head(self, out: np.ndarray) -> head_mod.HeadSnapshot:
