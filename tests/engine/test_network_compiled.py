@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 import pytest
-from test_differential import DUAL, TELESAR, Script, _at, _both, _goal, _swivel_goal, lockstep
+from test_differential import DUAL, TELESAR, Script, _at, _both, _close, _goal, _swivel_goal, lockstep
 
 from telesar.sim.network import RING
 from telesar.sim.session import Session, SessionConfig
@@ -27,6 +27,7 @@ if not engine.available():  # pragma: no cover - only without a C compiler at in
     pytest.skip(engine.unavailable_reason() or "", allow_module_level=True)
 
 from telesar.engine.state_io import load_state, save_state  # noqa: E402
+from telesar.sim.session import compiled_engine  # noqa: E402
 
 JITTER_LOSS = {"delay_ms": 20, "jitter_ms": 5, "loss": 0.1}
 RATE = {"delay_ms": 8, "rate_hz": 250}
@@ -223,6 +224,30 @@ def test_a_frame_held_longer_than_the_ring_is_delivered_exactly() -> None:
     assert np.allclose(ha.pose.x, hb.pose.x, rtol=1e-9, atol=0)
     oldest = b.channel._dirs[0].ring[(4800 - RING) % RING]  # the oldest frame left in the ring
     assert oldest is not None and float(np.max(np.abs(hb.pose.x - oldest.pose.x))) > 1e-4
+
+
+def test_lockstep_across_the_ring_with_a_frame_held() -> None:
+    """Lockstep where the frame held through a total loss to the slave ages past the ring
+    (the Python session runs alone up to there): every tick the compiled tick delivers the
+    held frame, not the oldest one in the ring."""
+    cfg = replace(DUAL, network={"delay_ms": 2, "jitter_ms": 1})
+    ref = Session(replace(cfg, engine="python"))
+    com = Session(replace(cfg, engine="compiled"))
+    ref.set_operator_goal(ref.operator.p + np.array([0.05, -0.03, 0.03]), [1, 0, 0, 0], 0.0)
+    ref.step(40)
+    ref.set_network({"to_slave": {"loss": 1.0}})
+    ref.step(RING - 40)
+    mirror = compiled_engine(ref)
+    ages = []
+    for k in range(120):
+        load_state(com._engine, save_state(mirror))
+        ref.step(1)
+        com.step(1)
+        _close(com.tau_s, ref.tau_s, f"tick {k} tau_s")
+        _close(com.tau_m, ref.tau_m, f"tick {k} tau_m")
+        assert com.channel.stats() == ref.channel.stats()
+        ages.append(com.channel.stats()["to_slave"]["delay_ms"])
+    assert min(ages) < RING < max(ages)  # the held frame left the ring during the run
 
 
 def test_bursts_hold_a_frame_beyond_the_ring_in_both_engines() -> None:
