@@ -13,6 +13,7 @@ save and restore, and the hand-over to a Python batch and back.
 from __future__ import annotations
 
 from dataclasses import replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -307,3 +308,22 @@ def test_a_python_batch_in_between_continues_exactly() -> None:
     a = _free(replace(cfg, engine="python"), drive, 2000)
     b = _free(replace(cfg, engine="compiled"), drive, 2000)
     _agree(a, b)
+
+
+def test_replay_of_a_compiled_recording_with_a_network_is_exact(tmp_path: Path) -> None:
+    """A recording started mid-run (its snapshot holds the network's state) with network
+    changes while it records replays bit for bit."""
+    from telesar.recording.queued import start_recording
+    from telesar.recording.replay import replay
+
+    s = Session(replace(NETWORKED, network=JITTER_LOSS))
+    s.step(120)
+    rec = start_recording(s, str(tmp_path / "net.mcap"))
+    s.set_operator_goal(s.operator.p + [0.03, 0.0, 0.0], [1, 0, 0, 0], 0.0)
+    s.step(300)
+    s.set_network({"to_master": {"delay_ms": 60, "burst_enter": 0.01, "burst_exit": 0.1}})
+    s.step(300)
+    s.stop_recording()
+    report = replay(rec.path)
+    assert report.states >= 6
+    assert report.max_deviation == 0.0, report.deviation
