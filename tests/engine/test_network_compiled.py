@@ -327,3 +327,18 @@ def test_replay_of_a_compiled_recording_with_a_network_is_exact(tmp_path: Path) 
     report = replay(rec.path)
     assert report.states >= 6
     assert report.max_deviation == 0.0, report.deviation
+
+
+def test_a_network_set_after_a_state_capture_holds_the_last_frames() -> None:
+    """On the default line, a state capture (a full copy into C) right before a live
+    network: the frames held are the last ones sent, as in the Python engine."""
+    runs = []
+    for eng in ("python", "compiled"):
+        s = Session(replace(DUAL, engine=eng))
+        s.set_operator_goal(s.operator.p + np.array([0.03, 0.0, 0.02]), [1, 0, 0, 0], 0.0)
+        s.step(151)
+        s.save_state()
+        s.set_network({"delay_ms": 30})
+        s.step(100)
+        runs.append(s)
+    _agree(*runs)

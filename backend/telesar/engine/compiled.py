@@ -574,6 +574,7 @@ class CompiledEngine:
         self._net_mark: tuple[int, ...] | None = None  # the channel as C last matched it
         self._net_refs: tuple[Any, ...] = ()  # the ring lists of that mark (kept alive)
         self._pull_from = 0  # send tick from which the Python rings lack C's frames
+        self._last_at = 0  # ring index of the zero-delay line's last frames
         self._net_buf = self._net_codes = np.zeros((0, 2), dtype=np.int64)  # `_net_plan`'s
         self._net_ptrs = (0, 0)
 
@@ -691,6 +692,7 @@ class CompiledEngine:
         else:
             self._channel_out()
             if st.delay == 0 and st.sent > 0:  # `Channel._last`, if a network comes on
+                self._last_at = (st.sent - 1) % st.ring_cap  # (a full sync_in rewinds `sent`)
                 ch._pull = self._net_pull
         self._net_mark = self._net_marks()
         self._net_refs = (ch._dirs[0].ring, ch._dirs[1].ring)
@@ -701,7 +703,7 @@ class CompiledEngine:
         frame delivered last; on the zero-delay line, the last frames sent."""
         st, ch = self.state, self.session.channel
         if not st.net_on:
-            i = (st.sent - 1) % st.ring_cap
+            i = self._last_at
             ch._last = (
                 self._frame_out(self.ring[0, i], self.arms[0]),
                 self._frame_out(self.ring[1, i], self.arms[1]),
