@@ -179,3 +179,31 @@ def test_a_live_network_on_the_zero_delay_line() -> None:
     got = [ch.exchange(_frame(t), _frame(100 + t)) for t in range(5, 12)]
     assert [g[1].xd[0] for g in got] == [4, 4, 4, 4, 4, 5, 6]
     assert [g[0].xd[0] for g in got] == [104, 104, 104, 105, 106, 107, 108]
+
+
+def test_plan_is_what_the_channel_delivers() -> None:
+    """`_Direction.plan` (a compiled tick's delivery) over batches of any length, a live
+    change included, names the frames and counts the packets `deliver` does."""
+    from telesar.sim.channel import IDEAL, LOST, SENT
+
+    net = NetworkSettings(LinkSettings(delay_ms=9, jitter_ms=4, loss=0.3, rate_hz=400), LinkSettings())
+    ref, plan = Channel(seed=3, network=net), Channel(seed=3, network=net)
+    t = 0
+    for n in (1, 7, 302, 2, 1100, 64):
+        if t == 310:
+            for ch in (ref, plan):
+                ch.set_network(update_settings(ch.network, {"to_master": {"loss": 0.5}}))
+        planned = [plan._dirs[d].plan(t, n) for d in range(2)]
+        before = [(st.sent, st.lost) for st in ref.link_stats()]
+        got: list[list[float]] = [[], []]
+        for i in range(n):
+            to_master, to_slave = ref.exchange(_frame(t + i), _frame(t + i))
+            got[0].append(to_slave.xd[0])
+            got[1].append(to_master.xd[0])
+        for d, (k, code) in enumerate(planned):
+            st = ref.link_stats()[d]
+            assert got[d] == k.tolist(), (t, d)
+            assert st.sent - before[d][0] == np.count_nonzero(code & SENT)
+            assert st.lost - before[d][1] == np.count_nonzero(code & LOST)
+            assert np.all((code & IDEAL) != 0) == (d == 1 and t < 310)  # shared memory until the change
+        t += n
