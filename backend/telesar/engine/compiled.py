@@ -539,7 +539,8 @@ class CompiledEngine:
         the tick with send index `first` (send index = the session's `tick` when the frame
         was sent), to the slave then to the master; an index is clamped to the frames sent
         and to the last `max_delay + 1` of them. None restores the fixed delay. The Python
-        channel's mirror of the line keeps the fixed delay's frames."""
+        channel's mirror of the line keeps the fixed delay's frames. (On the fixed delay line
+        only: the network model delivers through its own plan, `_net_plan`.)"""
         st = self.state
         cap = max(st.delay, max_delay) + 2
         if cap > st.ring_cap:  # keep the frames in flight at their send indices
