@@ -139,6 +139,7 @@ class CompiledEngine:
         self.delivery: Delivery | None = None
         self._deliver = np.zeros((0, 2), dtype=np.int64)
         self._bind_telemetry()
+        self._bind_energy_telemetry()
         # Views of the struct used every batch, sliced once.
         sv, av = self.sv, self.av
         self._good_views = [  # StateGuard's last finite state per world
@@ -237,11 +238,12 @@ class CompiledEngine:
         """Why the next batch cannot run compiled (then Python ticks it), or None."""
         if (safety_mod.SATURATION_TIME, safety_mod.ENERGY_LIMIT) != _KERNEL_SAFETY:
             return "sim/safety.py's limits differ from the C kernel's (ts_safety.h)"
-        # Issue 10: a network model (jitter, loss, rate, ...) or a passivity tool runs in Python.
+        # Issue 10: a network model (jitter, loss, rate, ...) runs in Python.
         if not self.session.channel.legacy:
             return "a network model beyond a fixed delay is on (telesar.sim.network)"
-        if self.session.passivity.active:
-            return "a passivity tool is on (telesar.control.passivity)"
+        reason = self._passivity_supported()
+        if reason is not None:
+            return reason
         if self.session.operator.max_speed != MAX_TARGET_SPEED:  # the C target's cap is fixed
             return "the operator's goal moves slower than the fixed cap (max_speed / ramp_time)"
         for c in self.session.controllers + (self.session._blend_from or ()):
@@ -274,7 +276,7 @@ class CompiledEngine:
             sl.last_true,
             m._noise,
             sl._noise,
-        )
+        ) + self._passivity_marks()
 
     def sync_in(self, full: bool = False) -> None:
         """Copy the Session's state into the C struct: all of it unless nothing but the
@@ -342,6 +344,7 @@ class CompiledEngine:
             self.sv["align_R0"][:] = al._R0.ravel()
         st.tel_count = s.telemetry.count
         self._channel_in()
+        self._passivity_in()
         st.saturated = int(s.saturated)
         self._script_in()
 
@@ -427,6 +430,11 @@ class CompiledEngine:
         if frame.theta3 is not None:
             f[L.F_TH3], f[L.F_HAS_TH3] = frame.theta3, 1.0
         f[L.F_TH3D] = frame.theta3d or 0.0
+        if frame.energy is not None:  # passivity: TDPA's energy, the wave variable
+            f[L.F_ENERGY], f[L.F_HAS_ENERGY] = frame.energy, 1.0
+        if frame.wave is not None:
+            f[L.F_WAVE : L.F_WAVE + len(frame.wave)] = frame.wave
+            f[L.F_HAS_WAVE] = 1.0
 
     # -- C -> Python objects -----------------------------------------------------------------
     def sync_out(self) -> None:
@@ -473,6 +481,7 @@ class CompiledEngine:
         if count:
             tel._row[:] = tel._buf[(count - 1) % tel.capacity]
         self._channel_out()
+        self._passivity_out()
         self._marks_out = self._marks()
 
     def _channel_out(self) -> None:
@@ -515,7 +524,99 @@ class CompiledEngine:
             f[L.F_FORCE : L.F_FORCE + a.dim].copy(),
             th3,
             float(f[L.F_TH3D]),
+            float(f[L.F_ENERGY]) if f[L.F_HAS_ENERGY] else None,
+            f[L.F_WAVE : L.F_WAVE + a.dim].copy() if f[L.F_HAS_WAVE] else None,
         )
+
+    # -- passivity (control/passivity.py, csrc/ts_passivity.c) ----------------------------
+    def _bind_energy_telemetry(self) -> None:
+        """C writes the energy telemetry rows (sim/session.py ENERGY_FIELDS) into its buffer."""
+        tl = self.session.energy_telemetry
+        buf = tl._buf
+        if not (buf.flags.c_contiguous and buf.dtype == np.float64) or buf.shape[1] != _ENERGY_WIDTH:
+            raise ValueError(
+                f"energy telemetry must be a C-contiguous float64 array of {_ENERGY_WIDTH} columns"
+            )
+        self._energy_buf = buf  # kept alive while C holds its address
+        st = self.state
+        st.pa_tel_buf, st.pa_tel_capacity, st.pa_tel_width = buf.ctypes.data, buf.shape[0], buf.shape[1]
+
+    def _passivity_marks(self) -> tuple[Any, ...]:
+        """What a change of the tool rebinds (configure, reset: a new meter)."""
+        p = self.session.passivity
+        return (p.meter, p.settings, self.session.energy_telemetry._buf)
+
+    def _passivity_supported(self) -> str | None:
+        s = self.session
+        p = s.passivity
+        if p.settings.tool not in _TOOLS:
+            return f"the compiled engine has no passivity tool {p.settings.tool!r}"
+        for c, own in zip(s.controllers, (p._master_port, p._slave_port), strict=True):
+            if c.port is not None and c.port != own:
+                return "a controller's passivity port is not the session's tool"
+        if any(c.port is not None for c in s._blend_from or ()):
+            return "a blended-out controller has a passivity port"
+        return None
+
+    def _passivity_in(self) -> None:
+        """The tool, its meters, observers, wave memory and command into the C struct."""
+        s, st, sv = self.session, self.state, self.sv
+        p, mt = s.passivity, s.passivity.meter
+        st.pa_tool, st.pa_pf, st.pa_wave_b = _TOOLS[p.settings.tool], int(p.position_force), p.settings.wave_b
+        sv["pa_port"][:] = [int(c.port is not None) for c in s.controllers]
+        st.pa_engaged = int(p._engaged)
+        st.pa_e_in, st.pa_e_out, st.pa_generated = mt.e_in, mt.e_out, mt.generated
+        st.pa_in_m, st.pa_out_m, st.pa_in_s, st.pa_out_s = mt.in_m, mt.out_m, mt.in_s, mt.out_s
+        st.pa_w_m, st.pa_w_s, st.pa_dissipated = mt.w_m, mt.w_s, mt.dissipated
+        st.pa_recv_m, st.pa_recv_s = p._recv_m, p._recv_s
+        st.pa_has_wave_m, st.pa_has_wave_s = int(p._wave_m is not None), int(p._wave_s is not None)
+        if p._wave_m is not None:
+            sv["pa_wave_m"][: len(p._wave_m)] = p._wave_m
+        if p._wave_s is not None:
+            sv["pa_wave_s"][: len(p._wave_s)] = p._wave_s
+        cmd = p._cmd
+        st.pa_has_cmd = int(cmd is not None)
+        if cmd is not None:
+            sv["pa_cmd_x"][: len(cmd.x)] = cmd.x
+            st.pa_cmd_has_R = int(cmd.R is not None)
+            if cmd.R is not None:
+                sv["pa_cmd_R"][:] = np.asarray(cmd.R).ravel()
+        st.pa_has_drift = int(p._drift is not None)
+        if p._drift is not None:
+            sv["pa_drift"][: len(p._drift)] = p._drift
+        to_slave, to_master = s.channel.link_stats()
+        sv["pa_lost"][:] = (to_slave.lost, to_master.lost)
+        if s.energy_telemetry._buf is not self._energy_buf:
+            self._bind_energy_telemetry()
+        st.pa_tel_count = s.energy_telemetry.count
+
+    def _passivity_out(self) -> None:
+        """The C tool's state back into the session's `Passivity` (its meter in place: the
+        object is one of `_marks`) and the energy telemetry's row count."""
+        s, st, sv = self.session, self.state, self.sv
+        tl = s.energy_telemetry
+        tl.count = count = st.pa_tel_count
+        if count:
+            tl._row[:] = tl._buf[(count - 1) % tl.capacity]
+        p = s.passivity
+        if not p.active:  # C leaves a tool that is off as it is
+            return
+        mt = p.meter
+        mt.e_in, mt.e_out, mt.generated = st.pa_e_in, st.pa_e_out, st.pa_generated
+        mt.in_m, mt.out_m, mt.in_s, mt.out_s = st.pa_in_m, st.pa_out_m, st.pa_in_s, st.pa_out_s
+        mt.w_m, mt.w_s, mt.dissipated = st.pa_w_m, st.pa_w_s, st.pa_dissipated
+        p._recv_m, p._recv_s = st.pa_recv_m, st.pa_recv_s
+        dm, ds = int(self.arms[0].dim), int(self.arms[1].dim)
+        p._wave_m = sv["pa_wave_m"][:dm].copy() if st.pa_has_wave_m else None
+        p._wave_s = sv["pa_wave_s"][:dm].copy() if st.pa_has_wave_s else None
+        if st.pa_has_cmd:
+            nx = 1 if self.arms[1].task_kind == 1 else 3
+            R = sv["pa_cmd_R"].reshape(3, 3).copy() if st.pa_cmd_has_R else None
+            p._cmd = TaskPose(sv["pa_cmd_x"][:nx].copy(), R)
+        else:
+            p._cmd = None
+        p._drift = sv["pa_drift"][:ds].copy() if st.pa_has_drift else None
+        p._engaged = bool(st.pa_engaged)
 
     # -- channel delivery ------------------------------------------------------------------
     def set_delivery(self, delivery: Delivery | None, max_delay: int) -> None:
@@ -599,6 +700,11 @@ class CompiledEngine:
             )
         return f"{layer.arm.spec.name}: kinetic energy {st.trip_value:.1f} J > {safety_mod.ENERGY_LIMIT:g} J"
 
+
+#: The passivity tools as the C tick knows them (csrc/ts_passivity.h TS_PA_*), and the
+#: width of the energy telemetry row it writes (sim/session.py ENERGY_FIELDS).
+_TOOLS = {"none": 0, "meter": 1, "tdpa": 2, "wave": 3}
+_ENERGY_WIDTH = 10
 
 #: How many of `CompiledEngine._marks` are the operator's.
 _OPERATOR_MARKS = 5

@@ -11,11 +11,13 @@ import ctypes
 D, I, P = ctypes.c_double, ctypes.c_int64, ctypes.c_void_p  # noqa: E741
 NV = 8  # TS_NV
 NQ = 48  # TS_NQ
-FRAME = 32  # TS_FRAME
+FRAME = 40  # TS_FRAME
 SCRIPT = 20  # TS_SCRIPT: a scripted operator target p[3], R[9] (row-major), v[3], w[3], swivel, rate
 #: Offsets in a channel frame (ts_tick.c F_*): pose x [m] (3, or 1 for the arc task),
-#: R (9, row-major), xd (dim), force (dim), theta3 [rad], theta3d [rad/s], and two flags.
+#: R (9, row-major), xd (dim), force (dim), theta3 [rad], theta3d [rad/s], and two flags;
+#: the passivity tools' sender energy [J] and wave variable (dim), each with its flag.
 F_X, F_R, F_XD, F_FORCE, F_TH3, F_TH3D, F_HAS_TH3, F_HAS_R = 0, 3, 12, 18, 24, 25, 26, 27
+F_ENERGY, F_HAS_ENERGY, F_WAVE, F_HAS_WAVE = 28, 29, 30, 36
 
 LAW_IDS = {"impedance": 0, "symmetric": 1, "force_feedback": 2}
 TRIP_NONE, TRIP_TORQUE, TRIP_NONFINITE, TRIP_SPEED, TRIP_PINNED, TRIP_ENERGY, TRIP_HEAD = range(7)
@@ -205,6 +207,40 @@ class SessionState(ctypes.Structure):
         ("head_holding", I),
         ("script", P),
         ("script_rows", I),
+        # passivity (csrc/ts_passivity.c; engine/compiled.py `_passivity_in` / `_passivity_out`)
+        ("pa_tool", I),
+        ("pa_pf", I),
+        ("pa_port", I * 2),
+        ("pa_engaged", I),
+        ("pa_wave_b", D),
+        ("pa_e_in", D),
+        ("pa_e_out", D),
+        ("pa_generated", D),
+        ("pa_in_m", D),
+        ("pa_out_m", D),
+        ("pa_in_s", D),
+        ("pa_out_s", D),
+        ("pa_w_m", D),
+        ("pa_w_s", D),
+        ("pa_dissipated", D),
+        ("pa_recv_m", D),
+        ("pa_recv_s", D),
+        ("pa_wave_m", D * 6),
+        ("pa_wave_s", D * 6),
+        ("pa_has_wave_m", I),
+        ("pa_has_wave_s", I),
+        ("pa_cmd_x", D * 3),
+        ("pa_cmd_R", D * 9),
+        ("pa_has_cmd", I),
+        ("pa_cmd_has_R", I),
+        ("pa_drift", D * 6),
+        ("pa_has_drift", I),
+        ("pa_age", D * 2),
+        ("pa_lost", D * 2),
+        ("pa_tel_buf", P),
+        ("pa_tel_capacity", I),
+        ("pa_tel_width", I),
+        ("pa_tel_count", I),
     ]
 
 
@@ -258,6 +294,9 @@ def check(lib: ctypes.CDLL) -> None:
         11: ctypes.sizeof(SnapSpec),
         12: SnapSpec.has_head.offset,
         13: SN_SIZE,
+        # passivity
+        40: SessionState.pa_tool.offset,
+        41: FRAME,
     }
     for which, value in expected.items():
         got = lib.ts_layout_check(which)

@@ -3,21 +3,20 @@ a recording can start from it and a session can move between workers."""
 
 from __future__ import annotations
 
-import base64
 import ctypes
 import json
-import pickle
 from typing import Any
 
 import numpy as np
 
 from telesar.control.force_feedback import ForceFeedbackMaster
 from telesar.control.impedance import ImpedanceSide
+from telesar.control.passivity import PassivitySettings
 from telesar.control.symmetric import SymmetricMaster
 from telesar.engine.compiled import CompiledEngine
 
 _ARM_POINTERS = ("m", "d", "pm", "pd")
-_POINTERS = ("wm", "wd", "ring", "deliver", "tel_buf", "noise")
+_POINTERS = ("wm", "wd", "ring", "deliver", "tel_buf", "noise", "pa_tel_buf")
 _BLOB_MAGIC = b"TSENGINE1\n"
 
 
@@ -64,8 +63,8 @@ def save_state(engine: CompiledEngine) -> bytes:
         "operator_state": s.operator_state,
         "driver_seen": s.watchdog.seen - s.total_ticks,
         "head": None if s.head is None else s.head.state(),  # issue 9: its servo is in the MJCF
-        # The passivity tool (issue 10) runs in Python (such batches take the Python tick).
-        "passivity": base64.b64encode(pickle.dumps(s.passivity.__dict__)).decode(),
+        # The passivity tool (issue 10): its settings; its state is in the struct.
+        "passivity": {"law": s.passivity.law, **s.passivity.settings.as_dict()},
     }
     text = json.dumps(head).encode()
     return b"".join([_BLOB_MAGIC, len(text).to_bytes(8, "little"), text, raw, engine.ring.tobytes(), *worlds])
@@ -101,11 +100,9 @@ def load_state(engine: CompiledEngine, blob: bytes) -> None:
     s.controllers = s._make_controllers(law, s.params)
     if s.head is not None and head.get("head") is not None:
         s.head.set_state(head["head"])
-    if head.get("passivity") is not None:
-        from telesar import safe_pickle  # admits only telesar and numpy classes
-
-        s.passivity.__dict__.update(safe_pickle.loads(base64.b64decode(head["passivity"])))
-    s.passivity.attach(s.controllers)
+    tool = head["passivity"]
+    s.passivity.configure(tool["law"], PassivitySettings(tool["tool"], float(tool["wave_b"])))
+    s.passivity.attach(s.controllers)  # its meters and memory: from the struct (sync_out)
     if head["blend"] is None:
         s._blend_from = None
     else:

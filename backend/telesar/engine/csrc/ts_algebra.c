@@ -160,6 +160,9 @@ int64_t ts_layout_check(int64_t which) {
     case 11: return (int64_t)sizeof(ts_snapspec);
     case 12: return (int64_t)offsetof(ts_snapspec, has_head);
     case 13: return (int64_t)SN_SIZE;
+    /* passivity */
+    case 40: return (int64_t)offsetof(ts_session, pa_tool);
+    case 41: return (int64_t)TS_FRAME;
     default: return -1;
   }
 }

@@ -22,7 +22,14 @@
 #define TS_ABI 1
 #define TS_NV 8     /* largest number of controller joints of one arm */
 #define TS_NQ 48    /* largest qpos / qvel size of one plant world */
-#define TS_FRAME 32 /* doubles per channel frame (see ts_frame_* offsets in ts_engine.c) */
+#define TS_FRAME 40 /* doubles per channel frame (offsets F_* below) */
+/* Channel frame offsets: pose x [m] (3, or 1 for the arc task), R (9, row-major), xd (dim),
+ * force (dim), theta3 [rad], theta3d [rad/s] and two flags; the passivity tools' sender
+ * energy [J] (TDPA) and wave variable [sqrt(W)] (dim), each with a flag. */
+enum {
+  F_X = 0, F_R = 3, F_XD = 12, F_FORCE = 18, F_TH3 = 24, F_TH3D = 25, F_HAS_TH3 = 26, F_HAS_R = 27,
+  F_ENERGY = 28, F_HAS_ENERGY = 29, F_WAVE = 30, F_HAS_WAVE = 36
+};
 #define TS_SCRIPT 20 /* doubles per scripted operator target: p[3], R[9], v[3], w[3], swivel, rate */
 
 enum { TS_LAW_IMPEDANCE = 0, TS_LAW_SYMMETRIC = 1, TS_LAW_FORCE_FEEDBACK = 2 };
@@ -153,6 +160,26 @@ typedef struct {
    * if k < script_rows, is Operator.set_target's at the start of its tick */
   double *script;
   int64_t script_rows;
+  /* passivity (control/passivity.py Passivity, ts_passivity.c): the tool, the meters [J],
+   * the TDPA observers' received energies, the wave memory, the position-force command
+   * pose and TDPA drift; the energy telemetry ring (sim/session.py ENERGY_FIELDS) */
+  int64_t pa_tool;    /* TS_PA_NONE, _METER, _TDPA, _WAVE */
+  int64_t pa_pf;      /* the law is position-force */
+  int64_t pa_port[2]; /* the controllers in force have a port (master, slave) */
+  int64_t pa_engaged;
+  double pa_wave_b;   /* [N s/m] */
+  double pa_e_in, pa_e_out, pa_generated, pa_in_m, pa_out_m, pa_in_s, pa_out_s;
+  double pa_w_m, pa_w_s, pa_dissipated, pa_recv_m, pa_recv_s;
+  double pa_wave_m[6], pa_wave_s[6]; /* waves to send next tick */
+  int64_t pa_has_wave_m, pa_has_wave_s;
+  double pa_cmd_x[3], pa_cmd_R[9]; /* the slave's commanded pose (position-force) */
+  int64_t pa_has_cmd, pa_cmd_has_R;
+  double pa_drift[6]; /* TDPA: displacement the slave controller removed */
+  int64_t pa_has_drift;
+  double pa_age[2];  /* this tick's delivered frame age [ticks]: to slave, to master */
+  double pa_lost[2]; /* packets lost so far (the channel's counters) */
+  double *pa_tel_buf;
+  int64_t pa_tel_capacity, pa_tel_width, pa_tel_count;
 } ts_session;
 
 int ts_abi(void);

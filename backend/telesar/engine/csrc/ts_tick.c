@@ -15,12 +15,12 @@
 #include "ts_engine.h"
 #include "ts_kernels.h"
 #include "ts_numeric.h"
+#include "ts_passivity.h"
 #include "ts_safety.h"
 
 
 
 /* ---- channel frames -------------------------------------------------------------------- */
-enum { F_X = 0, F_R = 3, F_XD = 12, F_FORCE = 18, F_TH3 = 24, F_TH3D = 25, F_HAS_TH3 = 26, F_HAS_R = 27 };
 
 static void frame_from_arm(double *f, const ts_arm *a, const double *force, int has_th3, double th3,
                            double th3d) {
@@ -191,16 +191,27 @@ static void pd_roll(const ts_arm *a, const ts_ctrl *c, const double *remote, dou
   tau[j] += c->Kp3 * err + c->Kd3 * (ref_d - a->qd[j]);
 }
 
-/* One side's torque [N m] (master: side 0). The nominal data is at the measurement. */
-static void law_torque(ts_arm *a, const ts_ctrl *c, int side, const double *remote, double *tau) {
+/* One side's torque [N m] (master: side 0). The nominal data is at the measurement. `port`:
+ * the session whose passivity port the coupling force goes through (ts_pa_port), or NULL. */
+static void law_torque(ts_arm *a, const ts_ctrl *c, int side, const double *remote, double *tau,
+                       ts_session *port) {
   int64_t dim = a->dim, nv = a->nv;
   double e[6], f[6], t2[TS_NV];
   int has_R = remote[F_HAS_R] != 0.0;
   if (c->law == TS_LAW_IMPEDANCE) {
     double xdd[6], rhs[6], qa[TS_NV], qdd[TS_NV];
     task_error(a, remote + F_X, remote + F_R, has_R, e);
+    if (port) { /* the coupling to the other arm through a passivity port */
+      for (int64_t k = 0; k < dim; k++) f[k] = -c->B[k] * (a->xd[k] - remote[F_XD + k]) - c->K[k] * e[k];
+      ts_pa_port(port, side, a, f);
+    }
     for (int64_t k = 0; k < dim; k++) {
       double ed = a->xd[k] - remote[F_XD + k];
+      if (port) {
+        xdd[k] = (a->fext[k] + f[k]) / c->M[k];
+        rhs[k] = xdd[k] - a->jdq[k];
+        continue;
+      }
       xdd[k] = (a->fext[k] - c->B[k] * ed - c->K[k] * e[k]) / c->M[k]; /* eq 7 */
       rhs[k] = xdd[k] - a->jdq[k];
     }
@@ -228,6 +239,13 @@ static void law_torque(ts_arm *a, const ts_ctrl *c, int side, const double *remo
     task_error(a, remote + F_X, remote + F_R, has_R, e);
     for (int64_t k = 0; k < dim; k++) f[k] = c->Kp[k] * e[k] + c->Kv[k] * (a->xd[k] - remote[F_XD + k]);
     gravity_compensation(a, tau);
+    if (port) { /* the force on the master, -F_tm, through its port */
+      for (int64_t k = 0; k < dim; k++) f[k] = -f[k];
+      ts_pa_port(port, side, a, f);
+      actuate(a, f, t2);
+      for (int64_t i = 0; i < nv; i++) tau[i] += t2[i];
+      return;
+    }
     actuate(a, f, t2);
     for (int64_t i = 0; i < nv; i++) tau[i] -= t2[i];
     return;
@@ -242,6 +260,7 @@ static void law_torque(ts_arm *a, const ts_ctrl *c, int side, const double *remo
   /* position-servo slave, eqs 21 / 26 */
   task_error(a, remote + F_X, remote + F_R, has_R, e);
   for (int64_t k = 0; k < dim; k++) f[k] = c->Kp[k] * -e[k] + c->Kv[k] * (remote[F_XD + k] - a->xd[k]);
+  if (port) ts_pa_port(port, side, a, f);
   gravity_compensation(a, tau);
   actuate(a, f, t2);
   for (int64_t i = 0; i < nv; i++) tau[i] += t2[i];
@@ -409,6 +428,7 @@ static void tick(ts_session *s, int64_t k) {
   double *to_slave_ring = s->ring, *to_master_ring = s->ring + cap * TS_FRAME;
   frame_from_arm(to_slave_ring + idx * TS_FRAME, ma, ma->fext, (int)s->has_theta3, s->theta3, s->theta3d);
   frame_from_arm(to_master_ring + idx * TS_FRAME, sa, sa->fext, 0, 0.0, 0.0);
+  ts_pa_outgoing(s, to_slave_ring + idx * TS_FRAME, to_master_ring + idx * TS_FRAME);
   s->sent++;
   int64_t ds, dm;
   if (s->deliver) { /* a channel model's choice, clamped to the frames in the ring */
@@ -423,6 +443,9 @@ static void tick(ts_session *s, int64_t k) {
   double to_slave[TS_FRAME], to_master[TS_FRAME];
   memcpy(to_slave, to_slave_ring + (ds % cap) * TS_FRAME, sizeof to_slave);
   memcpy(to_master, to_master_ring + (dm % cap) * TS_FRAME, sizeof to_master);
+  s->pa_age[0] = (double)(s->sent - 1 - ds);
+  s->pa_age[1] = (double)(s->sent - 1 - dm);
+  ts_pa_incoming(s, to_master, to_slave, !(s->align_active || s->estopped || s->faulted));
   if (s->align_active) {
     /* the slave walks to the master; the master sees itself with no force */
     align_frame(s, sa, to_slave);
@@ -435,12 +458,12 @@ static void tick(ts_session *s, int64_t k) {
     safe_torque(s, ma, tm);
     safe_torque(s, sa, ts);
   } else {
-    law_torque(ma, &s->ctrl[0], 0, to_master, tm);
-    law_torque(sa, &s->ctrl[1], 1, to_slave, ts);
+    law_torque(ma, &s->ctrl[0], 0, to_master, tm, s->pa_port[0] ? s : NULL);
+    law_torque(sa, &s->ctrl[1], 1, to_slave, ts, s->pa_port[1] ? s : NULL);
     if (s->blending) {
       double a = 1.0 - (double)s->blend_left / (double)s->blend_ticks, om[TS_NV], os[TS_NV];
-      law_torque(ma, &s->blend_from[0], 0, to_master, om);
-      law_torque(sa, &s->blend_from[1], 1, to_slave, os);
+      law_torque(ma, &s->blend_from[0], 0, to_master, om, NULL); /* the blended-out pair: no ports */
+      law_torque(sa, &s->blend_from[1], 1, to_slave, os, NULL);
       for (int64_t i = 0; i < ma->nv; i++) tm[i] = a * tm[i] + (1 - a) * om[i];
       for (int64_t i = 0; i < sa->nv; i++) ts[i] = a * ts[i] + (1 - a) * os[i];
       if (--s->blend_left <= 0) s->blending = 0;
@@ -506,6 +529,7 @@ static void tick(ts_session *s, int64_t k) {
   s->tick++;
   s->total_ticks++;
   record(s);
+  ts_pa_close_tick(s);
 }
 
 void ts_run(ts_session **sessions, int64_t count) {
