@@ -586,6 +586,8 @@ class CompiledEngine:
             sv["pa_drift"][: len(p._drift)] = p._drift
         to_slave, to_master = s.channel.link_stats()
         sv["pa_lost"][:] = (to_slave.lost, to_master.lost)
+        sv["pa_age"][:] = (to_slave.age, to_master.age)
+        st.pa_chan_tick = s.channel.tick
         if s.energy_telemetry._buf is not self._energy_buf:
             self._bind_energy_telemetry()
         st.pa_tel_count = s.energy_telemetry.count
@@ -598,6 +600,11 @@ class CompiledEngine:
         tl.count = count = st.pa_tel_count
         if count:
             tl._row[:] = tl._buf[(count - 1) % tl.capacity]
+        ch = s.channel
+        if ch.legacy:  # the counters Channel.exchange keeps (energy rows, network_state read them)
+            ch.tick = st.pa_chan_tick
+            for stats, age in zip(ch.link_stats(), sv["pa_age"], strict=True):
+                stats.sent, stats.age = ch.tick, int(age)
         p = s.passivity
         if not p.active:  # C leaves a tool that is off as it is
             return

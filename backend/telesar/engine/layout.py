@@ -237,6 +237,7 @@ class SessionState(ctypes.Structure):
         ("pa_has_drift", I),
         ("pa_age", D * 2),
         ("pa_lost", D * 2),
+        ("pa_chan_tick", I),
         ("pa_tel_buf", P),
         ("pa_tel_capacity", I),
         ("pa_tel_width", I),

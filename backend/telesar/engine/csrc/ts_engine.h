@@ -178,6 +178,7 @@ typedef struct {
   int64_t pa_has_drift;
   double pa_age[2];  /* this tick's delivered frame age [ticks]: to slave, to master */
   double pa_lost[2]; /* packets lost so far (the channel's counters) */
+  int64_t pa_chan_tick; /* the channel's exchanges since its reset (sim/channel.py Channel.tick) */
   double *pa_tel_buf;
   int64_t pa_tel_capacity, pa_tel_width, pa_tel_count;
 } ts_session;

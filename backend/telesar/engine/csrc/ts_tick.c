@@ -445,6 +445,7 @@ static void tick(ts_session *s, int64_t k) {
   memcpy(to_master, to_master_ring + (dm % cap) * TS_FRAME, sizeof to_master);
   s->pa_age[0] = (double)(s->sent - 1 - ds);
   s->pa_age[1] = (double)(s->sent - 1 - dm);
+  s->pa_chan_tick++;
   ts_pa_incoming(s, to_master, to_slave, !(s->align_active || s->estopped || s->faulted));
   if (s->align_active) {
     /* the slave walks to the master; the master sees itself with no force */
