@@ -16,8 +16,8 @@ from typing import Any
 
 import numpy as np
 import pytest
+from test_crunner import _flat, _runner, _same
 from test_crunner import _lockstep as runner_lockstep
-from test_crunner import _same
 from test_differential import (
     DUAL,
     TELESAR,
@@ -31,6 +31,8 @@ from test_differential import (
     s_script_batches,
 )
 
+from telesar.engine import batch
+from telesar.sim.clock import FakeClock
 from telesar.sim.session import ENERGY_FIELDS, Session, SessionConfig
 
 engine = pytest.importorskip("telesar.engine")
@@ -306,3 +308,32 @@ def test_runner_windows_equal_step_with_tool_inputs() -> None:
     for f in ea:
         assert ea[f].tobytes() == eb[f].tobytes(), f
     assert a.passivity_state()["tool"] == "wave" and a.passivity_state()["energy_in_master_J"] != 0.0
+
+
+def test_a_snapshot_read_inside_a_window_has_the_copys_meters(monkeypatch: pytest.MonkeyPatch) -> None:
+    """A snapshot read while a window is open (C's state copied, the window left open)
+    shows the meters and the channel's counters of that tick, bit for bit those of the
+    session `step` leaves there."""
+    cfg = replace(_config("telesar", "impedance", "tdpa"), engine="compiled", seed=2)
+    r = _runner(FakeClock())
+    s, ref = Session(cfg), Session(cfg)
+    h = r.add(s)
+    for session in (s, ref):
+        _shake("telesar")(0, session)
+    closed: list[int] = []
+    for target in (23, 57, 131, 260, 377):
+        while h.live_tick() < target:
+            r.cycle()
+        assert h._window
+        h.invalidate()
+        monkeypatch.setattr(batch, "close_window", lambda *a: closed.append(1))
+        snap = h.snapshot(max_age=0, wait=0)
+        monkeypatch.undo()
+        assert not closed and h._window
+        ref.step(snap.tick - ref.tick)
+        want = ref.snapshot()
+        assert _flat(snap.passivity) == _flat(want.passivity), snap.tick
+        assert _flat(snap.network) == _flat(want.network), snap.tick
+        assert snap.network["to_slave"]["delay_ms"] == float(DELAY)
+    assert snap.passivity["energy_in_master_J"] != 0.0
+    r.remove(h)

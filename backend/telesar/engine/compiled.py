@@ -40,8 +40,9 @@ from __future__ import annotations
 
 import ctypes
 from collections.abc import Callable
+from dataclasses import replace
 from types import SimpleNamespace
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import mujoco
 import numpy as np
@@ -49,6 +50,7 @@ import numpy as np
 from telesar.control.base import DT, ChannelFrame
 from telesar.control.force_feedback import ForceFeedbackMaster
 from telesar.control.impedance import ImpedanceSide
+from telesar.control.passivity import Meter
 from telesar.control.position import PositionServoSlave
 from telesar.control.symmetric import SymmetricMaster
 from telesar.control.task import ArcTask, TaskPose, WristTask
@@ -58,8 +60,9 @@ from telesar.engine.nominal import NominalArm, set_payload
 from telesar.kinematics import swivel as swivel_ik
 from telesar.sim import head as head_mod
 from telesar.sim import safety as safety_mod
+from telesar.sim.channel import LinkStats
 from telesar.sim.operator import MAX_TARGET_SPEED
-from telesar.sim.snapshot import ArmSnapshot, Derived, Live
+from telesar.sim.snapshot import ArmSnapshot, Derived, Live, Snapshot
 
 if TYPE_CHECKING:
     from telesar.sim.rig import Side
@@ -153,6 +156,7 @@ class CompiledEngine:
         self._pinned_views = [av[i]["pinned"][: st.arm[i].nv] for i in range(2)]
         self._op_R33 = sv["op_R"].reshape(3, 3)
         self._sides = (rig.master, rig.slave)
+        self._frame_kinds = tuple(_FrameKind(int(a.task_kind), int(a.dim)) for a in self.arms)
         self._one = (ctypes.c_void_p * 1)(self.ptr.value)  # ts_run's argument for this session alone
         self.noise = np.zeros(0)
         self.per_tick_noise = 0
@@ -493,6 +497,9 @@ class CompiledEngine:
             dq_s.clear()
             dq_m.clear()
             self._deque_tail = None
+            if st.sent:  # the frames delivered last, made if the channel leaves the fixed delay
+                k = (st.sent - 1) % st.ring_cap
+                ch.last = _LineEnd(self.ring[:, k].copy(), self._frame_kinds)
             return
         first, end = st.sent - min(st.sent, st.delay), st.sent
         lo, hi = self._deque_span
@@ -513,7 +520,7 @@ class CompiledEngine:
         self._deque_tail = (dq_s[-1], dq_m[-1]) if dq_s else None
 
     @staticmethod
-    def _frame_out(f: Array, a: layout.Arm) -> ChannelFrame:
+    def _frame_out(f: Array, a: layout.Arm | _FrameKind) -> ChannelFrame:
         L = layout
         nx = 1 if a.task_kind == 1 else 3
         R = f[L.F_R : L.F_R + 9].reshape(3, 3).copy() if f[L.F_HAS_R] else None
@@ -608,10 +615,7 @@ class CompiledEngine:
         p = s.passivity
         if not p.active:  # C leaves a tool that is off as it is
             return
-        mt = p.meter
-        mt.e_in, mt.e_out, mt.generated = st.pa_e_in, st.pa_e_out, st.pa_generated
-        mt.in_m, mt.out_m, mt.in_s, mt.out_s = st.pa_in_m, st.pa_out_m, st.pa_in_s, st.pa_out_s
-        mt.w_m, mt.w_s, mt.dissipated = st.pa_w_m, st.pa_w_s, st.pa_dissipated
+        _meter_out(st, p.meter)
         p._recv_m, p._recv_s = st.pa_recv_m, st.pa_recv_s
         dm, ds = int(self.arms[0].dim), int(self.arms[1].dim)
         p._wave_m = sv["pa_wave_m"][:dm].copy() if st.pa_has_wave_m else None
@@ -708,10 +712,39 @@ class CompiledEngine:
         return f"{layer.arm.spec.name}: kinetic energy {st.trip_value:.1f} J > {safety_mod.ENERGY_LIMIT:g} J"
 
 
+def _meter_out(st: layout.SessionState, mt: Meter) -> Meter:
+    """The C struct's meters [J] into `mt` (returned)."""
+    mt.e_in, mt.e_out, mt.generated = st.pa_e_in, st.pa_e_out, st.pa_generated
+    mt.in_m, mt.out_m, mt.in_s, mt.out_s = st.pa_in_m, st.pa_out_m, st.pa_in_s, st.pa_out_s
+    mt.w_m, mt.w_s, mt.dissipated = st.pa_w_m, st.pa_w_s, st.pa_dissipated
+    return mt
+
+
 #: The passivity tools as the C tick knows them (csrc/ts_passivity.h TS_PA_*), and the
 #: width of the energy telemetry row it writes (sim/session.py ENERGY_FIELDS).
 _TOOLS = {"none": 0, "meter": 1, "tdpa": 2, "wave": 3}
 _ENERGY_WIDTH = 10
+
+
+class _FrameKind(NamedTuple):
+    """What `CompiledEngine._frame_out` reads of the sending arm."""
+
+    task_kind: int
+    dim: int
+
+
+class _LineEnd:
+    """The frames (to slave, to master) the compiled line delivered last, kept as the two
+    ring rows and made into frames only if the channel leaves the fixed delay
+    (`Channel.last`; picklable, as a session state snapshot pickles the channel)."""
+
+    def __init__(self, rows: Array, kinds: tuple[_FrameKind, ...]) -> None:
+        self.rows, self.kinds = rows, kinds
+
+    def __call__(self) -> tuple[ChannelFrame, ChannelFrame]:
+        out = CompiledEngine._frame_out
+        return out(self.rows[0], self.kinds[0]), out(self.rows[1], self.kinds[1])
+
 
 #: How many of `CompiledEngine._marks` are the operator's.
 _OPERATOR_MARKS = 5
@@ -853,6 +886,26 @@ class LiveCopy:
             out[layout.SN_FE : layout.SN_FE + 6],
         )
         return live, derived
+
+    def overlay(self, snap: Snapshot) -> Snapshot:
+        """`snap` (built from the copy by `Session.build_snapshot`, which reads the channel's
+        counters and the passivity meters from the Python objects, as of the window's
+        start) with those of the copy: the delay applied and packets sent (a fixed-delay
+        line) and the tool's meters."""
+        sh, s = self.shadow, self.e.session
+        ch, p = s.channel, s.passivity
+        if not ch.legacy:  # pragma: no cover - the compiled tick runs only the fixed delay
+            return snap
+        stats = {
+            key: LinkStats(int(sh.pa_chan_tick), int(sh.pa_lost[i]), int(sh.pa_age[i])).as_dict()
+            for i, key in enumerate(("to_slave", "to_master"))
+        }
+        meters = _meter_out(sh, Meter()).as_dict() if p.active else p.meter.as_dict()
+        return replace(
+            snap,
+            network={"settings": ch.network.as_dict(), **stats},
+            passivity={**p.settings.as_dict(), **meters},
+        )
 
     def _head(self, out: np.ndarray) -> head_mod.HeadSnapshot:
         h = self.head

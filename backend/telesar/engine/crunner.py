@@ -405,7 +405,7 @@ class CSessionRunner(SessionRunner):
         )
         if got is None or not self._window:  # a fault or script in it, or closed meanwhile
             return super()._take()
-        snap = self.session.build_snapshot(*got)  # type: ignore[attr-defined]
+        snap = self._copy.overlay(self.session.build_snapshot(*got))  # type: ignore[attr-defined]
         self._snap = (now, snap.tick, gen, snap)
         self._wanted = False
         self._published.notify_all()

@@ -11,6 +11,7 @@ delay in both directions (1 tick = 1 ms), kept for the callers that only need th
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -121,6 +122,11 @@ class Channel:
         )
         self.legacy = _plain_delay(network) is not None
         self.delay_ticks = _plain_delay(network) or 0
+        #: The frames (to slave, to master) the fixed delay delivered last, or a function
+        #: that gives them (the compiled engine's line): held when the channel leaves it.
+        self.last: (
+            tuple[ChannelFrame, ChannelFrame] | Callable[[], tuple[ChannelFrame, ChannelFrame]] | None
+        ) = None
 
     def exchange(
         self, from_master: ChannelFrame, from_slave: ChannelFrame
@@ -135,6 +141,7 @@ class Channel:
             # Until the line has filled, deliver the oldest frame (the first one sent).
             to_slave = self._to_slave.popleft() if len(self._to_slave) > d else self._to_slave[0]
             to_master = self._to_master.popleft() if len(self._to_master) > d else self._to_master[0]
+            self.last = (to_slave, to_master)
             for st in (self._dirs[0].stats, self._dirs[1].stats):
                 st.sent += 1
                 st.age = min(t, d)
@@ -157,13 +164,18 @@ class Channel:
             d.invalidate(self.tick)
 
     def _leave_legacy(self) -> None:
-        """Move the frames in flight on the deques into the ring, at their send ticks."""
-        for d, line in zip(self._dirs, (self._to_slave, self._to_master), strict=True):
+        """Move the frames in flight on the deques into the ring, at their send ticks (with
+        no delay none are in flight: the frames delivered last are held)."""
+        last = self.last() if callable(self.last) else self.last
+        for i, (d, line) in enumerate(zip(self._dirs, (self._to_slave, self._to_master), strict=True)):
             first = self.tick - len(line)
-            for i, frame in enumerate(line):
-                d.ring[(first + i) % RING] = frame
+            for k, frame in enumerate(line):
+                d.ring[(first + k) % RING] = frame
             if line:
                 d._held_tick, d._held = first, line[0]
+            elif last is not None and self.tick > 0:
+                d.ring[(self.tick - 1) % RING] = last[i]
+                d._held_tick, d._held = self.tick - 1, last[i]
             d.invalidate(self.tick)
         self._to_slave.clear()
         self._to_master.clear()
@@ -185,6 +197,7 @@ class Channel:
 
     def reset(self) -> None:
         self.tick = 0
+        self.last = None
         self._to_slave.clear()
         self._to_master.clear()
         for d in self._dirs:
