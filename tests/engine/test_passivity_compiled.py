@@ -334,6 +334,6 @@ def test_a_snapshot_read_inside_a_window_has_the_copys_meters(monkeypatch: pytes
         want = ref.snapshot()
         assert _flat(snap.passivity) == _flat(want.passivity), snap.tick
         assert _flat(snap.network) == _flat(want.network), snap.tick
-        assert snap.network["to_slave"]["delay_ms"] == float(DELAY)
+        assert snap.network["to_slave"]["delay_ms"] == float(min(snap.tick - 1, DELAY))  # the line filling
     assert snap.passivity["energy_in_master_J"] != 0.0
     r.remove(h)
