@@ -34,6 +34,13 @@ frame sent `delay_ticks` earlier (the first frame until the line has filled), as
 sim/channel.py does. The ring can instead take, per tick and direction, the send index to
 deliver from a buffer Python fills per batch (`CompiledEngine.set_delivery`: a jitter/loss
 model), the index clamped to the frames still in the ring.
+
+Passivity (control/passivity.py): the tool, its meters, observers, wave memory and the
+position-force command are a block of the C struct (csrc/ts_passivity.c runs them in the
+tick: frames carry the sender's energy and wave variable, the ports sit in the law code);
+`_passivity_in` / `_passivity_out` copy them both ways, and C writes the energy telemetry
+rows too. After a batch the channel's counters (tick, frames sent, the delay applied) are
+those `Channel.exchange` would have left.
 """
 
 from __future__ import annotations
