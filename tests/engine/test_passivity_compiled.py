@@ -246,6 +246,27 @@ def test_free_running_agreement_3s(scenario: str, law: str, tool: str) -> None:
         assert mb["dissipated_J"] > 1e-6
 
 
+def test_free_running_agreement_3s_with_law_and_tool_switches() -> None:
+    """3 s free running: TDPA on the impedance law, a switch to the force-feedback law at
+    0.9 s (blend, re-alignment: the tool idles), wave variables at 1.8 s, a push at 2.1 s."""
+    script = _both(
+        _shake("dual"),
+        _at(900, lambda s: s.set_control("force_feedback")),
+        _at(1800, lambda s: s.set_passivity({"tool": "wave"})),
+        _at(2100, lambda s: s.set_operator_goal(s.operator.p + 0.03, [1, 0, 0, 0], s.operator.swivel)),
+    )
+    cfg = _config("dual", "impedance", "tdpa")
+    a = _free_run(replace(cfg, engine="python"), script, 3000)
+    b = _free_run(replace(cfg, engine="compiled"), script, 3000)
+    assert b._engine.supported() is None and b.law.name == "force_feedback"
+    _agree(a.telemetry.window(), b.telemetry.window(), 1e-6)
+    _agree(a.energy_telemetry.window(), b.energy_telemetry.window(), 1e-6)
+    ma, mb = a.passivity_state(), b.passivity_state()
+    assert mb["tool"] == "wave" and mb["energy_in_master_J"] != 0.0
+    for k, v in ma.items():
+        assert (abs(mb[k] - v) <= 1e-6 * max(1.0, abs(v))) if isinstance(v, float) else mb[k] == v, k
+
+
 @pytest.mark.parametrize("tool", ["tdpa", "wave"])
 def test_state_save_and_restore_is_exact_with_a_tool_on(tool: str) -> None:
     """Save at tick 250 (the tool engaged, waves in flight), run 300, restore, run again:
