@@ -12,6 +12,7 @@ windows bit for bit `Session.step`'s; state save/restore exact with a tool on.
 from __future__ import annotations
 
 from dataclasses import replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -358,3 +359,26 @@ def test_a_snapshot_read_inside_a_window_has_the_copys_meters(monkeypatch: pytes
         assert snap.network["to_slave"]["delay_ms"] == float(min(snap.tick - 1, DELAY))  # the line filling
     assert snap.passivity["energy_in_master_J"] != 0.0
     r.remove(h)
+
+
+def test_replay_of_a_compiled_recording_with_tools_is_exact(tmp_path: Path) -> None:
+    """A compiled recording with the tool switched live (TDPA, then wave variables after a
+    law switch) replays bit for bit."""
+    from telesar.recording.queued import start_recording
+    from telesar.recording.replay import replay
+
+    s = Session(
+        replace(_config("dual", "impedance", "none"), engine="compiled", seed=3, ft_noise=(0.1, 0.005))
+    )
+    s.step(50)
+    rec = start_recording(s, str(tmp_path / "run.mcap"))
+    _shake("dual")(0, s)
+    s.set_passivity({"tool": "tdpa"})
+    s.step(300)
+    s.set_control("force_feedback")
+    s.set_passivity({"tool": "wave"})
+    s.step(300)
+    s.stop_recording()
+    report = replay(rec.path)
+    assert report.states >= 50
+    assert report.max_deviation == 0.0, report.deviation
