@@ -42,8 +42,15 @@ their send ticks, per tick the send tick each link's schedule delivers and the p
 (`_Direction.plan`, a pure function of the seed and the settings history), and the frame
 delivered last held aside, so a frame held longer than the ring under heavy loss is still
 delivered exactly. `sync_out` writes the channel's tick and counters back at once and the
-frames lazily (`Channel._pull`: only when Python next reads them, e.g. a Python batch); the
-energy telemetry row (network ages and losses) is written by the C tick.
+frames lazily (`Channel._pull`: only when Python next reads them, e.g. a Python batch). On
+the fixed delay line too, the C tick keeps the channel's tick and counters (the energy
+telemetry rows' ages and losses are these).
+
+Passivity (control/passivity.py): the tool, its meters, observers, wave memory and the
+position-force command are a block of the C struct (csrc/ts_passivity.c runs them in the
+tick: frames carry the sender's energy and wave variable, the ports sit in the law code);
+`_passivity_in` / `_passivity_out` copy them both ways, and C writes the energy telemetry
+rows too.
 """
 
 from __future__ import annotations
@@ -51,6 +58,7 @@ from __future__ import annotations
 import ctypes
 import pickle
 from collections.abc import Callable
+from dataclasses import replace
 from types import SimpleNamespace
 from typing import TYPE_CHECKING, Any
 
@@ -60,6 +68,7 @@ import numpy as np
 from telesar.control.base import DT, ChannelFrame
 from telesar.control.force_feedback import ForceFeedbackMaster
 from telesar.control.impedance import ImpedanceSide
+from telesar.control.passivity import Meter
 from telesar.control.position import PositionServoSlave
 from telesar.control.symmetric import SymmetricMaster
 from telesar.control.task import ArcTask, TaskPose, WristTask
@@ -72,7 +81,7 @@ from telesar.sim import safety as safety_mod
 from telesar.sim.channel import LinkStats
 from telesar.sim.network import RING
 from telesar.sim.operator import MAX_TARGET_SPEED
-from telesar.sim.snapshot import ArmSnapshot, Derived, Live
+from telesar.sim.snapshot import ArmSnapshot, Derived, Live, Snapshot
 
 if TYPE_CHECKING:
     from telesar.sim.rig import Side
@@ -152,6 +161,7 @@ class CompiledEngine:
         self.delivery: Delivery | None = None
         self._deliver = np.zeros((0, 2), dtype=np.int64)
         self._bind_telemetry()
+        self._bind_energy_telemetry()
         self._net_init()
         # Views of the struct used every batch, sliced once.
         sv, av = self.sv, self.av
@@ -251,9 +261,9 @@ class CompiledEngine:
         """Why the next batch cannot run compiled (then Python ticks it), or None."""
         if (safety_mod.SATURATION_TIME, safety_mod.ENERGY_LIMIT) != _KERNEL_SAFETY:
             return "sim/safety.py's limits differ from the C kernel's (ts_safety.h)"
-        # Issue 10: a passivity tool runs in Python.
-        if self.session.passivity.active:
-            return "a passivity tool is on (telesar.control.passivity)"
+        reason = self._passivity_supported()
+        if reason is not None:
+            return reason
         if self.session.operator.max_speed != MAX_TARGET_SPEED:  # the C target's cap is fixed
             return "the operator's goal moves slower than the fixed cap (max_speed / ramp_time)"
         for c in self.session.controllers + (self.session._blend_from or ()):
@@ -286,7 +296,7 @@ class CompiledEngine:
             sl.last_true,
             m._noise,
             sl._noise,
-        )
+        ) + self._passivity_marks()
 
     def sync_in(self, full: bool = False) -> None:
         """Copy the Session's state into the C struct: all of it unless nothing but the
@@ -355,6 +365,7 @@ class CompiledEngine:
             self.sv["align_R0"][:] = al._R0.ravel()
         st.tel_count = s.telemetry.count
         self._channel_in()
+        self._passivity_in()
         st.saturated = int(s.saturated)
         self._script_in()
 
@@ -442,6 +453,11 @@ class CompiledEngine:
         if frame.theta3 is not None:
             f[L.F_TH3], f[L.F_HAS_TH3] = frame.theta3, 1.0
         f[L.F_TH3D] = frame.theta3d or 0.0
+        if frame.energy is not None:  # passivity: TDPA's energy, the wave variable
+            f[L.F_ENERGY], f[L.F_HAS_ENERGY] = frame.energy, 1.0
+        if frame.wave is not None:
+            f[L.F_WAVE : L.F_WAVE + len(frame.wave)] = frame.wave
+            f[L.F_HAS_WAVE] = 1.0
 
     # -- C -> Python objects -----------------------------------------------------------------
     def sync_out(self) -> None:
@@ -488,6 +504,7 @@ class CompiledEngine:
         if count:
             tel._row[:] = tel._buf[(count - 1) % tel.capacity]
         self._network_out()
+        self._passivity_out()
         self._marks_out = self._marks()
 
     def _channel_out(self) -> None:
@@ -530,7 +547,95 @@ class CompiledEngine:
             f[L.F_FORCE : L.F_FORCE + a.dim].copy(),
             th3,
             float(f[L.F_TH3D]),
+            float(f[L.F_ENERGY]) if f[L.F_HAS_ENERGY] else None,
+            f[L.F_WAVE : L.F_WAVE + a.dim].copy() if f[L.F_HAS_WAVE] else None,
         )
+
+    # -- passivity (control/passivity.py, csrc/ts_passivity.c) ----------------------------
+    def _bind_energy_telemetry(self) -> None:
+        """C writes the energy telemetry rows (sim/session.py ENERGY_FIELDS: t, the meters,
+        the channel's ages and losses) into its buffer."""
+        tl = self.session.energy_telemetry
+        buf = tl._buf
+        if not (buf.flags.c_contiguous and buf.dtype == np.float64) or tuple(tl.fields) != _ENERGY_FIELDS:
+            raise ValueError(
+                f"energy telemetry must be a C-contiguous float64 array of the fields {_ENERGY_FIELDS}"
+            )
+        self._energy_buf = buf  # kept alive while C holds its address
+        st = self.state
+        st.pa_tel_buf, st.pa_tel_capacity, st.pa_tel_width = buf.ctypes.data, buf.shape[0], buf.shape[1]
+
+    def _passivity_marks(self) -> tuple[Any, ...]:
+        """What a change of the tool rebinds (configure, reset: a new meter)."""
+        p = self.session.passivity
+        return (p.meter, p.settings, self.session.energy_telemetry._buf)
+
+    def _passivity_supported(self) -> str | None:
+        s = self.session
+        p = s.passivity
+        if p.settings.tool not in _TOOLS:
+            return f"the compiled engine has no passivity tool {p.settings.tool!r}"
+        for c, own in zip(s.controllers, (p._master_port, p._slave_port), strict=True):
+            if c.port is not None and c.port != own:
+                return "a controller's passivity port is not the session's tool"
+        if any(c.port is not None for c in s._blend_from or ()):
+            return "a blended-out controller has a passivity port"
+        return None
+
+    def _passivity_in(self) -> None:
+        """The tool, its meters, observers, wave memory and command into the C struct."""
+        s, st, sv = self.session, self.state, self.sv
+        p, mt = s.passivity, s.passivity.meter
+        st.pa_tool, st.pa_pf, st.pa_wave_b = _TOOLS[p.settings.tool], int(p.position_force), p.settings.wave_b
+        sv["pa_port"][:] = [int(c.port is not None) for c in s.controllers]
+        st.pa_engaged = int(p._engaged)
+        st.pa_e_in, st.pa_e_out, st.pa_generated = mt.e_in, mt.e_out, mt.generated
+        st.pa_in_m, st.pa_out_m, st.pa_in_s, st.pa_out_s = mt.in_m, mt.out_m, mt.in_s, mt.out_s
+        st.pa_w_m, st.pa_w_s, st.pa_dissipated = mt.w_m, mt.w_s, mt.dissipated
+        st.pa_recv_m, st.pa_recv_s = p._recv_m, p._recv_s
+        st.pa_has_wave_m, st.pa_has_wave_s = int(p._wave_m is not None), int(p._wave_s is not None)
+        if p._wave_m is not None:
+            sv["pa_wave_m"][: len(p._wave_m)] = p._wave_m
+        if p._wave_s is not None:
+            sv["pa_wave_s"][: len(p._wave_s)] = p._wave_s
+        cmd = p._cmd
+        st.pa_has_cmd = int(cmd is not None)
+        if cmd is not None:
+            sv["pa_cmd_x"][: len(cmd.x)] = cmd.x
+            st.pa_cmd_has_R = int(cmd.R is not None)
+            if cmd.R is not None:
+                sv["pa_cmd_R"][:] = np.asarray(cmd.R).ravel()
+        st.pa_has_drift = int(p._drift is not None)
+        if p._drift is not None:
+            sv["pa_drift"][: len(p._drift)] = p._drift
+        if s.energy_telemetry._buf is not self._energy_buf:
+            self._bind_energy_telemetry()
+        st.pa_tel_count = s.energy_telemetry.count
+
+    def _passivity_out(self) -> None:
+        """The C tool's state back into the session's `Passivity` (its meter in place: the
+        object is one of `_marks`) and the energy telemetry's row count."""
+        s, st, sv = self.session, self.state, self.sv
+        tl = s.energy_telemetry
+        tl.count = count = st.pa_tel_count
+        if count:
+            tl._row[:] = tl._buf[(count - 1) % tl.capacity]
+        p = s.passivity
+        if not p.active:  # C leaves a tool that is off as it is
+            return
+        _meter_out(st, p.meter)
+        p._recv_m, p._recv_s = st.pa_recv_m, st.pa_recv_s
+        dm, ds = int(self.arms[0].dim), int(self.arms[1].dim)
+        p._wave_m = sv["pa_wave_m"][:dm].copy() if st.pa_has_wave_m else None
+        p._wave_s = sv["pa_wave_s"][:dm].copy() if st.pa_has_wave_s else None
+        if st.pa_has_cmd:
+            nx = 1 if self.arms[1].task_kind == 1 else 3
+            R = sv["pa_cmd_R"].reshape(3, 3).copy() if st.pa_cmd_has_R else None
+            p._cmd = TaskPose(sv["pa_cmd_x"][:nx].copy(), R)
+        else:
+            p._cmd = None
+        p._drift = sv["pa_drift"][:ds].copy() if st.pa_has_drift else None
+        p._engaged = bool(st.pa_engaged)
 
     # -- channel delivery ------------------------------------------------------------------
     def set_delivery(self, delivery: Delivery | None, max_delay: int) -> None:
@@ -570,24 +675,12 @@ class CompiledEngine:
             raise ValueError(f"the engine's network ring {layout.NET_RING} != network.RING {RING}")
         st = self.state
         st.net_held_tick[0] = st.net_held_tick[1] = -1
-        self._energy_buf: Array | None = None
-        self._bind_energy()
         self._net_mark: tuple[int, ...] | None = None  # the channel as C last matched it
         self._net_refs: tuple[Any, ...] = ()  # the ring lists of that mark (kept alive)
         self._pull_from = 0  # send tick from which the Python rings lack C's frames
         self._last_at = 0  # ring index of the zero-delay line's last frames
         self._net_buf = self._net_codes = np.zeros((0, 2), dtype=np.int64)  # `_net_plan`'s
         self._net_ptrs = (0, 0)
-
-    def _bind_energy(self) -> None:
-        """C writes the energy telemetry rows (t, meters, network ages and losses) into the
-        session's ring buffer, if its layout is the one ts_net_energy_row writes."""
-        tl, st = self.session.energy_telemetry, self.state
-        buf = tl._buf
-        self._energy_buf = buf
-        ok = tuple(tl.fields) == _ENERGY_FIELDS and buf.flags.c_contiguous and buf.dtype == np.float64
-        st.energy_buf = buf.ctypes.data if ok else None
-        st.energy_capacity, st.energy_width = buf.shape[0], buf.shape[1]
 
     def _net_marks(self) -> tuple[int, ...]:
         ch = self.session.channel
@@ -596,15 +689,8 @@ class CompiledEngine:
 
     def _network_in(self) -> None:
         """The Python channel's state into C where it changed since C left it (a Python
-        tick, a live `set_network` leaving the fixed delay line, a reset, a restore), and
-        the energy telemetry's count and meters."""
-        s, st, ch = self.session, self.state, self.session.channel
-        tl = s.energy_telemetry
-        if tl._buf is not self._energy_buf:
-            self._bind_energy()
-        st.energy_count = tl.count
-        m = s.passivity.meter  # constant while C ticks (a passivity tool runs in Python)
-        self.sv["energy_meter"][:] = (m.e_in, m.e_out, m.generated, m.w_m, m.w_s)
+        tick, a live `set_network` leaving the fixed delay line, a reset, a restore)."""
+        st, ch = self.state, self.session.channel
         mark = self._net_marks()
         if mark != self._net_mark:
             self._net_load(
@@ -670,9 +756,9 @@ class CompiledEngine:
         st.deliver, st.net_code = self._net_ptrs
 
     def _network_out(self) -> None:
-        """The channel's tick and counters and the energy telemetry's count now; the frames
-        when Python next reads them (`Channel._pull`)."""
-        s, st, ch = self.session, self.state, self.session.channel
+        """The channel's tick and counters now; the frames when Python next reads them
+        (`Channel._pull`)."""
+        st, ch = self.state, self.session.channel
         ch.tick = st.net_tick
         sv = self.sv
         for stats, sent, lost, age in zip(
@@ -683,11 +769,6 @@ class CompiledEngine:
             strict=True,
         ):
             stats.sent, stats.lost, stats.age = sent, lost, age
-        tl = s.energy_telemetry
-        if st.energy_buf:
-            tl.count = count = st.energy_count
-            if count:
-                tl._row[:] = tl._buf[(count - 1) % tl.capacity]
         if st.net_on:
             ch._pull = self._net_pull
         else:
@@ -751,7 +832,7 @@ class CompiledEngine:
             dirn.ring, dirn._held = [None] * RING, None
         self._pull_from = 0
         self._net_mark = None
-        self._bind_energy()
+        self._bind_energy_telemetry()
         st.net_code = None
 
     # -- noise ----------------------------------------------------------------------------
@@ -810,7 +891,17 @@ class CompiledEngine:
         return f"{layer.arm.spec.name}: kinetic energy {st.trip_value:.1f} J > {safety_mod.ENERGY_LIMIT:g} J"
 
 
-#: sim/session.py ENERGY_FIELDS, the row ts_net_energy_row writes.
+def _meter_out(st: layout.SessionState, mt: Meter) -> Meter:
+    """The C struct's meters [J] into `mt` (returned)."""
+    mt.e_in, mt.e_out, mt.generated = st.pa_e_in, st.pa_e_out, st.pa_generated
+    mt.in_m, mt.out_m, mt.in_s, mt.out_s = st.pa_in_m, st.pa_out_m, st.pa_in_s, st.pa_out_s
+    mt.w_m, mt.w_s, mt.dissipated = st.pa_w_m, st.pa_w_s, st.pa_dissipated
+    return mt
+
+
+#: The passivity tools as the C tick knows them (csrc/ts_passivity.h TS_PA_*).
+_TOOLS = {"none": 0, "meter": 1, "tdpa": 2, "wave": 3}
+#: sim/session.py ENERGY_FIELDS, the row ts_pa_close_tick writes.
 _ENERGY_FIELDS = (
     "t_energy",
     "E_in_m",
@@ -823,6 +914,7 @@ _ENERGY_FIELDS = (
     "lost_to_slave",
     "lost_to_master",
 )
+
 
 #: How many of `CompiledEngine._marks` are the operator's.
 _OPERATOR_MARKS = 5
@@ -988,6 +1080,14 @@ class LiveCopy:
             "to_slave": LinkStats(sent[0], lost[0], age[0]).as_dict(),
             "to_master": LinkStats(sent[1], lost[1], age[1]).as_dict(),
         }
+
+    def overlay(self, snap: Snapshot) -> Snapshot:
+        """`snap` (built from the copy by `Session.build_snapshot`, which reads the passivity
+        meters from the Python object, as of the window's start) with the tool's meters of
+        the copy (the channel's counters come in `Live.network`)."""
+        p = self.e.session.passivity
+        meters = _meter_out(self.shadow, Meter()).as_dict() if p.active else p.meter.as_dict()
+        return replace(snap, passivity={**p.settings.as_dict(), **meters})
 
     def _head(self, out: np.ndarray) -> head_mod.HeadSnapshot:
         h = self.head

@@ -161,6 +161,9 @@ int64_t ts_layout_check(int64_t which) {
     case 12: return (int64_t)offsetof(ts_snapspec, has_head);
     case 13: return (int64_t)SN_SIZE;
     case 14: return (int64_t)offsetof(ts_session, net_on); /* network model */
+    /* passivity */
+    case 40: return (int64_t)offsetof(ts_session, pa_tool);
+    case 41: return (int64_t)TS_FRAME;
     default: return -1;
   }
 }

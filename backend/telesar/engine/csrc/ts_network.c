@@ -1,6 +1,6 @@
 /* The network model of the compiled tick: sim/channel.py's ring path (`_Direction.deliver`)
  * on the schedules Python computes per batch from sim/network.py's links, the fixed delay
- * line's counters, and the energy telemetry row (sim/session.py `_record_energy`). */
+ * line's counters (the energy telemetry row's ages and losses: ts_pa_close_tick). */
 #include <string.h>
 
 #include "ts_engine.h"
@@ -41,17 +41,4 @@ void ts_net_fixed_delay(ts_session *s) {
     s->net_age[d] = age;
   }
   s->net_tick = t + 1;
-}
-
-/* Session._record_energy: t [s], the meters [J], the ages [ms = ticks], the packets lost. */
-void ts_net_energy_row(ts_session *s) {
-  if (!s->energy_buf) return;
-  double *row = s->energy_buf + (s->energy_count % s->energy_capacity) * s->energy_width;
-  row[0] = (double)s->tick * s->dt;
-  memcpy(row + 1, s->energy_meter, 5 * sizeof(double));
-  row[6] = (double)s->net_age[0];
-  row[7] = (double)s->net_age[1];
-  row[8] = (double)s->net_lost[0];
-  row[9] = (double)s->net_lost[1];
-  s->energy_count++;
 }
