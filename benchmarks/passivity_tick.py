@@ -9,6 +9,7 @@ batches of the batch mean.
 
     python benchmarks/passivity_tick.py            # readable table
     python benchmarks/passivity_tick.py --json     # one JSON object
+    python benchmarks/passivity_tick.py --network  # jitter and loss on the 40 ms delay too
 """
 
 from __future__ import annotations
@@ -26,13 +27,18 @@ from tick import Script, machine, time_ticks
 #: (law, tool); wave variables need the position-force law.
 ROWS = (("impedance", "tdpa"), ("symmetric", "tdpa"), ("force_feedback", "tdpa"), ("force_feedback", "wave"))
 DELAY_TICKS = 40  # one way [ms]
+#: `--network`: the network model (sim/network.py) on the same delay, with jitter and loss.
+NETWORK = {"delay_ms": DELAY_TICKS, "jitter_ms": 5, "loss": 0.1}
 
 
-def measure(law: str, tool: str, batches: int, ticks: int, python_ticks: int) -> dict[str, Any]:
+def measure(
+    law: str, tool: str, batches: int, ticks: int, python_ticks: int, network: bool = False
+) -> dict[str, Any]:
     base = SessionConfig(
         scenario="telesar",
         law=law,
         channel_delay_ticks=DELAY_TICKS,
+        network=NETWORK if network else None,
         telemetry_seconds=10.0,
         passivity={"tool": tool},
     )
@@ -55,6 +61,7 @@ def measure(law: str, tool: str, batches: int, ticks: int, python_ticks: int) ->
         "law": law,
         "tool": tool,
         "delay_ms": DELAY_TICKS,
+        "network": com.network_state()["settings"] if network else None,
         "tick_us": round(us["tick"], 2),
         "plain_tick_us": round(us["plain"], 2),
         "python_tick_us": round(us["python"], 2),
@@ -70,12 +77,16 @@ def main() -> None:
     ap.add_argument("--batches", type=int, default=5)
     ap.add_argument("--ticks", type=int, default=1000, help="compiled ticks per batch")
     ap.add_argument("--python-ticks", type=int, default=200, help="Python ticks per batch")
+    ap.add_argument("--network", action="store_true", help=f"a network model on too: {NETWORK}")
     args = ap.parse_args()
-    rows = [measure(law, tool, args.batches, args.ticks, args.python_ticks) for law, tool in ROWS]
+    rows = [
+        measure(law, tool, args.batches, args.ticks, args.python_ticks, args.network) for law, tool in ROWS
+    ]
     if args.json:
         print(json.dumps({"machine": machine(), "rows": rows}))
         return
-    print(f"telesar rig, {DELAY_TICKS} ms each way; per tick [us] (CPU time)")
+    net = f", network {NETWORK}" if args.network else ""
+    print(f"telesar rig, {DELAY_TICKS} ms each way{net}; per tick [us] (CPU time)")
     print(f"{'law / tool':26} {'compiled':>9} {'no tool':>8} {'python':>8} {'py/comp':>8}")
     for r in rows:
         print(

@@ -886,8 +886,8 @@ class Session:
             main = self.telemetry_window(rows, stride)
             if self.energy_telemetry.count == self.telemetry.count:
                 return {**main, **self.energy_telemetry.window(rows, stride)}
-            # Rows ticked without energy rows (a compiled engine whose energy layout is not
-            # the one its C tick writes): NaN.
+            # The two rings' rows are not one to one (both engines write both, so this is
+            # a guard, not a case): NaN.
             n = len(main["t"])
             return {**main, **{k: np.full((n, 1), np.nan) for k in ENERGY_FIELDS}}
 
