@@ -7,7 +7,8 @@ jittered schedule) chooses, and the energy telemetry rows take the meters from t
 the ages and losses from the network model. Lockstep (both engines from the same state
 every tick): torques and telemetry within 1e-9 relative (`lockstep`), and after every tick
 the energy telemetry row, the tool's meters and the channel's counters, with the compiled
-session on its C tick throughout.
+session on its C tick throughout; and 2 s free running through a live network on the
+zero-delay line, tool switches and a reset.
 """
 
 from __future__ import annotations
@@ -17,11 +18,11 @@ from typing import Any
 
 import numpy as np
 import pytest
-from test_differential import _close, lockstep
+from test_differential import Script, _close, lockstep
 from test_network_compiled import JITTER_LOSS
 from test_passivity_compiled import RIGS, STIFF, _meters_agree, _shake
 
-from telesar.sim.session import ENERGY_FIELDS, Session
+from telesar.sim.session import ENERGY_FIELDS, Session, SessionConfig
 
 engine = pytest.importorskip("telesar.engine")
 if not engine.available():  # pragma: no cover - only without a C compiler at install
@@ -86,3 +87,61 @@ def test_lockstep_jitter_loss_and_tdpa(scenario: str, law: str) -> None:
     assert w["lost_to_slave"][-1, 0] == com.channel.stats()["to_slave"]["lost"]
     assert com.passivity_state()["dissipated_J"] > 1e-6
     assert min(w["W_m"].min(), w["W_s"].min()) >= -1e-12
+
+
+def _free(config: SessionConfig, script: Script, ticks: int, batch: int = 50) -> Session:
+    """`ticks` free running in batches (`script` before each), a compiled session on its
+    C tick before every batch."""
+    s = Session(replace(config, telemetry_seconds=ticks / 1000))
+    for k in range(0, ticks, batch):
+        script(k, s)
+        if s.config.engine == "compiled":
+            assert s._engine.supported() is None, (k, s._engine.supported())
+        s.step(min(batch, ticks - k))
+    return s
+
+
+def _near(a: np.ndarray, b: np.ndarray, what: str) -> None:
+    """Within 1e-6 relative (free running: rounding differences grow)."""
+    nan = np.isnan(b)
+    assert np.array_equal(np.isnan(a), nan), f"{what}: NaN pattern differs"
+    scale = max(1.0, float(np.max(np.abs(b[~nan]), initial=0.0)))
+    err = float(np.max(np.abs(a[~nan] - b[~nan]), initial=0.0))
+    assert err <= 1e-6 * scale, f"{what}: {err:.3g} x {scale:.3g}"
+
+
+def test_free_running_live_network_under_tdpa_and_tool_switches() -> None:
+    """TDPA on the zero-delay line, a network set live (the frames held are the last ones
+    sent, stamped with their energy), the meter alone, TDPA again, a reset: 2 s free
+    running, telemetry and energy rows within 1e-6 relative, the counters exact."""
+    home: dict[int, np.ndarray] = {}
+
+    def drive(k: int, s: Session) -> None:
+        if k % 150 == 0:  # the goal back and forth (stiff gains, 80 ms round trip: energy)
+            p0 = home.setdefault(id(s), s.operator.p.copy())
+            d = np.array([0.05, -0.04, 0.04]) * (1 - 2 * (k // 150 % 2))
+            s.set_operator_goal(p0 + d, [1.0, 0.0, 0.0, 0.0], s.operator.swivel)
+        if k == 300:
+            s.set_network(NETWORK)
+        if k == 900:
+            s.set_passivity({"tool": "meter"})
+        if k == 1200:
+            s.set_passivity({"tool": "tdpa"})
+        if k == 1600:
+            s.reset()
+            home.pop(id(s))
+
+    cfg = replace(RIGS["dual"], params=STIFF["impedance"], passivity={"tool": "tdpa"}, seed=5)
+    a, b = (_free(replace(cfg, engine=e), drive, 2000) for e in ("python", "compiled"))
+    pairs = (
+        (a.telemetry.window(), b.telemetry.window()),
+        (a.energy_telemetry.window(), b.energy_telemetry.window()),
+    )
+    for wa, wb in pairs:
+        assert wa.keys() == wb.keys()
+        for f in wa:
+            _near(wb[f], wa[f], f)
+    assert a.channel.stats() == b.channel.stats() and a.channel.tick == b.channel.tick
+    assert not b.channel.legacy and b.passivity.active and b.channel.stats()["to_slave"]["lost"] > 0
+    _meters_agree(b.passivity_state(), a.passivity_state(), "end")
+    assert b.passivity_state()["energy_in_master_J"] != 0.0  # the meters ran after the reset
