@@ -34,12 +34,31 @@ frame sent `delay_ticks` earlier (the first frame until the line has filled), as
 sim/channel.py does. The ring can instead take, per tick and direction, the send index to
 deliver from a buffer Python fills per batch (`CompiledEngine.set_delivery`: a jitter/loss
 model), the index clamped to the frames still in the ring.
+
+Network model (E7: jitter, loss, send rate, bursts, per-direction settings, live changes):
+when the Python channel is not on its fixed delay line (`Channel.legacy` False), the C tick
+runs its ring path (csrc/ts_network.c): a ring of `network.RING` frames per direction at
+their send ticks, per tick the send tick each link's schedule delivers and the packet flags
+(`_Direction.plan`, a pure function of the seed and the settings history), and the frame
+delivered last held aside, so a frame held longer than the ring under heavy loss is still
+delivered exactly. `sync_out` writes the channel's tick and counters back at once and the
+frames lazily (`Channel._pull`: only when Python next reads them, e.g. a Python batch). On
+the fixed delay line too, the C tick keeps the channel's tick and counters (the energy
+telemetry rows' ages and losses are these).
+
+Passivity (control/passivity.py): the tool, its meters, observers, wave memory and the
+position-force command are a block of the C struct (csrc/ts_passivity.c runs them in the
+tick: frames carry the sender's energy and wave variable, the ports sit in the law code);
+`_passivity_in` / `_passivity_out` copy them both ways, and C writes the energy telemetry
+rows too.
 """
 
 from __future__ import annotations
 
 import ctypes
+import pickle
 from collections.abc import Callable
+from dataclasses import replace
 from types import SimpleNamespace
 from typing import TYPE_CHECKING, Any
 
@@ -49,6 +68,7 @@ import numpy as np
 from telesar.control.base import DT, ChannelFrame
 from telesar.control.force_feedback import ForceFeedbackMaster
 from telesar.control.impedance import ImpedanceSide
+from telesar.control.passivity import Meter
 from telesar.control.position import PositionServoSlave
 from telesar.control.symmetric import SymmetricMaster
 from telesar.control.task import ArcTask, TaskPose, WristTask
@@ -58,8 +78,10 @@ from telesar.engine.nominal import NominalArm, set_payload
 from telesar.kinematics import swivel as swivel_ik
 from telesar.sim import head as head_mod
 from telesar.sim import safety as safety_mod
+from telesar.sim.channel import LinkStats
+from telesar.sim.network import RING
 from telesar.sim.operator import MAX_TARGET_SPEED
-from telesar.sim.snapshot import ArmSnapshot, Derived, Live
+from telesar.sim.snapshot import ArmSnapshot, Derived, Live, Snapshot
 
 if TYPE_CHECKING:
     from telesar.sim.rig import Side
@@ -139,6 +161,8 @@ class CompiledEngine:
         self.delivery: Delivery | None = None
         self._deliver = np.zeros((0, 2), dtype=np.int64)
         self._bind_telemetry()
+        self._bind_energy_telemetry()
+        self._net_init()
         # Views of the struct used every batch, sliced once.
         sv, av = self.sv, self.av
         self._good_views = [  # StateGuard's last finite state per world
@@ -237,11 +261,9 @@ class CompiledEngine:
         """Why the next batch cannot run compiled (then Python ticks it), or None."""
         if (safety_mod.SATURATION_TIME, safety_mod.ENERGY_LIMIT) != _KERNEL_SAFETY:
             return "sim/safety.py's limits differ from the C kernel's (ts_safety.h)"
-        # Issue 10: a network model (jitter, loss, rate, ...) or a passivity tool runs in Python.
-        if not self.session.channel.legacy:
-            return "a network model beyond a fixed delay is on (telesar.sim.network)"
-        if self.session.passivity.active:
-            return "a passivity tool is on (telesar.control.passivity)"
+        reason = self._passivity_supported()
+        if reason is not None:
+            return reason
         if self.session.operator.max_speed != MAX_TARGET_SPEED:  # the C target's cap is fixed
             return "the operator's goal moves slower than the fixed cap (max_speed / ramp_time)"
         for c in self.session.controllers + (self.session._blend_from or ()):
@@ -274,7 +296,7 @@ class CompiledEngine:
             sl.last_true,
             m._noise,
             sl._noise,
-        )
+        ) + self._passivity_marks()
 
     def sync_in(self, full: bool = False) -> None:
         """Copy the Session's state into the C struct: all of it unless nothing but the
@@ -287,6 +309,7 @@ class CompiledEngine:
             self._head_in(s.head)
         if s.telemetry._buf is not self._tel_buf:
             self._bind_telemetry()
+        self._network_in()
         marks = self._marks_out
         if not full and marks is not None and s.total_ticks == st.total_ticks and s.tick == st.tick:
             now = self._marks()
@@ -342,6 +365,7 @@ class CompiledEngine:
             self.sv["align_R0"][:] = al._R0.ravel()
         st.tel_count = s.telemetry.count
         self._channel_in()
+        self._passivity_in()
         st.saturated = int(s.saturated)
         self._script_in()
 
@@ -399,6 +423,8 @@ class CompiledEngine:
     def _channel_in(self) -> None:
         """Take the Python channel's frames unless they are the ones sync_out left there."""
         st, ch = self.state, self.session.channel
+        if not ch.legacy:  # the network model's ring: `_network_in`
+            return
         dq_s, dq_m = ch._to_slave, ch._to_master
         tail = (dq_s[-1], dq_m[-1]) if dq_s and dq_m else None
         if self._deque_tail is not None and tail is not None and tail[0] is self._deque_tail[0]:
@@ -427,6 +453,11 @@ class CompiledEngine:
         if frame.theta3 is not None:
             f[L.F_TH3], f[L.F_HAS_TH3] = frame.theta3, 1.0
         f[L.F_TH3D] = frame.theta3d or 0.0
+        if frame.energy is not None:  # passivity: TDPA's energy, the wave variable
+            f[L.F_ENERGY], f[L.F_HAS_ENERGY] = frame.energy, 1.0
+        if frame.wave is not None:
+            f[L.F_WAVE : L.F_WAVE + len(frame.wave)] = frame.wave
+            f[L.F_HAS_WAVE] = 1.0
 
     # -- C -> Python objects -----------------------------------------------------------------
     def sync_out(self) -> None:
@@ -472,7 +503,8 @@ class CompiledEngine:
         tel.count = count = st.tel_count
         if count:
             tel._row[:] = tel._buf[(count - 1) % tel.capacity]
-        self._channel_out()
+        self._network_out()
+        self._passivity_out()
         self._marks_out = self._marks()
 
     def _channel_out(self) -> None:
@@ -515,7 +547,95 @@ class CompiledEngine:
             f[L.F_FORCE : L.F_FORCE + a.dim].copy(),
             th3,
             float(f[L.F_TH3D]),
+            float(f[L.F_ENERGY]) if f[L.F_HAS_ENERGY] else None,
+            f[L.F_WAVE : L.F_WAVE + a.dim].copy() if f[L.F_HAS_WAVE] else None,
         )
+
+    # -- passivity (control/passivity.py, csrc/ts_passivity.c) ----------------------------
+    def _bind_energy_telemetry(self) -> None:
+        """C writes the energy telemetry rows (sim/session.py ENERGY_FIELDS: t, the meters,
+        the channel's ages and losses) into its buffer."""
+        tl = self.session.energy_telemetry
+        buf = tl._buf
+        if not (buf.flags.c_contiguous and buf.dtype == np.float64) or tuple(tl.fields) != _ENERGY_FIELDS:
+            raise ValueError(
+                f"energy telemetry must be a C-contiguous float64 array of the fields {_ENERGY_FIELDS}"
+            )
+        self._energy_buf = buf  # kept alive while C holds its address
+        st = self.state
+        st.pa_tel_buf, st.pa_tel_capacity, st.pa_tel_width = buf.ctypes.data, buf.shape[0], buf.shape[1]
+
+    def _passivity_marks(self) -> tuple[Any, ...]:
+        """What a change of the tool rebinds (configure, reset: a new meter)."""
+        p = self.session.passivity
+        return (p.meter, p.settings, self.session.energy_telemetry._buf)
+
+    def _passivity_supported(self) -> str | None:
+        s = self.session
+        p = s.passivity
+        if p.settings.tool not in _TOOLS:
+            return f"the compiled engine has no passivity tool {p.settings.tool!r}"
+        for c, own in zip(s.controllers, (p._master_port, p._slave_port), strict=True):
+            if c.port is not None and c.port != own:
+                return "a controller's passivity port is not the session's tool"
+        if any(c.port is not None for c in s._blend_from or ()):
+            return "a blended-out controller has a passivity port"
+        return None
+
+    def _passivity_in(self) -> None:
+        """The tool, its meters, observers, wave memory and command into the C struct."""
+        s, st, sv = self.session, self.state, self.sv
+        p, mt = s.passivity, s.passivity.meter
+        st.pa_tool, st.pa_pf, st.pa_wave_b = _TOOLS[p.settings.tool], int(p.position_force), p.settings.wave_b
+        sv["pa_port"][:] = [int(c.port is not None) for c in s.controllers]
+        st.pa_engaged = int(p._engaged)
+        st.pa_e_in, st.pa_e_out, st.pa_generated = mt.e_in, mt.e_out, mt.generated
+        st.pa_in_m, st.pa_out_m, st.pa_in_s, st.pa_out_s = mt.in_m, mt.out_m, mt.in_s, mt.out_s
+        st.pa_w_m, st.pa_w_s, st.pa_dissipated = mt.w_m, mt.w_s, mt.dissipated
+        st.pa_recv_m, st.pa_recv_s = p._recv_m, p._recv_s
+        st.pa_has_wave_m, st.pa_has_wave_s = int(p._wave_m is not None), int(p._wave_s is not None)
+        if p._wave_m is not None:
+            sv["pa_wave_m"][: len(p._wave_m)] = p._wave_m
+        if p._wave_s is not None:
+            sv["pa_wave_s"][: len(p._wave_s)] = p._wave_s
+        cmd = p._cmd
+        st.pa_has_cmd = int(cmd is not None)
+        if cmd is not None:
+            sv["pa_cmd_x"][: len(cmd.x)] = cmd.x
+            st.pa_cmd_has_R = int(cmd.R is not None)
+            if cmd.R is not None:
+                sv["pa_cmd_R"][:] = np.asarray(cmd.R).ravel()
+        st.pa_has_drift = int(p._drift is not None)
+        if p._drift is not None:
+            sv["pa_drift"][: len(p._drift)] = p._drift
+        if s.energy_telemetry._buf is not self._energy_buf:
+            self._bind_energy_telemetry()
+        st.pa_tel_count = s.energy_telemetry.count
+
+    def _passivity_out(self) -> None:
+        """The C tool's state back into the session's `Passivity` (its meter in place: the
+        object is one of `_marks`) and the energy telemetry's row count."""
+        s, st, sv = self.session, self.state, self.sv
+        tl = s.energy_telemetry
+        tl.count = count = st.pa_tel_count
+        if count:
+            tl._row[:] = tl._buf[(count - 1) % tl.capacity]
+        p = s.passivity
+        if not p.active:  # C leaves a tool that is off as it is
+            return
+        _meter_out(st, p.meter)
+        p._recv_m, p._recv_s = st.pa_recv_m, st.pa_recv_s
+        dm, ds = int(self.arms[0].dim), int(self.arms[1].dim)
+        p._wave_m = sv["pa_wave_m"][:dm].copy() if st.pa_has_wave_m else None
+        p._wave_s = sv["pa_wave_s"][:dm].copy() if st.pa_has_wave_s else None
+        if st.pa_has_cmd:
+            nx = 1 if self.arms[1].task_kind == 1 else 3
+            R = sv["pa_cmd_R"].reshape(3, 3).copy() if st.pa_cmd_has_R else None
+            p._cmd = TaskPose(sv["pa_cmd_x"][:nx].copy(), R)
+        else:
+            p._cmd = None
+        p._drift = sv["pa_drift"][:ds].copy() if st.pa_has_drift else None
+        p._engaged = bool(st.pa_engaged)
 
     # -- channel delivery ------------------------------------------------------------------
     def set_delivery(self, delivery: Delivery | None, max_delay: int) -> None:
@@ -524,7 +644,8 @@ class CompiledEngine:
         the tick with send index `first` (send index = the session's `tick` when the frame
         was sent), to the slave then to the master; an index is clamped to the frames sent
         and to the last `max_delay + 1` of them. None restores the fixed delay. The Python
-        channel's mirror of the line keeps the fixed delay's frames."""
+        channel's mirror of the line keeps the fixed delay's frames. (On the fixed delay line
+        only: the network model delivers through its own plan, `_net_plan`.)"""
         st = self.state
         cap = max(st.delay, max_delay) + 2
         if cap > st.ring_cap:  # keep the frames in flight at their send indices
@@ -537,12 +658,182 @@ class CompiledEngine:
             st.deliver = None
 
     def _fill_delivery(self, n: int) -> None:
+        if self.state.net_on:
+            self._net_plan(n)
+            return
         if self.delivery is None:
+            self.state.deliver = None  # not a network model's plan left from before
             return
         st = self.state
         d = np.ascontiguousarray(self.delivery(st.sent, n), dtype=np.int64).reshape(n, 2)
         self._deliver = d
         st.deliver = d.ctypes.data
+
+    # -- network model (see the module docstring) ------------------------------------------
+    def _net_init(self) -> None:
+        if layout.NET_RING != RING:
+            raise ValueError(f"the engine's network ring {layout.NET_RING} != network.RING {RING}")
+        st = self.state
+        st.net_held_tick[0] = st.net_held_tick[1] = -1
+        self._net_mark: tuple[int, ...] | None = None  # the channel as C last matched it
+        self._net_refs: tuple[Any, ...] = ()  # the ring lists of that mark (kept alive)
+        self._pull_from = 0  # send tick from which the Python rings lack C's frames
+        self._last_at = 0  # ring index of the zero-delay line's last frames
+        self._net_buf = self._net_codes = np.zeros((0, 2), dtype=np.int64)  # `_net_plan`'s
+        self._net_ptrs = (0, 0)
+
+    def _net_marks(self) -> tuple[int, ...]:
+        ch = self.session.channel
+        r0, r1 = ch._dirs[0].ring, ch._dirs[1].ring
+        return (int(ch.legacy), ch.tick, ch.delay_ticks, id(r0), id(r1))
+
+    def _network_in(self) -> None:
+        """The Python channel's state into C where it changed since C left it (a Python
+        tick, a live `set_network` leaving the fixed delay line, a reset, a restore)."""
+        st, ch = self.state, self.session.channel
+        mark = self._net_marks()
+        if mark != self._net_mark:
+            self._net_load(
+                incremental=bool(st.net_on) and self._net_mark is not None and mark[3:] == self._net_mark[3:]
+            )
+            self._net_mark = self._net_marks()
+            self._net_refs = (ch._dirs[0].ring, ch._dirs[1].ring)
+        if ch._pull is None:  # the Python rings hold every frame sent so far
+            self._pull_from = st.net_tick
+
+    def _net_load(self, incremental: bool) -> None:
+        st, ch = self.state, self.session.channel
+        t = ch.tick
+        for d, dirn in enumerate(ch._dirs):
+            stats = dirn.stats
+            st.net_sent[d], st.net_lost[d], st.net_age[d] = stats.sent, stats.lost, stats.age
+        if ch.legacy:  # the fixed delay line (`_channel_in`), maybe anew after a reset
+            if st.net_on or st.delay != ch.delay_ticks:
+                st.net_on, st.deliver, st.delay = 0, None, ch.delay_ticks
+                if st.ring_cap < st.delay + 2:
+                    self._net_ring(st.delay + 2)
+                self._deque_tail, st.sent = None, -1  # `_channel_in` takes the line as Python holds it
+            st.net_tick = t
+            self._channel_in()
+            return
+        first = st.net_tick if incremental and t >= st.net_tick else -1
+        if not st.net_on:
+            self._net_ring(RING)
+            st.net_on, first = 1, -1
+        for d, dirn in enumerate(ch._dirs):
+            # Frames a later tick may deliver: newer than the one delivered last (the
+            # schedule never goes back), and not older than the ring.
+            lo = max(first, dirn._held_tick + 1, t - RING, 0)
+            ring = dirn.ring
+            for k in range(lo, t):
+                f = ring[k % RING]
+                if f is not None:
+                    self._frame_in(self.ring[d, k % RING], f)
+            st.net_held_tick[d] = dirn._held_tick
+            if dirn._held is not None:
+                self._frame_in(self.sv["net_held"][d * layout.FRAME : (d + 1) * layout.FRAME], dirn._held)
+        st.net_tick = st.sent = t
+
+    def _net_ring(self, cap: int) -> None:
+        """A ring of `cap` frames per direction, keeping the frames of the last sent."""
+        st = self.state
+        ring = np.zeros((2, cap, layout.FRAME))
+        for k in range(max(0, st.sent - min(cap, st.ring_cap)), max(0, st.sent)):
+            ring[:, k % cap] = self.ring[:, k % st.ring_cap]
+        self.ring, st.ring, st.ring_cap = ring, ring.ctypes.data, cap
+
+    def _net_plan(self, n: int) -> None:
+        """The batch's delivery: per tick and direction the send tick of the frame delivered
+        and the packet flags, as `_Direction.deliver` would use them."""
+        st, ch = self.state, self.session.channel
+        if len(self._net_buf) < n:  # rows 0..n-1 of buffers kept (a pointer costs ~1 us)
+            self._net_buf = np.empty((max(n, 2 * len(self._net_buf)), 2), dtype=np.int64)
+            self._net_codes = np.empty_like(self._net_buf)
+            self._net_ptrs = (self._net_buf.ctypes.data, self._net_codes.ctypes.data)
+        buf, codes, t = self._net_buf, self._net_codes, st.net_tick
+        for d, dirn in enumerate(ch._dirs):
+            buf[:n, d], codes[:n, d] = dirn.plan(t, n)
+        st.deliver, st.net_code = self._net_ptrs
+
+    def _network_out(self) -> None:
+        """The channel's tick and counters now; the frames when Python next reads them
+        (`Channel._pull`)."""
+        st, ch = self.state, self.session.channel
+        ch.tick = st.net_tick
+        sv = self.sv
+        for stats, sent, lost, age in zip(
+            (ch._dirs[0].stats, ch._dirs[1].stats),
+            sv["net_sent"].tolist(),
+            sv["net_lost"].tolist(),
+            sv["net_age"].tolist(),
+            strict=True,
+        ):
+            stats.sent, stats.lost, stats.age = sent, lost, age
+        if st.net_on:
+            ch._pull = self._net_pull
+        else:
+            self._channel_out()
+            if st.delay == 0 and st.sent > 0:  # `Channel._last`, if a network comes on
+                self._last_at = (st.sent - 1) % st.ring_cap  # (a full sync_in rewinds `sent`)
+                ch._pull = self._net_pull
+        self._net_mark = self._net_marks()
+        self._net_refs = (ch._dirs[0].ring, ch._dirs[1].ring)
+
+    def _net_pull(self) -> None:
+        """Write the frames C holds into the Python channel: on the ring, those a later tick
+        may deliver (sent since the last pull, newer than the one delivered last) and the
+        frame delivered last; on the zero-delay line, the last frames sent."""
+        st, ch = self.state, self.session.channel
+        if not st.net_on:
+            i = self._last_at
+            ch._last = (
+                self._frame_out(self.ring[0, i], self.arms[0]),
+                self._frame_out(self.ring[1, i], self.arms[1]),
+            )
+            return
+        t, held = st.net_tick, self.sv["net_held"]
+        for d, dirn in enumerate(ch._dirs):
+            a, h = self.arms[d], int(st.net_held_tick[d])
+            for k in range(max(self._pull_from, h + 1, t - RING, 0), t):
+                dirn.ring[k % RING] = self._frame_out(self.ring[d, k % RING], a)
+            dirn._held_tick = h
+            if h >= 0:
+                dirn._held = self._frame_out(held[d * layout.FRAME : (d + 1) * layout.FRAME], a)
+        self._pull_from = t
+
+    def network_state(self) -> bytes:
+        """The Python channel without the frames C holds (the ring, the frame held, the
+        fixed delay line: `network_restore` and `sync_out` bring them back from C): its
+        settings and link histories, tick, counters and schedule caches."""
+        ch = self.session.channel
+        skip = ("_pull", "_last", "_to_slave", "_to_master", "_dirs")
+        dirs = []
+        for dirn in ch._dirs:
+            part = {k: v for k, v in dirn.__dict__.items() if k not in ("ring", "_held", "link")}
+            link = {k: v for k, v in dirn.link.__dict__.items() if k != "_blocks"}  # a cache of draws
+            dirs.append((part, link))
+        return pickle.dumps(({k: v for k, v in ch.__dict__.items() if k not in skip}, dirs))
+
+    def network_restore(self, blob: bytes) -> None:
+        """Put a `network_state` into the Python channel (before `sync_out`), after the C
+        struct and ring were restored; the ring's size is in the struct."""
+        from telesar import safe_pickle  # admits only telesar and numpy classes
+
+        ch, st = self.session.channel, self.state
+        state, dirs = safe_pickle.loads(blob)
+        ch.__dict__.update(state)
+        ch._pull = ch._last = None
+        ch._to_slave.clear()
+        ch._to_master.clear()
+        for dirn, (part, link) in zip(ch._dirs, dirs, strict=True):
+            dirn.__dict__.update(part)
+            dirn.link.__dict__.update(link)
+            dirn.link._blocks = {}
+            dirn.ring, dirn._held = [None] * RING, None
+        self._pull_from = 0
+        self._net_mark = None
+        self._bind_energy_telemetry()
+        st.net_code = None
 
     # -- noise ----------------------------------------------------------------------------
     def draw_noise(self, n: int) -> None:
@@ -600,6 +891,31 @@ class CompiledEngine:
         return f"{layer.arm.spec.name}: kinetic energy {st.trip_value:.1f} J > {safety_mod.ENERGY_LIMIT:g} J"
 
 
+def _meter_out(st: layout.SessionState, mt: Meter) -> Meter:
+    """The C struct's meters [J] into `mt` (returned)."""
+    mt.e_in, mt.e_out, mt.generated = st.pa_e_in, st.pa_e_out, st.pa_generated
+    mt.in_m, mt.out_m, mt.in_s, mt.out_s = st.pa_in_m, st.pa_out_m, st.pa_in_s, st.pa_out_s
+    mt.w_m, mt.w_s, mt.dissipated = st.pa_w_m, st.pa_w_s, st.pa_dissipated
+    return mt
+
+
+#: The passivity tools as the C tick knows them (csrc/ts_passivity.h TS_PA_*).
+_TOOLS = {"none": 0, "meter": 1, "tdpa": 2, "wave": 3}
+#: sim/session.py ENERGY_FIELDS, the row ts_pa_close_tick writes.
+_ENERGY_FIELDS = (
+    "t_energy",
+    "E_in_m",
+    "E_out_s",
+    "E_generated",
+    "W_m",
+    "W_s",
+    "delay_to_slave_ms",
+    "delay_to_master_ms",
+    "lost_to_slave",
+    "lost_to_master",
+)
+
+
 #: How many of `CompiledEngine._marks` are the operator's.
 _OPERATOR_MARKS = 5
 
@@ -633,6 +949,8 @@ class LiveCopy:
         s = e.session
         rig = s.rig
         self.shadow = type(e.state)()
+        sh = self.shadow  # the network model's counters in the copy, per direction
+        self._net_counts = (_np(sh.net_sent), _np(sh.net_lost), _np(sh.net_age))
         src = [ctypes.addressof(e.state)]
         dst = [ctypes.addressof(self.shadow)]
         size = [ctypes.sizeof(e.state)]
@@ -743,6 +1061,7 @@ class LiveCopy:
             bool(out[L.SN_ALIGNING]),
             {scene: (fresh[2 * k], fresh[2 * k + 1]) for k, scene in enumerate(self._scenes)},
             None if self.head is None else self._head(out),
+            self._network(),
         )
         dim = int(out[L.SN_ERROR_DIM])
         derived = Derived(
@@ -753,6 +1072,22 @@ class LiveCopy:
             out[L.SN_FE : L.SN_FE + 6],
         )
         return live, derived
+
+    def _network(self) -> dict[str, dict[str, float]]:
+        """The network model's counters of the copied state (`Channel.stats()`)."""
+        sent, lost, age = (a.tolist() for a in self._net_counts)
+        return {
+            "to_slave": LinkStats(sent[0], lost[0], age[0]).as_dict(),
+            "to_master": LinkStats(sent[1], lost[1], age[1]).as_dict(),
+        }
+
+    def overlay(self, snap: Snapshot) -> Snapshot:
+        """`snap` (built from the copy by `Session.build_snapshot`, which reads the passivity
+        meters from the Python object, as of the window's start) with the tool's meters of
+        the copy (the channel's counters come in `Live.network`)."""
+        p = self.e.session.passivity
+        meters = _meter_out(self.shadow, Meter()).as_dict() if p.active else p.meter.as_dict()
+        return replace(snap, passivity={**p.settings.as_dict(), **meters})
 
     def _head(self, out: np.ndarray) -> head_mod.HeadSnapshot:
         h = self.head

@@ -6,18 +6,18 @@ from __future__ import annotations
 import base64
 import ctypes
 import json
-import pickle
 from typing import Any
 
 import numpy as np
 
 from telesar.control.force_feedback import ForceFeedbackMaster
 from telesar.control.impedance import ImpedanceSide
+from telesar.control.passivity import PassivitySettings
 from telesar.control.symmetric import SymmetricMaster
 from telesar.engine.compiled import CompiledEngine
 
 _ARM_POINTERS = ("m", "d", "pm", "pd")
-_POINTERS = ("wm", "wd", "ring", "deliver", "tel_buf", "noise")
+_POINTERS = ("wm", "wd", "ring", "deliver", "tel_buf", "noise", "pa_tel_buf")
 _BLOB_MAGIC = b"TSENGINE1\n"
 
 
@@ -64,8 +64,11 @@ def save_state(engine: CompiledEngine) -> bytes:
         "operator_state": s.operator_state,
         "driver_seen": s.watchdog.seen - s.total_ticks,
         "head": None if s.head is None else s.head.state(),  # issue 9: its servo is in the MJCF
-        # The passivity tool (issue 10) runs in Python (such batches take the Python tick).
-        "passivity": base64.b64encode(pickle.dumps(s.passivity.__dict__)).decode(),
+        # The passivity tool (issue 10): its settings; its state is in the struct.
+        "passivity": {"law": s.passivity.law, **s.passivity.settings.as_dict()},
+        # The network model: the channel's settings, link histories and counters (its frames
+        # are in the struct and the ring).
+        "network": base64.b64encode(engine.network_state()).decode(),
     }
     text = json.dumps(head).encode()
     return b"".join([_BLOB_MAGIC, len(text).to_bytes(8, "little"), text, raw, engine.ring.tobytes(), *worlds])
@@ -85,8 +88,10 @@ def load_state(engine: CompiledEngine, blob: bytes) -> None:
     head = json.loads(blob[pos : pos + size])
     pos += size
     s, st, lib = engine.session, engine.state, engine.lib
-    if head["struct"] != ctypes.sizeof(st) or head["ring"] != engine.ring.nbytes:
-        raise ValueError("engine state of another layout or channel delay")
+    if head["struct"] != ctypes.sizeof(st):
+        raise ValueError("engine state of another layout")
+    if head["ring"] != engine.ring.nbytes:  # the network model's ring, or another delay line
+        engine._net_ring(head["ring"] // engine.ring[:, :1].nbytes)
     if len(head["worlds"]) != len(s.rig.worlds):
         raise ValueError("engine state of another scenario")
     raw = blob[pos : pos + head["struct"]]
@@ -101,11 +106,9 @@ def load_state(engine: CompiledEngine, blob: bytes) -> None:
     s.controllers = s._make_controllers(law, s.params)
     if s.head is not None and head.get("head") is not None:
         s.head.set_state(head["head"])
-    if head.get("passivity") is not None:
-        from telesar import safe_pickle  # admits only telesar and numpy classes
-
-        s.passivity.__dict__.update(safe_pickle.loads(base64.b64decode(head["passivity"])))
-    s.passivity.attach(s.controllers)
+    tool = head["passivity"]
+    s.passivity.configure(tool["law"], PassivitySettings(tool["tool"], float(tool["wave_b"])))
+    s.passivity.attach(s.controllers)  # its meters and memory: from the struct (sync_out)
     if head["blend"] is None:
         s._blend_from = None
     else:
@@ -146,4 +149,6 @@ def load_state(engine: CompiledEngine, blob: bytes) -> None:
     engine._deque_tail = None
     engine._deque_span = (0, 0)
     engine._marks_out = None
+    if head.get("network") is not None:
+        engine.network_restore(base64.b64decode(head["network"]))
     engine.sync_out()  # the Python objects (and channel) now mirror the restored state

@@ -838,7 +838,7 @@ class Session:
             goal_position=op.goal_p.copy(),
             goal_wxyz=self._goal_wxyz(op.goal_R),
             goal_swivel=float(op.goal_swivel),
-            network={"settings": self.channel.network.as_dict(), **self.channel.stats()},
+            network={"settings": self.channel.network.as_dict(), **(v.network or self.channel.stats())},
             passivity={**self.passivity.settings.as_dict(), **self.passivity.meter.as_dict()},
             head=v.head,
             target_speed=math.hypot(*v.op_v.tolist()),
@@ -886,7 +886,8 @@ class Session:
             main = self.telemetry_window(rows, stride)
             if self.energy_telemetry.count == self.telemetry.count:
                 return {**main, **self.energy_telemetry.window(rows, stride)}
-            # Rows the compiled engine ticked (it keeps no energy rows): NaN.
+            # The two rings' rows are not one to one (both engines write both, so this is
+            # a guard, not a case): NaN.
             n = len(main["t"])
             return {**main, **{k: np.full((n, 1), np.nan) for k in ENERGY_FIELDS}}
 

@@ -22,8 +22,18 @@
 #define TS_ABI 1
 #define TS_NV 8     /* largest number of controller joints of one arm */
 #define TS_NQ 48    /* largest qpos / qvel size of one plant world */
-#define TS_FRAME 32 /* doubles per channel frame (see ts_frame_* offsets in ts_engine.c) */
+#define TS_FRAME 40 /* doubles per channel frame (offsets F_* below) */
+/* Channel frame offsets: pose x [m] (3, or 1 for the arc task), R (9, row-major), xd (dim),
+ * force (dim), theta3 [rad], theta3d [rad/s] and two flags; the passivity tools' sender
+ * energy [J] (TDPA) and wave variable [sqrt(W)] (dim), each with a flag. */
+enum {
+  F_X = 0, F_R = 3, F_XD = 12, F_FORCE = 18, F_TH3 = 24, F_TH3D = 25, F_HAS_TH3 = 26, F_HAS_R = 27,
+  F_ENERGY = 28, F_HAS_ENERGY = 29, F_WAVE = 30, F_HAS_WAVE = 36
+};
 #define TS_SCRIPT 20 /* doubles per scripted operator target: p[3], R[9], v[3], w[3], swivel, rate */
+#define TS_NET_RING 4096 /* network model: frames of the ring per direction (network.RING) */
+/* network model: net_code bits, per tick and direction (sim/channel.py SENT, LOST, IDEAL) */
+enum { TS_NET_SENT = 1, TS_NET_LOST = 2, TS_NET_IDEAL = 4 };
 
 enum { TS_LAW_IMPEDANCE = 0, TS_LAW_SYMMETRIC = 1, TS_LAW_FORCE_FEEDBACK = 2 };
 enum { TS_TASK_WRIST = 0, TS_TASK_ARC = 1 };
@@ -153,6 +163,37 @@ typedef struct {
    * if k < script_rows, is Operator.set_target's at the start of its tick */
   double *script;
   int64_t script_rows;
+  /* network model (sim/channel.py, sim/network.py; ts_network.c). With net_on, the ring
+   * holds TS_NET_RING frames per direction, each at its send tick % TS_NET_RING (sent ==
+   * net_tick), and per tick k of the batch and direction d, deliver[2k + d] is the send
+   * tick of the frame delivered and net_code[2k + d] what the link did (TS_NET_*); the
+   * frame delivered last is kept (net_held), as it may be older than the ring. Without
+   * it: the fixed delay line above. Both keep the channel's tick, per direction (0 to
+   * the slave, 1 to the master) the packets offered and lost and the age [ticks] of the
+   * frame delivered (the energy telemetry row's ages and losses: ts_pa_close_tick). */
+  int64_t net_on, net_tick;
+  int64_t *net_code;
+  int64_t net_held_tick[2];
+  double net_held[2 * TS_FRAME];
+  int64_t net_sent[2], net_lost[2], net_age[2];
+  /* passivity (control/passivity.py Passivity, ts_passivity.c): the tool, the meters [J],
+   * the TDPA observers' received energies, the wave memory, the position-force command
+   * pose and TDPA drift; the energy telemetry ring (sim/session.py ENERGY_FIELDS) */
+  int64_t pa_tool;    /* TS_PA_NONE, _METER, _TDPA, _WAVE */
+  int64_t pa_pf;      /* the law is position-force */
+  int64_t pa_port[2]; /* the controllers in force have a port (master, slave) */
+  int64_t pa_engaged;
+  double pa_wave_b;   /* [N s/m] */
+  double pa_e_in, pa_e_out, pa_generated, pa_in_m, pa_out_m, pa_in_s, pa_out_s;
+  double pa_w_m, pa_w_s, pa_dissipated, pa_recv_m, pa_recv_s;
+  double pa_wave_m[6], pa_wave_s[6]; /* waves to send next tick */
+  int64_t pa_has_wave_m, pa_has_wave_s;
+  double pa_cmd_x[3], pa_cmd_R[9]; /* the slave's commanded pose (position-force) */
+  int64_t pa_has_cmd, pa_cmd_has_R;
+  double pa_drift[6]; /* TDPA: displacement the slave controller removed */
+  int64_t pa_has_drift;
+  double *pa_tel_buf;
+  int64_t pa_tel_capacity, pa_tel_width, pa_tel_count;
 } ts_session;
 
 int ts_abi(void);
@@ -192,6 +233,11 @@ void ts_run(ts_session **sessions, int64_t count);
  * ts_load_data returns 0, or -1 for a blob of another model. */
 int64_t ts_save_data(const mjData *d, char *out, int64_t cap);
 int64_t ts_load_data(mjData *d, const char *in, int64_t len);
+
+/* network model (ts_network.c): the frames delivered this tick (tick index k of the batch;
+ * this tick's frames are in the ring) and the channel's counters. */
+void ts_net_deliver(ts_session *s, int64_t k, const double **to_slave, const double **to_master);
+void ts_net_fixed_delay(ts_session *s);
 
 /* n mj_steps of each of `count` worlds and nothing else (the physics floor, benchmarks). */
 void ts_step_worlds(mjModel **m, mjData **d, int64_t count, int64_t n);
