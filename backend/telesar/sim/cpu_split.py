@@ -30,7 +30,7 @@ Mode = Literal["auto", "off"]
 
 #: Load of the workers' CPUs [busy fraction] above which they share all CPUs again, and
 #: below which they get their own (one core steps ~25 sessions at ~28 us per tick).
-LEAVE_ABOVE, ENTER_BELOW = 0.75, 0.6
+LEAVE_ABOVE, ENTER_BELOW = 0.75, 0.7
 
 
 def _set(tid: int, cpus: set[int]) -> bool:
