@@ -81,13 +81,18 @@ def test_a_ramped_goal_replays_exactly(tmp_path: Path, engine: str) -> None:
 
 
 @pytest.mark.skipif(not engine_available(), reason="the compiled engine is not built here")
-def test_compiled_engine_ticks_a_slow_goal_in_python_then_returns_to_c() -> None:
-    """The C hand target has a fixed cap: while a slower goal is in force the compiled
-    session's batches take the Python tick, and C again once a goal at the cap comes."""
-    s = Session(SessionConfig(scenario="dual_master", engine="compiled"))
-    assert s._engine.supported() is None
-    s.set_operator_goal(s.operator.goal_p, [1, 0, 0, 0], 0.0, ramp_time=1.0)
-    assert "max_speed" in (s._engine.supported() or "")
-    s.step(50)
-    s.set_operator_goal(s.operator.goal_p, [1, 0, 0, 0], 0.0)
-    assert s._engine.supported() is None
+def test_compiled_engine_ticks_a_slow_goal_in_c_as_python_does() -> None:
+    """The C hand target takes the goal's speed cap: a ramped goal runs compiled (no
+    hand-over to the Python tick) and the target moves as the Python engine's does."""
+    runs = []
+    for engine in ("compiled", "python"):
+        s = Session(SessionConfig(scenario="dual_master", engine=engine))
+        s.set_operator_goal(s.operator.goal_p + JUMP / 2, [1, 0, 0, 0], 0.0, ramp_time=1.0)
+        if engine == "compiled":
+            assert s._engine.supported() is None  # type: ignore[union-attr]
+        s.step(600)
+        runs.append(s)
+    com, ref = runs
+    assert ref.operator.max_speed == pytest.approx(0.09, rel=1e-6)  # 0.09 m in 1 s
+    np.testing.assert_allclose(com.operator.p, ref.operator.p, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(com.tau_m, ref.tau_m, rtol=1e-6, atol=1e-9)

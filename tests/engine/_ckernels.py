@@ -79,7 +79,7 @@ class WristFTState(ctypes.Structure):
 
 
 class OperatorParams(ctypes.Structure):
-    _fields_ = [(name, c_double) for name in ("K", "B", "K_rot", "B_rot", "omega", "dt")]
+    _fields_ = [(name, c_double) for name in ("K", "B", "K_rot", "B_rot", "omega", "dt", "max_speed")]
 
 
 class OperatorState(ctypes.Structure):
@@ -287,6 +287,7 @@ class Kernels:
         h = op.hand  # type: ignore[attr-defined]
         self.lib.ts_operator_params_init(ctypes.byref(p), h.K, h.B, h.K_rot, h.B_rot, 1.0, op.dt)  # type: ignore[attr-defined]
         p.omega = float(op.omega)  # type: ignore[attr-defined]
+        p.max_speed = float(op.max_speed)  # type: ignore[attr-defined]
         return p
 
     def accelerometer(self, noise_std: float, bias: float, g: float) -> Accelerometer:

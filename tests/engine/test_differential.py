@@ -137,6 +137,32 @@ def test_lockstep_telesar_laws(law: str) -> None:
     lockstep(replace(TELESAR, law=law), _swivel_goal([0.03, -0.02, 0.02], 0.15), 400)
 
 
+def test_lockstep_slowed_goals_run_compiled() -> None:
+    """A goal with a speed cap below the default (`max_speed`), then one that takes a given
+    time (`ramp_time`): the target's step is capped the same in C, and the compiled session
+    runs them compiled (it used to hand them to the Python tick)."""
+    seen: list[str | None] = []
+
+    def drive(k: int, s: Session) -> None:
+        p0 = s.operator.p
+        if k == 0:
+            s.set_operator_goal(
+                p0 + np.array([0.04, -0.03, 0.02]), [1.0, 0.0, 0.0, 0.0], s.operator.swivel, max_speed=0.05
+            )
+        if k == 150:
+            s.set_operator_goal(
+                p0 + np.array([-0.05, 0.02, -0.03]), [1.0, 0.0, 0.0, 0.0], s.operator.swivel, ramp_time=0.4
+            )
+        if s.config.engine == "compiled" and k in (1, 151):
+            seen.append(s._engine.supported())  # type: ignore[union-attr]
+
+    ref, com = lockstep(replace(TELESAR, law="impedance"), drive, 300)
+    assert seen == [None, None]
+    assert ref.operator.max_speed < 1.0  # the ramp's cap, not the default
+    for sess in (ref, com):  # the target moves at most at the ramp's cap
+        assert float(np.linalg.norm(sess.operator.v)) <= ref.operator.max_speed * (1 + 1e-12)
+
+
 def test_lockstep_telesar_noise_delay_weight() -> None:
     cfg = replace(
         TELESAR,

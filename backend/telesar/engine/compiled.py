@@ -80,7 +80,6 @@ from telesar.sim import head as head_mod
 from telesar.sim import safety as safety_mod
 from telesar.sim.channel import LinkStats
 from telesar.sim.network import RING
-from telesar.sim.operator import MAX_TARGET_SPEED
 from telesar.sim.snapshot import ArmSnapshot, Derived, Live, Snapshot
 
 if TYPE_CHECKING:
@@ -264,8 +263,6 @@ class CompiledEngine:
         reason = self._passivity_supported()
         if reason is not None:
             return reason
-        if self.session.operator.max_speed != MAX_TARGET_SPEED:  # the C target's cap is fixed
-            return "the operator's goal moves slower than the fixed cap (max_speed / ramp_time)"
         for c in self.session.controllers + (self.session._blend_from or ()):
             if type(c) not in _CONTROLLERS:
                 return f"the compiled engine has no controller {type(c).__name__}"
@@ -407,6 +404,7 @@ class CompiledEngine:
         st.op_swivel, st.op_swivel_rate = op.swivel, op.swivel_rate
         sv["op_wrench"][:] = op.wrench
         st.op_scripted, st.op_engaged = int(op.scripted), int(op.engaged)
+        st.op_max_speed = op.max_speed
 
     def _ctrl(self, out: Any, controllers: tuple[Any, Any]) -> None:
         for i, c in enumerate(controllers):

@@ -249,6 +249,8 @@ class SessionState(ctypes.Structure):
         ("pa_tel_capacity", I),
         ("pa_tel_width", I),
         ("pa_tel_count", I),
+        # operator goal speed
+        ("op_max_speed", D),
     ]
 
 

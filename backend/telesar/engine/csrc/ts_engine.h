@@ -194,6 +194,9 @@ typedef struct {
   int64_t pa_has_drift;
   double *pa_tel_buf;
   int64_t pa_tel_capacity, pa_tel_width, pa_tel_count;
+  /* operator goal speed: the cap of the target's speed [m/s] the goal in force set
+   * (Operator.max_speed: TS_MAX_TARGET_SPEED, or lower for a goal's max_speed / ramp_time) */
+  double op_max_speed;
 } ts_session;
 
 int ts_abi(void);

@@ -53,6 +53,7 @@ static ts_operator_params op_params(const ts_session *s) {
   ts_operator_params p = {.K = s->op_K, .B = s->op_B, .K_rot = s->op_Kr, .B_rot = s->op_Br};
   p.omega = s->op_omega; /* Operator.omega as Python computed it */
   p.dt = s->op_dt;
+  p.max_speed = s->op_max_speed;
   return p;
 }
 

@@ -17,6 +17,7 @@ void ts_operator_params_init(ts_operator_params *p, double K, double B, double K
     p->B_rot = B_rot;
     p->omega = 2.0 * TS_PI * smoothing_hz;
     p->dt = dt;
+    p->max_speed = TS_MAX_TARGET_SPEED;
 }
 
 /* operator._cap: scale a 3-vector step down to at most `limit` in norm; 1 if it was. */
@@ -37,7 +38,7 @@ void ts_operator_advance(ts_operator_state *s, const ts_operator_params *p) {
         v[i] = s->v[i] + (k * (s->goal_p[i] - s->p[i]) - c * s->v[i]) * dt;
         step[i] = v[i] * dt;
     }
-    if (cap(step, TS_MAX_TARGET_SPEED * dt))
+    if (cap(step, p->max_speed * dt))
         for (int i = 0; i < 3; i++) v[i] = step[i] / dt;
     for (int i = 0; i < 3; i++) {
         s->v[i] = v[i];

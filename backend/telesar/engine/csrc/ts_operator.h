@@ -24,6 +24,7 @@ typedef struct {
     double K_rot, B_rot; /* [N m/rad], [N m s/rad] */
     double omega;        /* natural frequency of the goal filter, 2 pi smoothing_hz [rad/s] */
     double dt;           /* tick [s] */
+    double max_speed;    /* cap of the target's speed toward the goal [m/s], <= TS_MAX_TARGET_SPEED */
 } ts_operator_params;
 
 typedef struct {
@@ -35,12 +36,13 @@ typedef struct {
     int engaged;                              /* 1: the hand holds the grip */
 } ts_operator_state;
 
-/* Fill p: hand impedance and the filter's omega = 2 pi smoothing_hz (as Operator.__init__). */
+/* Fill p: hand impedance and the filter's omega = 2 pi smoothing_hz (as Operator.__init__),
+ * the speed cap at TS_MAX_TARGET_SPEED (a goal may lower it: Operator.max_speed). */
 void ts_operator_params_init(ts_operator_params *p, double K, double B, double K_rot,
                              double B_rot, double smoothing_hz, double dt);
 
 /* Operator.advance: one tick of the goal filter (nothing when scripted). The target's step is
- * capped at TS_MAX_TARGET_SPEED dt [m] and TS_MAX_TARGET_RATE dt [rad]. */
+ * capped at max_speed dt [m] and TS_MAX_TARGET_RATE dt [rad]. */
 void ts_operator_advance(ts_operator_state *s, const ts_operator_params *p);
 
 /* The hand wrench on the grip [N, N m], world axes, about the grip point (Operator.apply):
