@@ -56,13 +56,14 @@ def _at(tick: int, action: Callable[[Session], None]) -> Script:
     return drive
 
 
-def _close(a: np.ndarray, b: np.ndarray, what: str) -> None:
+def _close(a: np.ndarray, b: np.ndarray, what: str, rtol: float = RTOL) -> None:
+    """`a` equals the reference `b` within `rtol` of max(1, |b|), NaN where `b` is NaN."""
     a, b = np.asarray(a, float), np.asarray(b, float)
     nan = np.isnan(b)
     assert np.array_equal(np.isnan(a), nan), f"{what}: NaN pattern differs"
     scale = max(1.0, float(np.max(np.abs(b[~nan]), initial=0.0)))
     err = float(np.max(np.abs(a[~nan] - b[~nan]), initial=0.0))
-    assert err <= RTOL * scale, f"{what}: {err:.3g} > {RTOL:g} x {scale:.3g}"
+    assert err <= rtol * scale, f"{what}: {err:.3g} > {rtol:g} x {scale:.3g}"
 
 
 def lockstep(config: SessionConfig, script: Script, ticks: int) -> tuple[Session, Session]:
@@ -260,11 +261,7 @@ def test_free_running_agreement_3s(config: SessionConfig) -> None:
     a = _run(replace(config, engine="python"), script, 3000)
     b = _run(replace(config, engine="compiled"), script, 3000)
     for f in a:
-        nan = np.isnan(a[f])
-        assert np.array_equal(nan, np.isnan(b[f])), f
-        scale = max(1.0, float(np.max(np.abs(a[f][~nan]), initial=0.0)))
-        err = float(np.max(np.abs(a[f][~nan] - b[f][~nan]), initial=0.0))
-        assert err <= 1e-6 * scale, f"{f}: {err:.3g}"
+        _close(b[f], a[f], f, rtol=1e-6)
 
 
 @pytest.mark.parametrize("config", [TELESAR, DUAL], ids=["telesar", "dual"])

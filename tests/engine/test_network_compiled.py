@@ -152,11 +152,7 @@ def _free(config: SessionConfig, script: Script, ticks: int, batch: int = 50) ->
 def _agree(a: Session, b: Session) -> None:
     ta, tb = a.telemetry.window(), b.telemetry.window()
     for f in ta:
-        nan = np.isnan(ta[f])
-        assert np.array_equal(nan, np.isnan(tb[f])), f
-        scale = max(1.0, float(np.max(np.abs(ta[f][~nan]), initial=0.0)))
-        err = float(np.max(np.abs(ta[f][~nan] - tb[f][~nan]), initial=0.0))
-        assert err <= 1e-6 * scale, f"{f}: {err:.3g}"
+        _close(tb[f], ta[f], f, rtol=1e-6)
     assert a.channel.stats() == b.channel.stats()
     assert a.channel.tick == b.channel.tick
     ea, eb = a.energy_telemetry.window(), b.energy_telemetry.window()

@@ -101,15 +101,6 @@ def _free(config: SessionConfig, script: Script, ticks: int, batch: int = 50) ->
     return s
 
 
-def _near(a: np.ndarray, b: np.ndarray, what: str) -> None:
-    """Within 1e-6 relative (free running: rounding differences grow)."""
-    nan = np.isnan(b)
-    assert np.array_equal(np.isnan(a), nan), f"{what}: NaN pattern differs"
-    scale = max(1.0, float(np.max(np.abs(b[~nan]), initial=0.0)))
-    err = float(np.max(np.abs(a[~nan] - b[~nan]), initial=0.0))
-    assert err <= 1e-6 * scale, f"{what}: {err:.3g} x {scale:.3g}"
-
-
 def test_free_running_live_network_under_tdpa_and_tool_switches() -> None:
     """TDPA on the zero-delay line, a network set live (the frames held are the last ones
     sent, stamped with their energy), the meter alone, TDPA again, a reset: 2 s free
@@ -140,7 +131,7 @@ def test_free_running_live_network_under_tdpa_and_tool_switches() -> None:
     for wa, wb in pairs:
         assert wa.keys() == wb.keys()
         for f in wa:
-            _near(wb[f], wa[f], f)
+            _close(wb[f], wa[f], f, rtol=1e-6)  # free running: rounding differences grow
     assert a.channel.stats() == b.channel.stats() and a.channel.tick == b.channel.tick
     assert not b.channel.legacy and b.passivity.active and b.channel.stats()["to_slave"]["lost"] > 0
     _meters_agree(b.passivity_state(), a.passivity_state(), "end")

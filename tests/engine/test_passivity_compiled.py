@@ -212,11 +212,7 @@ def _free_run(config: SessionConfig, script: Script, ticks: int) -> Session:
 
 def _agree(a: dict[str, np.ndarray], b: dict[str, np.ndarray], rtol: float) -> None:
     for f in a:
-        nan = np.isnan(a[f])
-        assert np.array_equal(nan, np.isnan(b[f])), f
-        scale = max(1.0, float(np.max(np.abs(a[f][~nan]), initial=0.0)))
-        err = float(np.max(np.abs(a[f][~nan] - b[f][~nan]), initial=0.0))
-        assert err <= rtol * scale, f"{f}: {err:.3g}"
+        _close(b[f], a[f], f, rtol=rtol)
 
 
 FREE = [
