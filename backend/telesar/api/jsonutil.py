@@ -54,20 +54,17 @@ def array(a: np.ndarray) -> list[Any]:
 _encoder = msgspec.json.Encoder()
 
 
-def dumps(obj: Any) -> str:
-    """Compact JSON of `obj` (sanitized if needed); never emits NaN or Infinity."""
-    try:
-        return _encoder.encode(obj).decode()
-    except (TypeError, ValueError, OverflowError):  # numpy scalars, odd keys: the json path
-        return json.dumps(sanitize(obj), allow_nan=False, separators=(",", ":"))
-
-
 def dumpb(obj: Any) -> bytes:
-    """`dumps` as UTF-8 bytes (what a socket sends: no decode and encode again)."""
+    """Compact UTF-8 JSON of `obj` (sanitized if needed); never emits NaN or Infinity."""
     try:
         return _encoder.encode(obj)
-    except (TypeError, ValueError, OverflowError):
-        return dumps(obj).encode()
+    except (TypeError, ValueError, OverflowError):  # numpy scalars, odd keys: the json path
+        return json.dumps(sanitize(obj), allow_nan=False, separators=(",", ":")).encode()
+
+
+def dumps(obj: Any) -> str:
+    """`dumpb` as text."""
+    return dumpb(obj).decode()
 
 
 def _reject_constant(name: str) -> Any:
