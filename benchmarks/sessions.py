@@ -27,7 +27,9 @@ Figures (`--json` prints one JSON object):
 - `rest_step_rtf`: simulated seconds per wall second of POST /step on a manual session,
   through a server whose default session runs in real time beside it.
 Each trial also prints `loop_cpu_ms_per_frame` (CPU of the server's event-loop thread per
-frame its clients got), `server_cpu_cores` (the server's CPU time over wall time) and
+frame its clients got), `server_cpu_cores` (the server's CPU time, its worker processes' included, over wall
+time; `worker_processes_cpu_cores` theirs alone), `pss_mib` (proportional set size of the
+server and of its worker processes) and
 `client_errors` (connections that failed or ended). Sessions use the compiled engine when
 the server offers it (`engine` on POST
 /api/sessions), else the server's default; `engine` in the output says which. `idle`
@@ -40,6 +42,7 @@ from __future__ import annotations
 
 import argparse
 import asyncio
+import contextlib
 import json
 import os
 import statistics
@@ -143,9 +146,10 @@ class Fleet:
 
         return list(await asyncio.gather(*(one(i) for i in self.ids)))
 
-    def cpu_s(self) -> tuple[float, float] | None:
-        """CPU time [s] of the server's main thread (its event loop) and of the whole
-        process, or None where /proc does not tell."""
+    def cpu_s(self) -> tuple[float, float, float] | None:
+        """CPU time [s] of the server's main thread (its event loop), of the whole process
+        and of its child processes (the stepping workers' processes, settings.
+        runner_isolation), or None where /proc does not tell."""
         if self.pid is None:
             return None
         try:
@@ -154,8 +158,41 @@ class Fleet:
                 f = Path(path).read_text().rsplit(")", 1)[1].split()
                 return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
 
-            return read(f"/proc/{self.pid}/task/{self.pid}/stat"), read(f"/proc/{self.pid}/stat")
+            kids = 0.0
+            for c in self.children():
+                with contextlib.suppress(OSError):  # a child that ended meanwhile
+                    kids += read(f"/proc/{c}/stat")
+            return read(f"/proc/{self.pid}/task/{self.pid}/stat"), read(f"/proc/{self.pid}/stat"), kids
         except (OSError, ValueError, IndexError):
+            return None
+
+    def children(self) -> set[str]:
+        """Pids of the server's child processes (its worker processes)."""
+        out: set[str] = set()
+        if self.pid is None:
+            return out
+        with contextlib.suppress(OSError):
+            for task in Path(f"/proc/{self.pid}/task").iterdir():
+                with contextlib.suppress(OSError):  # a thread that ended meanwhile
+                    out.update((task / "children").read_text().split())
+        return out
+
+    def pss_mib(self) -> dict[str, float] | None:
+        """Proportional set size [MiB] of the server and of its worker processes together
+        (pages they share, the shared region's among them, counted once)."""
+        if self.pid is None:
+            return None
+
+        def pss(pid: str) -> float:
+            for line in Path(f"/proc/{pid}/smaps_rollup").read_text().splitlines():
+                if line.startswith("Pss:"):
+                    return int(line.split()[1]) / 1024
+            return 0.0
+
+        try:
+            kids = sum(pss(c) for c in self.children())
+            return {"server": round(pss(str(self.pid)), 1), "worker_processes": round(kids, 1)}
+        except (OSError, ValueError):
             return None
 
     async def measure(self, seconds: float) -> dict[str, Any]:
@@ -223,7 +260,11 @@ class Fleet:
             # The loop's CPU per frame sent (stream and viewer frames; the loop also answers
             # the state reads of this benchmark), and the server's share of the machine.
             out["loop_cpu_ms_per_frame"] = round((cpu1[0] - cpu0[0]) * 1e3 / max(frames, 1), 3)
-            out["server_cpu_cores"] = round((cpu1[1] - cpu0[1]) / wall, 3)
+            out["server_cpu_cores"] = round((cpu1[1] + cpu1[2] - cpu0[1] - cpu0[2]) / wall, 3)
+            out["worker_processes_cpu_cores"] = round((cpu1[2] - cpu0[2]) / wall, 3)
+        mem = self.pss_mib()
+        if mem is not None:
+            out["pss_mib"] = mem
         return out
 
 

@@ -130,7 +130,7 @@ def test_the_real_threads_of_this_process_are_moved_and_moved_back() -> None:
 @pytest.mark.skipif(len(os.sched_getaffinity(0)) < 2, reason="needs two CPUs")
 def test_a_server_puts_its_c_workers_on_their_cpus_and_says_so(tmp_path: object) -> None:
     """Through the app: with a realtime session stepping, GET /api/health reports the split
-    and the workers' loop threads are on the workers' CPUs; closing the app gives every
+    and the worker processes are on the workers' CPUs (the server's threads on the others); closing the app gives every
     thread all CPUs back. (Bounded waits, no speed asserted.)"""
     import time
 
@@ -146,15 +146,13 @@ def test_a_server_puts_its_c_workers_on_their_cpus_and_says_so(tmp_path: object)
         while (state := client.get("/api/health").json()["cpus"])["layout"] != "split":
             assert time.monotonic() < deadline, state
             time.sleep(0.1)
-        loops = [
-            t
-            for t in threading.enumerate()
-            if t.name.startswith("telesar-runner-") and "-service" not in t.name
-        ]
-        assert loops
-        for t in loops:
-            assert t.native_id is not None
-            assert os.sched_getaffinity(t.native_id) == set(state["worker_cpus"])
+        workers = client.get("/api/health").json()["workers"]
+        assert workers and all(w["isolation"] == "process" and w["pid"] for w in workers), workers
+        for w in workers:  # each worker's 1 kHz loop is a process of its own
+            assert os.sched_getaffinity(w["pid"]) == set(state["worker_cpus"])
+        for t in threading.enumerate():  # no thread of the server is on the workers' CPUs
+            if t.native_id is not None:
+                assert os.sched_getaffinity(t.native_id) == set(state["other_cpus"]), t.name
         assert os.sched_getaffinity(0) == set(state["other_cpus"])
         assert set(state["worker_cpus"]) | set(state["other_cpus"]) == cpus
     assert os.sched_getaffinity(0) == cpus

@@ -94,6 +94,13 @@ class Settings(BaseSettings):
         le=256,
         description="stepping workers (threads) the shared runner spreads sessions over; 0: one per core",
     )
+    runner_isolation: Literal["process", "thread"] = Field(
+        default="process",
+        description="process: each C stepping worker's 1 kHz loop runs in a worker process of its "
+        "own over memory shared with the server (a worker that dies faults only its sessions; "
+        "telesar.engine.arena); thread: in a thread of the server (falls back to it when shared "
+        "memory cannot be mapped)",
+    )
     runner_cpus: Literal["auto", "off"] = Field(
         default="auto",
         description="auto: while the stepping workers' load fits, their C loops run on the last "

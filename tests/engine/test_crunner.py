@@ -44,6 +44,31 @@ def _same(a: Session, b: Session) -> None:
     assert a.rng.bit_generator.state == b.rng.bit_generator.state
 
 
+def _drive(
+    s: Session,
+    ref: Session,
+    advance: Callable[[int], None],
+    actions: dict[int, Action],
+    until: int,
+    exact: bool,
+) -> None:
+    """Advance the runner's `s` to each action's tick (`advance`), close its window there,
+    apply the action, and step `ref` to the tick the window closed at with the same action.
+    `exact`: the window closes at the action's tick itself (a fake clock)."""
+    done = 0
+    for tick in sorted(actions) + [until]:
+        advance(tick)
+        with s.lock:  # the runner's window closes here: s.tick is where C left it
+            at = s.tick
+            assert not exact or at == tick, (at, tick)
+            if tick in actions:
+                actions[tick](s)
+        ref.step(at - done)
+        if tick in actions:
+            actions[tick](ref)
+        done = at
+
+
 def _lockstep(config: SessionConfig, actions: dict[int, Action], until: int) -> tuple[Session, Session]:
     """Run `config` under the C runner on a fake clock and by `step`, applying each action
     when the session reaches its tick; return (runner's, reference)."""
@@ -51,18 +76,12 @@ def _lockstep(config: SessionConfig, actions: dict[int, Action], until: int) -> 
     r = _runner(clock)
     s, ref = Session(config), Session(config)
     h = r.add(s)
-    done = 0
-    for tick in sorted(actions) + [until]:
+
+    def advance(tick: int) -> None:
         while h.live_tick() < tick:
             r.cycle()
-        with s.lock:  # the runner's window closes at this tick
-            assert s.tick == tick, (s.tick, tick)
-            if tick in actions:
-                actions[tick](s)
-        ref.step(tick - done)
-        if tick in actions:
-            actions[tick](ref)
-        done = tick
+
+    _drive(s, ref, advance, actions, until, exact=True)
     r.remove(h)
     return s, ref
 

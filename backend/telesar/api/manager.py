@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import functools
 import gc
 import logging
 import threading
@@ -131,7 +132,7 @@ def worker_class(settings: Settings) -> Any:
         if engine.available():
             from telesar.engine.crunner import CRunner
 
-            return CRunner
+            return functools.partial(CRunner, isolation=settings.runner_isolation)
         log.warning("runner_core=c but the compiled engine is not built: the Python runner steps")
     return Runner
 
@@ -202,6 +203,25 @@ class SessionManager:
         if self.settings.runner == "shared":
             return list(self.shared.workers)
         return [e.runner for e in self.sessions.values() if e.runner is not None]
+
+    def workers(self) -> list[dict[str, object]]:
+        """Each stepping worker's isolation (a process and its pid, or a thread), sessions
+        and priority, for GET /api/health."""
+        out: list[dict[str, object]] = []
+        for r in self.runners():
+            isolation = getattr(r, "isolation", "thread")
+            out.append(
+                {
+                    "name": getattr(r, "name", None),
+                    "isolation": isolation,
+                    "pid": getattr(r, "pid", None),
+                    "isolation_reason": getattr(r, "isolation_reason", None),
+                    "sessions": len(r),
+                    "priority": getattr(r, "priority", None),
+                    "alive": r.alive(),
+                }
+            )
+        return out
 
     def runner_errors(self) -> list[str]:
         """Why a stepping worker stopped, for each that did (its sessions are faulted)."""

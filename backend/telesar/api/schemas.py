@@ -464,6 +464,21 @@ class CpuLayout(_Response):
     reason: str = Field(description="why this layout, e.g. 'split (worker load 46% of CPU [1])'")
 
 
+class Worker(_Response):
+    name: str | None = Field(description="the stepping worker's name")
+    isolation: Literal["process", "thread"] = Field(
+        description="process: its 1 kHz loop runs in a worker process of its own (a crash there "
+        "faults only its sessions); thread: in a thread of the server (settings.runner_isolation)"
+    )
+    pid: int | None = Field(description="the worker process's id while it runs (process isolation)")
+    isolation_reason: str | None = Field(
+        description="why a worker process was asked for and a thread runs instead, if so"
+    )
+    sessions: int = Field(description="sessions it steps")
+    priority: str | None = Field(description="scheduling priority granted to its loop")
+    alive: bool = Field(description="its loop (and service thread) run")
+
+
 class Health(_Response):
     status: Literal["ok"] = Field(description="ok while the server runs")
     version: str = Field(description="telesar version")
@@ -475,6 +490,7 @@ class Health(_Response):
         default_factory=list,
         description="why a stepping worker stopped, for each that did (its sessions are faulted)",
     )
+    workers: list[Worker] = Field(default_factory=list, description="the stepping workers")
     loop_lag_ms: float = Field(
         description="worst lateness of the server's event loop over the last second [ms] (telesar.api.looplag)"
     )

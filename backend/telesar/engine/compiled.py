@@ -72,7 +72,7 @@ from telesar.control.passivity import Meter
 from telesar.control.position import PositionServoSlave
 from telesar.control.symmetric import SymmetricMaster
 from telesar.control.task import ArcTask, TaskPose, WristTask
-from telesar.engine import layout
+from telesar.engine import arena, layout
 from telesar.engine.library import load
 from telesar.engine.nominal import NominalArm, set_payload
 from telesar.kinematics import swivel as swivel_ik
@@ -116,7 +116,7 @@ class CompiledEngine:
         self.lib = load()
         self.session = session
         rig = session.rig
-        self.state = st = layout.SessionState()
+        self.state = st = arena.struct(layout.SessionState)  # shared with a worker process
         self.ptr = ctypes.cast(ctypes.pointer(st), ctypes.c_void_p)
         self.nominal = [NominalArm(rig.master.model), NominalArm(rig.slave.model)]
         self.sv = _views(st)
@@ -153,7 +153,7 @@ class CompiledEngine:
         # channel ring: the delay line plus the frame of this tick
         st.delay = session.channel.delay_ticks
         st.ring_cap = st.delay + 2
-        self.ring = np.zeros((2, st.ring_cap, layout.FRAME))
+        self.ring = arena.zeros((2, st.ring_cap, layout.FRAME))
         st.ring = self.ring.ctypes.data
         self._deque_tail: tuple[Any, Any] | None = None  # the last frames sync_out appended
         self._deque_span = (0, 0)  # send indices [first, end) the Python channel holds
@@ -177,14 +177,17 @@ class CompiledEngine:
         self._sides = (rig.master, rig.slave)
         self._one = (ctypes.c_void_p * 1)(self.ptr.value)  # ts_run's argument for this session alone
         self.noise = np.zeros(0)
+        self._noise_buf = np.zeros(0)
         self.per_tick_noise = 0
 
     # -- construction ----------------------------------------------------------------------
     def _bind_telemetry(self) -> None:
         """C writes telemetry rows straight into the ring buffer's array."""
-        buf = self.session.telemetry._buf
+        tl = self.session.telemetry
+        buf = tl._buf
         if not (buf.flags.c_contiguous and buf.dtype == np.float64):
             raise ValueError("telemetry buffer must be a C-contiguous float64 array")
+        buf = tl._buf = arena.shared(buf)  # a worker process writes the rows
         if self._row_width() != buf.shape[1]:
             raise ValueError(f"telemetry width {buf.shape[1]} != the engine's row {self._row_width()}")
         self._tel_buf = buf  # kept alive while C holds its address
@@ -373,7 +376,8 @@ class CompiledEngine:
         if script is None or not 0 <= i < len(script.rows):
             st.script, st.script_rows = None, 0
             return
-        st.script = script.rows.ctypes.data + i * script.rows.strides[0]
+        script.rows = rows = arena.shared(script.rows)
+        st.script = rows.ctypes.data + i * rows.strides[0]
         st.script_rows = len(script.rows) - i
 
     def _script_out(self) -> None:
@@ -559,6 +563,7 @@ class CompiledEngine:
             raise ValueError(
                 f"energy telemetry must be a C-contiguous float64 array of the fields {_ENERGY_FIELDS}"
             )
+        buf = tl._buf = arena.shared(buf)
         self._energy_buf = buf  # kept alive while C holds its address
         st = self.state
         st.pa_tel_buf, st.pa_tel_capacity, st.pa_tel_width = buf.ctypes.data, buf.shape[0], buf.shape[1]
@@ -647,7 +652,7 @@ class CompiledEngine:
         st = self.state
         cap = max(st.delay, max_delay) + 2
         if cap > st.ring_cap:  # keep the frames in flight at their send indices
-            ring = np.zeros((2, cap, layout.FRAME))
+            ring = arena.zeros((2, cap, layout.FRAME))
             for k in range(max(0, st.sent - st.ring_cap), st.sent):
                 ring[:, k % cap] = self.ring[:, k % st.ring_cap]
             self.ring, st.ring, st.ring_cap = ring, ring.ctypes.data, cap
@@ -663,7 +668,7 @@ class CompiledEngine:
             self.state.deliver = None  # not a network model's plan left from before
             return
         st = self.state
-        d = np.ascontiguousarray(self.delivery(st.sent, n), dtype=np.int64).reshape(n, 2)
+        d = arena.shared(np.ascontiguousarray(self.delivery(st.sent, n), dtype=np.int64).reshape(n, 2))
         self._deliver = d
         st.deliver = d.ctypes.data
 
@@ -735,7 +740,7 @@ class CompiledEngine:
     def _net_ring(self, cap: int) -> None:
         """A ring of `cap` frames per direction, keeping the frames of the last sent."""
         st = self.state
-        ring = np.zeros((2, cap, layout.FRAME))
+        ring = arena.zeros((2, cap, layout.FRAME))
         for k in range(max(0, st.sent - min(cap, st.ring_cap)), max(0, st.sent)):
             ring[:, k % cap] = self.ring[:, k % st.ring_cap]
         self.ring, st.ring, st.ring_cap = ring, ring.ctypes.data, cap
@@ -745,8 +750,8 @@ class CompiledEngine:
         and the packet flags, as `_Direction.deliver` would use them."""
         st, ch = self.state, self.session.channel
         if len(self._net_buf) < n:  # rows 0..n-1 of buffers kept (a pointer costs ~1 us)
-            self._net_buf = np.empty((max(n, 2 * len(self._net_buf)), 2), dtype=np.int64)
-            self._net_codes = np.empty_like(self._net_buf)
+            self._net_buf = arena.empty((max(n, 2 * len(self._net_buf)), 2), np.int64)
+            self._net_codes = arena.empty(self._net_buf.shape, np.int64)
             self._net_ptrs = (self._net_buf.ctypes.data, self._net_codes.ctypes.data)
         buf, codes, t = self._net_buf, self._net_codes, st.net_tick
         for d, dirn in enumerate(ch._dirs):
@@ -848,7 +853,9 @@ class CompiledEngine:
             return
         rng = self.session.rng
         self._rng_before = rng.bit_generator.state
-        self.noise = rng.standard_normal(per * n)
+        if len(self._noise_buf) < per * n:  # kept and grown (in the region, for a worker process)
+            self._noise_buf = arena.empty(max(per * n, 2 * len(self._noise_buf)))
+        self.noise = rng.standard_normal(out=self._noise_buf[: per * n])
         st.noise = self.noise.ctypes.data
 
     def rewind_noise(self, done: int) -> None:

@@ -40,16 +40,18 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import logging
+import os
+import signal
 import sys
 import threading
 import time
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 
 from telesar.control.base import DT
-from telesar.engine import batch
+from telesar.engine import arena, batch
 from telesar.engine.compiled import LiveCopy
 from telesar.engine.library import load
 from telesar.sim.clock import WALL, Clock
@@ -89,9 +91,22 @@ SERVICE_WAIT = 0.05
 #: The interpreter's GIL switch interval [s] while a wall-clock C runner runs (see `start`).
 SWITCH_INTERVAL = 0.001
 _NO_RELEASE = 2**63 - 1
+Isolation = Literal["process", "thread"]
 _DT_NS = round(DT * 1e9)
 _SLOTS = 256
 _RTF = 40
+
+
+def _ended(status: int) -> str:
+    """How a child process ended, from its wait status."""
+    if os.WIFSIGNALED(status):
+        sig = os.WTERMSIG(status)
+        try:
+            name = signal.Signals(sig).name
+        except ValueError:
+            name = f"signal {sig}"
+        return f"was killed by {name} ({sig})"
+    return f"exited with status {os.WEXITSTATUS(status)}"
 
 
 class Pace(ctypes.Structure):
@@ -153,7 +168,7 @@ def _lib() -> ctypes.CDLL:
     if lib in _READY:
         return lib
     sig: dict[str, tuple[Any, list[Any]]] = {
-        "ts_runner_new": (P, [P, I64]),
+        "ts_runner_new": (P, [P, I64, I64]),
         "ts_runner_free": (None, [P]),
         "ts_runner_add": (I64, [P, P]),
         "ts_runner_remove": (None, [P, I64]),
@@ -173,6 +188,7 @@ def _lib() -> ctypes.CDLL:
         "ts_runner_passes": (I64, [P]),
         "ts_runner_yields": (I64, [P]),
         "ts_monotonic_ns": (I64, []),
+        "ts_worker_spawn": (I64, [P, I64, I64, I64]),
     }
     for name, (res, args) in sig.items():
         fn = getattr(lib, name)
@@ -233,7 +249,8 @@ class CSessionRunner(SessionRunner):
 
     def __init__(self, session: Steppable, runner: CRunner, clock: ClockKind = "realtime") -> None:
         self._runner = runner
-        self.pace = Pace()
+        # a worker process reads and writes it: in the shared region then (engine.arena)
+        self.pace = arena.struct(Pace) if runner.isolation == "process" else Pace()
         self.pace.batch = runner.batch
         self.pace.max_lag_ns = round(runner.max_lag * 1e9)
         self.slot = -1
@@ -296,6 +313,13 @@ class CSessionRunner(SessionRunner):
             self._pending = exc
             p.live = 0
             p.need = 1
+            self._runner.signal.ts_runner_post_service(self._runner.core)
+            return
+        if self._runner.isolation == "process" and (why := arena.unshared(e.ptr.value)) is not None:
+            # The worker process would read the server's memory as it was when it forked.
+            batch.close_window(self.session, e)  # type: ignore[arg-type]
+            self._pending = RuntimeError(f"a worker process cannot step this session: {why} is not shared")
+            p.live, p.need = 0, 1
             self._runner.signal.ts_runner_post_service(self._runner.core)
             return
         p.python, p.s = 0, e.ptr.value
@@ -459,9 +483,15 @@ class CRunner:
         clock: Clock = WALL,
         priority: Policy = "fifo",
         index: int | None = None,
+        isolation: Isolation = "thread",
     ) -> None:
+        """`isolation`: "process" runs the 1 kHz loop in a worker process of its own (see
+        `_process_loop`; a fake clock, or no shared memory, keeps it in-process: the
+        reason is in `isolation_reason`), "thread" in a thread of this process."""
         if batch < 1:
             raise ValueError(f"batch must be >= 1 tick, got {batch}")
+        if isolation not in ("process", "thread"):
+            raise ValueError(f"isolation must be 'process' or 'thread', got {isolation!r}")
         self.lib = _lib()
         self.signal = _signal_lib(self.lib)
         self.name, self.batch, self.max_lag, self.mode = name, batch, max_lag, mode
@@ -474,8 +504,17 @@ class CRunner:
         self.priority: str | None = None
         self.fake = clock is not WALL
         self.died: str | None = None  # why a thread of the worker ended unexpectedly (`_died`)
+        self.isolation_reason: str | None = None  # why a process was asked for and not given
+        if isolation == "process" and self.fake:
+            isolation, self.isolation_reason = "thread", "a fake clock steps in the calling thread"
+        elif isolation == "process" and (why := arena.install()) is not None:
+            isolation, self.isolation_reason = "thread", why
+            log.warning("runner %s: no worker process (%s): its loop runs in a thread", name, why)
+        self.isolation: Isolation = isolation
+        self.pid: int | None = None  # the worker process while it runs
         ladder = (ctypes.c_double * len(_LADDER_S))(*_LADDER_S)
-        self.core = ctypes.c_void_p(self.lib.ts_runner_new(ladder, int(self.fake)))
+        shared = int(isolation == "process")
+        self.core = ctypes.c_void_p(self.lib.ts_runner_new(ladder, int(self.fake), shared))
         if not self.core.value:
             raise MemoryError("ts_runner_new failed")
         self._handles: tuple[CSessionRunner, ...] = ()
@@ -559,7 +598,10 @@ class CRunner:
         return busy + sum(h.stepping for h in self._handles)
 
     def loop_tids(self) -> list[int]:
-        """Native id of the thread running the GIL-free C loop (none with a fake clock)."""
+        """Native id of the thread running the GIL-free C loop, or the worker process's pid
+        (none with a fake clock)."""
+        if self.isolation == "process":
+            return [self.pid] if self.pid is not None else []
         if self.fake or not self._threads or self._threads[0].native_id is None:
             return []
         return [self._threads[0].native_id]
@@ -585,8 +627,13 @@ class CRunner:
         if self.fake:
             targets = [(self._fake_loop, self.name)]
         else:
+            loop = (
+                ("worker process", self._process_loop)
+                if self.isolation == "process"
+                else ("1 kHz loop", self._c_loop)
+            )
             targets = [
-                (lambda: self._watched("1 kHz loop", self._c_loop), self.name),
+                (lambda: self._watched(*loop), self.name),
                 (lambda: self._watched("service thread", self._service_loop), f"{self.name}-service"),
             ]
             # A thread that holds a session's slot (a window being closed and opened) and
@@ -604,6 +651,12 @@ class CRunner:
         self.lib.ts_runner_stop(self.core)
         for t in self._threads:
             t.join(timeout)
+        pid = self.pid
+        if pid is not None:  # a worker process that did not stop: it holds no Python state
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
+            for t in self._threads:
+                t.join(timeout)
         self._threads = []
 
     def _granted(self) -> None:
@@ -629,6 +682,33 @@ class CRunner:
         log.info("runner %s (C loop): priority %s", self.name, self.priority)
         ns = 1_000_000_000
         self.lib.ts_runner_loop(self.core, round(IDLE_WAIT * ns), round(SATURATED * ns), round(YIELD * ns))
+
+    def _process_loop(self) -> None:
+        """Fork the worker process (C only: `ts_worker_spawn`) that runs the 1 kHz loop over
+        the shared region, give it the priority asked for, and wait for it to end. It ends
+        when `stop` stops the core; an end before that (a crash, a kill) faults the
+        worker's sessions with how it ended."""
+        ns = 1_000_000_000
+        pid = int(
+            self.lib.ts_worker_spawn(
+                self.core, round(IDLE_WAIT * ns), round(SATURATED * ns), round(YIELD * ns)
+            )
+        )
+        if pid < 0:
+            raise OSError(-pid, f"could not fork a worker process: {os.strerror(-pid)}")
+        self.pid = pid
+        self.priority = raise_priority(self.policy, tid=pid)
+        for h in self._handles:
+            h.priority = self.priority
+        log.info("runner %s: worker process %d, priority %s", self.name, pid, self.priority)
+        try:
+            _, status = os.waitpid(pid, 0)
+            how = _ended(status)
+        except ChildProcessError:  # reaped elsewhere (SIGCHLD ignored): how it ended is lost
+            how = "ended (its exit status was reaped elsewhere)"
+        self.pid = None
+        if not self._stop.is_set():
+            self._died(f"its worker process {pid} {how}")
 
     def _service_loop(self) -> None:
         raise_priority(self.policy)

@@ -120,7 +120,8 @@ class CpuSplit:
     def _layout(self, split: bool, workers: frozenset[int]) -> None:
         mine = self.worker_cpus if split else self.cpus
         others = self.other_cpus if split else self.cpus
-        for tid in self._threads():
+        # The workers' loops are threads of this process or worker processes of their own.
+        for tid in set(self._threads()) | workers | self._pinned:
             self._apply(tid, mine if tid in workers else others)
         if split != self.split:
             log.info("stepping workers on CPU %s, other threads on CPU %s", sorted(mine), sorted(others))

@@ -27,9 +27,12 @@ NICE = -10
 SERVER_RT_PRIORITY = 5
 
 
-def raise_priority(policy: Policy = "fifo", rt_priority: int = RT_PRIORITY, nice: int = NICE) -> str:
-    """Raise the calling thread's priority; returns what was granted, e.g. "SCHED_FIFO 10",
-    "nice -10", or "normal (not permitted)" / "normal (not requested)".
+def raise_priority(
+    policy: Policy = "fifo", rt_priority: int = RT_PRIORITY, nice: int = NICE, tid: int = 0
+) -> str:
+    """Raise the calling thread's priority (or thread / process `tid`'s: a worker process);
+    returns what was granted, e.g. "SCHED_FIFO 10", "nice -10", or "normal (not
+    permitted)" / "normal (not requested)".
 
     "fifo" / "rr": real-time policy, falling back to the nice value; "nice": the nice
     value only; "normal": leave it."""
@@ -41,13 +44,13 @@ def raise_priority(policy: Policy = "fifo", rt_priority: int = RT_PRIORITY, nice
         name, value = ("SCHED_FIFO", os.SCHED_FIFO) if policy == "fifo" else ("SCHED_RR", os.SCHED_RR)
         value |= getattr(os, "SCHED_RESET_ON_FORK", 0)  # a forked child starts normal
         try:
-            os.sched_setscheduler(0, value, os.sched_param(rt_priority))
+            os.sched_setscheduler(tid, value, os.sched_param(rt_priority))
             return f"{name} {rt_priority}"
         except (OSError, ValueError):
             pass  # not permitted (no CAP_SYS_NICE / RLIMIT_RTPRIO): try nice
     if hasattr(os, "setpriority"):
         try:
-            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), nice)
+            os.setpriority(os.PRIO_PROCESS, tid or threading.get_native_id(), nice)
             return f"nice {nice}"
         except (OSError, ValueError):
             pass

@@ -625,8 +625,9 @@ def default_workers() -> int:
 
 
 class RunnerPool:
-    """Sessions spread over `workers` stepping workers (threads); a new session goes to
-    the worker holding the fewest sessions. `worker` makes a worker (default `Runner`)."""
+    """Sessions spread over `workers` stepping workers (threads, or the C runner's worker
+    processes); a new session goes to the live worker holding the fewest sessions.
+    `worker` makes a worker (default `Runner`)."""
 
     def __init__(
         self,
@@ -652,7 +653,9 @@ class RunnerPool:
                 w.phase_ns = round(DT * 1e9) * i // count
 
     def add(self, session: Steppable, clock: ClockKind = "realtime") -> SessionRunner:
-        worker = min(self.workers, key=len)
+        # Not on a worker that died (its process was killed, its loop failed) while others run.
+        live = [w for w in self.workers if getattr(w, "died", None) is None] or self.workers
+        worker = min(live, key=len)
         return worker.add(session, clock)
 
     def remove(self, handle: SessionRunner) -> None:

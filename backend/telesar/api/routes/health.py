@@ -26,6 +26,7 @@ async def health(request: Request, manager: Manager) -> dict[str, Any]:
         "viewer": manager.hub is not None,
         "runner_load": manager.load(),
         "runner_errors": manager.runner_errors(),
+        "workers": manager.workers(),
         "idle": manager.idle.granted,
         "cpus": manager.cpus.state,
         "loop_lag_ms": round(request.app.state.loop_lag.worst() * 1e3, 2),

@@ -6,6 +6,8 @@
 #define _GNU_SOURCE
 #include "ts_runner.h"
 
+#include "ts_arena.h"
+
 #include <errno.h>
 #include <limits.h>
 #include <pthread.h>
@@ -40,28 +42,22 @@ int64_t ts_monotonic_ns(void) {
   return (int64_t)ts.tv_sec * 1000000000LL + ts.tv_nsec;
 }
 
-static void cond_init(pthread_cond_t *cv) {
-  pthread_condattr_t a;
-  pthread_condattr_init(&a);
-  pthread_condattr_setclock(&a, CLOCK_MONOTONIC);
-  pthread_cond_init(cv, &a);
-  pthread_condattr_destroy(&a);
-}
-
 static struct timespec at(int64_t ns) {
   struct timespec ts = {(time_t)(ns / 1000000000LL), (long)(ns % 1000000000LL)};
   return ts;
 }
 
-ts_runner *ts_runner_new(const double *ladder_s, int64_t fake) {
-  ts_runner *r = calloc(1, sizeof *r);
+/* In the shared region when `shared` (a worker process steps it: its locks are process-
+ * shared and robust, ts_arena.h), else on the heap (the same locks: a worker thread). */
+ts_runner *ts_runner_new(const double *ladder_s, int64_t fake, int64_t shared) {
+  ts_runner *r = shared ? ts_arena_alloc(sizeof *r) : calloc(1, sizeof *r);
   if (!r) return NULL;
-  for (int i = 0; i < TS_RUNNER_SLOTS; i++) pthread_mutex_init(&r->mu[i], NULL);
-  pthread_mutex_init(&r->table, NULL);
-  pthread_mutex_init(&r->wake_mu, NULL);
-  pthread_mutex_init(&r->svc_mu, NULL);
-  cond_init(&r->wake_cv);
-  cond_init(&r->svc_cv);
+  for (int i = 0; i < TS_RUNNER_SLOTS; i++) ts_mutex_init(&r->mu[i]);
+  ts_mutex_init(&r->table);
+  ts_mutex_init(&r->wake_mu);
+  ts_mutex_init(&r->svc_mu);
+  ts_cond_init(&r->wake_cv);
+  ts_cond_init(&r->svc_cv);
   memcpy(r->ladder, ladder_s, sizeof r->ladder);
   r->fake = fake;
   return r;
@@ -69,6 +65,13 @@ ts_runner *ts_runner_new(const double *ladder_s, int64_t fake) {
 
 void ts_runner_free(ts_runner *r) {
   if (!r) return;
+  if (ts_arena_contains(r)) {
+    /* A worker process killed while it waited on a condition variable stays counted as
+     * its waiter: pthread_cond_destroy would wait for it for ever. Nothing else holds
+     * the region's block once the worker is gone: it is freed as it is. */
+    ts_arena_free(r);
+    return;
+  }
   for (int i = 0; i < TS_RUNNER_SLOTS; i++) pthread_mutex_destroy(&r->mu[i]);
   pthread_mutex_destroy(&r->table);
   pthread_mutex_destroy(&r->wake_mu);
@@ -80,10 +83,10 @@ void ts_runner_free(ts_runner *r) {
 
 int64_t ts_runner_add(ts_runner *r, ts_pace *p) {
   int64_t got = -1;
-  pthread_mutex_lock(&r->table);
+  ts_lock(&r->table);
   for (int64_t i = 0; i < TS_RUNNER_SLOTS; i++) {
     if (!r->slot[i]) {
-      pthread_mutex_lock(&r->mu[i]);
+      ts_lock(&r->mu[i]);
       r->slot[i] = p;
       pthread_mutex_unlock(&r->mu[i]);
       if (i >= r->nslots) r->nslots = i + 1;
@@ -97,25 +100,25 @@ int64_t ts_runner_add(ts_runner *r, ts_pace *p) {
 
 void ts_runner_remove(ts_runner *r, int64_t slot) {
   if (slot < 0 || slot >= TS_RUNNER_SLOTS) return;
-  pthread_mutex_lock(&r->table);
-  pthread_mutex_lock(&r->mu[slot]);
+  ts_lock(&r->table);
+  ts_lock(&r->mu[slot]);
   r->slot[slot] = NULL;
   pthread_mutex_unlock(&r->mu[slot]);
   while (r->nslots > 0 && !r->slot[r->nslots - 1]) r->nslots--;
   pthread_mutex_unlock(&r->table);
 }
 
-void ts_runner_lock(ts_runner *r, int64_t slot) { pthread_mutex_lock(&r->mu[slot]); }
+void ts_runner_lock(ts_runner *r, int64_t slot) { ts_lock(&r->mu[slot]); }
 void ts_runner_unlock(ts_runner *r, int64_t slot) { pthread_mutex_unlock(&r->mu[slot]); }
 
 void ts_runner_copy(ts_runner *r, int64_t slot, int64_t n, void *const *src, void *const *dst, const int64_t *bytes) {
-  pthread_mutex_lock(&r->mu[slot]);
+  ts_lock(&r->mu[slot]);
   for (int64_t i = 0; i < n; i++) memcpy(dst[i], src[i], (size_t)bytes[i]);
   pthread_mutex_unlock(&r->mu[slot]);
 }
 
 void ts_runner_post_service(ts_runner *r) {
-  pthread_mutex_lock(&r->svc_mu);
+  ts_lock(&r->svc_mu);
   r->svc++;
   pthread_cond_signal(&r->svc_cv);
   pthread_mutex_unlock(&r->svc_mu);
@@ -124,9 +127,9 @@ void ts_runner_post_service(ts_runner *r) {
 int64_t ts_runner_wait_service(ts_runner *r, int64_t timeout_ns) {
   int64_t deadline = ts_monotonic_ns() + timeout_ns;
   struct timespec ts = at(deadline);
-  pthread_mutex_lock(&r->svc_mu);
+  ts_lock(&r->svc_mu);
   while (r->svc == 0 && !r->stop) {
-    if (pthread_cond_timedwait(&r->svc_cv, &r->svc_mu, &ts) == ETIMEDOUT) break;
+    if (ts_cond_timedwait(&r->svc_cv, &r->svc_mu, &ts) == ETIMEDOUT) break;
   }
   int64_t n = r->svc;
   r->svc = 0;
@@ -179,7 +182,7 @@ int64_t ts_runner_pass(ts_runner *r, int64_t now) {
   int64_t start = r->fake ? now : ts_monotonic_ns(), next = INT64_MAX, ask = 0;
   int64_t n = r->nslots;
   for (int64_t i = 0; i < n; i++) {
-    if (pthread_mutex_trylock(&r->mu[i]) != 0) {
+    if (ts_trylock(&r->mu[i]) != 0) {
       /* Python holds it (a window lock, a reader's copy): look again soon. Not all of
        * its holders wake the loop when they let go, and this session's release may be
        * the only one: without this the loop would sleep the idle wait (200 ms). */
@@ -224,33 +227,33 @@ int64_t ts_runner_pass(ts_runner *r, int64_t now) {
 }
 
 void ts_runner_wake(ts_runner *r) {
-  pthread_mutex_lock(&r->wake_mu);
+  ts_lock(&r->wake_mu);
   r->woken = 1;
   pthread_cond_signal(&r->wake_cv);
   pthread_mutex_unlock(&r->wake_mu);
 }
 
 void ts_runner_rearm(ts_runner *r) {
-  pthread_mutex_lock(&r->wake_mu);
+  ts_lock(&r->wake_mu);
   r->stop = 0;
   pthread_mutex_unlock(&r->wake_mu);
 }
 
 void ts_runner_stop(ts_runner *r) {
-  pthread_mutex_lock(&r->wake_mu);
+  ts_lock(&r->wake_mu);
   r->stop = 1;
   pthread_cond_broadcast(&r->wake_cv);
   pthread_mutex_unlock(&r->wake_mu);
-  pthread_mutex_lock(&r->svc_mu);
+  ts_lock(&r->svc_mu);
   pthread_cond_broadcast(&r->svc_cv);
   pthread_mutex_unlock(&r->svc_mu);
 }
 
 static void sleep_until(ts_runner *r, int64_t deadline) {
   struct timespec ts = at(deadline);
-  pthread_mutex_lock(&r->wake_mu);
+  ts_lock(&r->wake_mu);
   while (!r->woken && !r->stop) {
-    if (pthread_cond_timedwait(&r->wake_cv, &r->wake_mu, &ts) == ETIMEDOUT) break;
+    if (ts_cond_timedwait(&r->wake_cv, &r->wake_mu, &ts) == ETIMEDOUT) break;
   }
   r->woken = 0;
   pthread_mutex_unlock(&r->wake_mu);
@@ -259,7 +262,7 @@ static void sleep_until(ts_runner *r, int64_t deadline) {
 void ts_runner_loop(ts_runner *r, int64_t idle_ns, int64_t saturated_ns, int64_t yield_ns) {
   int64_t awake_since = ts_monotonic_ns();
   while (1) {
-    pthread_mutex_lock(&r->wake_mu);
+    ts_lock(&r->wake_mu);
     int64_t stop = r->stop;
     r->woken = 0;
     pthread_mutex_unlock(&r->wake_mu);

@@ -36,7 +36,7 @@ typedef struct ts_runner ts_runner;
 /* How soon [ns] the loop looks again at a session whose slot Python holds. */
 #define TS_RETRY_NS 100000
 
-ts_runner *ts_runner_new(const double *ladder_s, int64_t fake);
+ts_runner *ts_runner_new(const double *ladder_s, int64_t fake, int64_t shared);
 void ts_runner_free(ts_runner *r);
 /* Slot of a new pace (-1: full); remove waits for a pass stepping it. */
 int64_t ts_runner_add(ts_runner *r, ts_pace *p);
