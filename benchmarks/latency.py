@@ -1,7 +1,8 @@
 """Viewer latency: from a gizmo update, sent as the browser sends it, to the first viewer
 frame that shows the slave moved, with 1 and 8 viewers on loopback.
 
-Setup: a `telesar` session paced at 1 kHz by the server's `Runner`, its `ViewerHub` viewer
+Setup: a `telesar` session paced at 1 kHz by the server's runner (the C runner with its loop
+in a worker process, as `telesar serve` runs it; `--runner python` the reference), its `ViewerHub` viewer
 (viser on 127.0.0.1), and N protocol clients in a separate process (the "browsers"). Client
 0 drags the hand-target gizmo: a drag start, then one `TransformControlsUpdateMessage` every
 `interval` (+ up to 50 % random jitter, so updates do not lock to the frame clock) that steps
@@ -285,6 +286,17 @@ def physics_context(step: float = STEP, threshold: float = 1e-3) -> dict[str, fl
     return {"goal_step_m": step, "slave_moves_1mm_after_ms": None}
 
 
+def _runner(core: str, isolation: str) -> Any:
+    """The stepping worker the server would use (`Settings.runner_core`, `runner_isolation`)."""
+    from telesar import engine
+
+    if core == "c" and engine.available():
+        from telesar.engine.crunner import CRunner
+
+        return CRunner(isolation=isolation)  # type: ignore[arg-type]
+    return Runner()
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--viewers", type=int, nargs="+", default=[1, 8])
@@ -296,16 +308,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     ap.add_argument("--switch-interval", type=float, default=None,
                     help="sys.setswitchinterval [s] for the server process (default: Python's 0.005)")  # fmt: skip
+    ap.add_argument("--runner", choices=["c", "python"], default="c",
+                    help="the server's C runner (default) or the Python reference runner")  # fmt: skip
+    ap.add_argument("--isolation", choices=["process", "thread"], default="process",
+                    help="the C runner's loop in a worker process (the server's default) or a thread")  # fmt: skip
     args = ap.parse_args(argv)
     if args.switch_interval is not None:
         sys.setswitchinterval(args.switch_interval)
 
+    runner = _runner(args.runner, args.isolation)  # before the session: its memory may be shared
     session = Session(SessionConfig(scenario="telesar"))
-    runner = Runner()
     handle = runner.add(session)
     runner.start()
     hub = ViewerHub(options=ViewerOptions(fps=args.fps, plot_hz=args.plot_hz))
     out: dict[str, Any] = {"scenario": "telesar", "response_ticks": RESPONSE_TICKS,
+                           "runner": "python" if isinstance(runner, Runner) else "c", "isolation": getattr(runner, "isolation", "thread"),
                            "switch_interval_s": sys.getswitchinterval(), "viewers": {}}  # fmt: skip
     try:
         port = hub.open("bench", session, handle)
