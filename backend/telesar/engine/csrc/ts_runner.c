@@ -229,7 +229,10 @@ int64_t ts_runner_pass(ts_runner *r, int64_t now) {
 void ts_runner_wake(ts_runner *r) {
   ts_lock(&r->wake_mu);
   r->woken = 1;
-  pthread_cond_signal(&r->wake_cv);
+  /* Once stopped, no loop waits here. A worker process killed in its wait stays counted
+   * in the condition variable's group, and a signal that must switch groups would wait
+   * for it for ever (glibc); the stop's broadcast does not switch. */
+  if (!r->stop) pthread_cond_signal(&r->wake_cv);
   pthread_mutex_unlock(&r->wake_mu);
 }
 
