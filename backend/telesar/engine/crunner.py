@@ -28,8 +28,10 @@ channel delivery drawn. Python looks at a session only when
   engine hands to the Python tick, `CompiledEngine.supported()`): C paces it and asks the
   service thread to step its released ticks (as `Runner` does).
 
-Threads: the C loop (a Python thread whose body is the GIL-free `ts_runner_loop` call, at
-the priority `raise_priority` grants) and a service thread (same priority) that waits
+Threads: the C loop (`isolation="thread"`: a Python thread whose body is the GIL-free
+`ts_runner_loop` call, at the priority `raise_priority` grants; `"process"`: the same call
+in a worker process forked from C over the shared region of `telesar.engine.arena`, and a
+thread that waits for that process to end) and a service thread (same priority) that waits
 without the GIL for C's requests and for snapshot requests. With a fake clock (tests) no
 C loop runs: `cycle()` / `run_pass()` make one pass at the clock's time and service it,
 exactly like `Runner`.
