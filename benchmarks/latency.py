@@ -52,6 +52,8 @@ import zstandard
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "support"))
 from viser_wire import SUBPROTOCOL, encode
 
+from telesar.api.manager import worker_class
+from telesar.config import Settings
 from telesar.control.base import DT
 from telesar.sim.config import SessionConfig
 from telesar.sim.runner import Runner
@@ -286,17 +288,6 @@ def physics_context(step: float = STEP, threshold: float = 1e-3) -> dict[str, fl
     return {"goal_step_m": step, "slave_moves_1mm_after_ms": None}
 
 
-def _runner(core: str, isolation: str) -> Any:
-    """The stepping worker the server would use (`Settings.runner_core`, `runner_isolation`)."""
-    from telesar import engine
-
-    if core == "c" and engine.available():
-        from telesar.engine.crunner import CRunner
-
-        return CRunner(isolation=isolation)  # type: ignore[arg-type]
-    return Runner()
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--viewers", type=int, nargs="+", default=[1, 8])
@@ -316,7 +307,9 @@ def main(argv: list[str] | None = None) -> int:
     if args.switch_interval is not None:
         sys.setswitchinterval(args.switch_interval)
 
-    runner = _runner(args.runner, args.isolation)  # before the session: its memory may be shared
+    # The stepping worker the server would make; before the session: its memory may be shared.
+    settings = Settings(runner_core=args.runner, runner_isolation=args.isolation)
+    runner = worker_class(settings)()
     session = Session(SessionConfig(scenario="telesar"))
     handle = runner.add(session)
     runner.start()

@@ -9,6 +9,7 @@ from __future__ import annotations
 import threading
 import time
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import pytest
@@ -375,38 +376,60 @@ def test_a_snapshot_read_inside_a_window_is_the_closed_windows(
     r.remove(h)
 
 
-def test_a_worker_whose_loop_ends_faults_its_sessions_and_the_others_go_on() -> None:
-    """One of two wall-clock workers loses its 1 kHz loop (it returns as on a stop, but
-    nobody stopped the worker): its sessions are reported faulted with the reason and stop
-    stepping; the other worker's session keeps stepping. (Waits on progress, not on time.)"""
-    from telesar.engine.crunner import CRunner
-
-    a, b = CRunner("worker-a", priority="normal"), CRunner("worker-b", priority="normal")
+def _one_of_two_workers_ends(
+    make: Callable[[str], Any], end: Callable[[Any], str], then: Callable[..., None] | None = None
+) -> tuple[Any, Any, list[Session], list[Any], Any]:
+    """Two wall-clock workers made by `make(name)`, "worker-a" with two sessions and
+    "worker-b" with one, all stepping; then `end(a)` ends a's loop and returns what
+    `a.died` must say. a's sessions are faulted with that reason and stop stepping; b's
+    session goes on. `then(a, b, sa, ha, hb)` checks more before both are stopped.
+    Returns (a, b, sa, ha, hb). (Waits on progress, bounded; not on time.)"""
+    a, b = make("worker-a"), make("worker-b")
     sa = [Session(SessionConfig(engine="compiled", seed=i)) for i in range(2)]
     sb = Session(SessionConfig(engine="compiled", seed=9))
     ha, hb = [a.add(s) for s in sa], b.add(sb)
     a.start()
     b.start()
+    deadline = time.monotonic() + 60
+
+    def until(cond: Callable[[], bool], what: str) -> None:
+        while not cond():
+            assert time.monotonic() < deadline, what
+            time.sleep(0.005)
+
     try:
-        deadline = time.monotonic() + 60
-        while min(h.live_tick() for h in (*ha, hb)) < 50 and time.monotonic() < deadline:
-            time.sleep(0.01)
-        a.lib.ts_runner_stop(a.core)  # the loop returns without a stop request
-        while (a.died is None or any(s.fault is None for s in sa)) and time.monotonic() < deadline:
-            time.sleep(0.01)
-        assert a.died is not None and "worker-a" in a.died and "loop returned" in a.died
+        until(lambda: min(h.live_tick() for h in (*ha, hb)) >= 50, "all sessions step")
+        why = end(a)
+        until(
+            lambda: a.died is not None and all(s.fault is not None for s in sa), "worker-a's sessions fault"
+        )
+        assert a.died is not None and "worker-a" in a.died and why in a.died, a.died
         for s, h in zip(sa, ha, strict=True):
             assert s.status == "faulted" and s.fault == a.died
             assert "worker stopped" in (h.stats()["error"] or "")
         frozen = [h.live_tick() for h in ha]
         start = hb.live_tick()
-        while hb.live_tick() < start + 200 and time.monotonic() < deadline:
-            time.sleep(0.01)
-        assert hb.live_tick() >= start + 200, "the other worker's session goes on"
+        until(lambda: hb.live_tick() >= start + 200, "the other worker's session goes on")
         assert [h.live_tick() for h in ha] == frozen and sb.fault is None and b.died is None
+        if then is not None:
+            then(a, b, sa, ha, hb)
     finally:
         a.stop()
         b.stop()
+    return a, b, sa, ha, hb
+
+
+def test_a_worker_whose_loop_ends_faults_its_sessions_and_the_others_go_on() -> None:
+    """One of two wall-clock workers loses its 1 kHz loop (it returns as on a stop, but
+    nobody stopped the worker): its sessions are reported faulted with the reason and stop
+    stepping; the other worker's session keeps stepping."""
+    from telesar.engine.crunner import CRunner
+
+    def end(a: CRunner) -> str:
+        a.lib.ts_runner_stop(a.core)  # the loop returns without a stop request
+        return "loop returned"
+
+    _one_of_two_workers_ends(lambda name: CRunner(name, priority="normal"), end)
 
 
 def test_a_slot_held_by_python_is_looked_at_again_soon() -> None:

@@ -18,11 +18,12 @@ import signal
 import threading
 import time
 from collections.abc import Callable
+from typing import Any
 
 import mujoco
 import numpy as np
 import pytest
-from test_crunner import _drive, _same
+from test_crunner import _drive, _one_of_two_workers_ends, _same
 
 from telesar import engine
 from telesar.control.base import DT
@@ -167,36 +168,23 @@ def test_a_session_with_a_buffer_outside_the_region_is_refused_with_the_reason(a
 
 
 def test_a_killed_worker_process_faults_its_sessions_and_the_other_worker_goes_on(arena) -> None:  # type: ignore[no-untyped-def]
-    a, b = _process_runner("worker-a"), _process_runner("worker-b")
-    sa = [Session(SessionConfig(engine="compiled", seed=i)) for i in range(2)]
-    sb = Session(SessionConfig(engine="compiled", seed=9))
-    ha, hb = [a.add(s) for s in sa], b.add(sb)
-    a.start()
-    b.start()
-    try:
-        _wait(lambda: min(h.live_tick() for h in (*ha, hb)) >= 50, "all sessions step")
+    killed: list[int] = []
+
+    def kill(a: Any) -> str:
         pid = a.pid
-        assert pid is not None and pid != b.pid
+        assert pid is not None
+        killed.append(pid)
         os.kill(pid, signal.SIGKILL)  # as a crash in the tick would end it
-        _wait(
-            lambda: a.died is not None and all(s.fault is not None for s in sa), "worker-a's sessions fault"
-        )
-        assert a.died is not None and "worker-a" in a.died
-        assert f"worker process {pid} was killed by SIGKILL" in a.died
-        for s, h in zip(sa, ha, strict=True):
-            assert s.status == "faulted" and s.fault == a.died
-            assert "worker stopped" in (h.stats()["error"] or "")
-        frozen = [h.live_tick() for h in ha]
-        start = hb.live_tick()
-        _wait(lambda: hb.live_tick() >= start + 200, "the other worker's session goes on")
-        assert [h.live_tick() for h in ha] == frozen and sb.fault is None and b.died is None
+        return f"worker process {pid} was killed by SIGKILL"
+
+    def then(a: Any, b: Any, sa: list[Session], ha: list[Any], hb: Any) -> None:
+        assert b.pid is not None and b.pid != killed[0]  # a process of its own
         with sa[0].lock:  # the dead worker's slots are usable: an input is answered
             sa[0].estop("after the worker died")
         assert sa[0].estopped
         assert not a.alive() and b.alive() and a.loop_tids() == []
-    finally:
-        a.stop()
-        b.stop()
+
+    a, b, _, ha, hb = _one_of_two_workers_ends(_process_runner, kill, then)
     # The killed process was waiting on the core's condition variables: freeing the core
     # must not wait for it (pthread_cond_destroy would, for ever).
     for h in (*ha, hb):
